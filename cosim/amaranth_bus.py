@@ -1,7 +1,7 @@
 """Avalon-MM master for Amaranth testbenches: the Nios II side of the bus, cycle by cycle.
 
 Used by the gateware tests and by the Amaranth engine of the co-simulation; it follows the
-slave's timing in :mod:`hdl.bus` (writes without wait states, reads with one).
+slave's timing in :mod:`hdl.bus` (posted writes without wait states, reads with one).
 """
 
 __all__ = ["AvalonMaster"]

@@ -32,7 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from amaranth.back import verilog
+from hdl.verilog import to_verilog
 
 
 __all__ = ["SynthError", "DEFAULT_BLOCKS", "TARGETS", "ECP5_DEVICE", "synth"]
@@ -231,7 +231,7 @@ def synth(target="intel", pnr=False, blocks=None, *, workdir=None):
         t0 = time.monotonic()
         top = re.sub(r"\W", "_", name)
         src = work / f"{top}.v"
-        text = verilog.convert(factory(), name=top)
+        text = to_verilog(factory(), top)
         src.write_text(f"// motion-ic synth: block {name!r} from {factory!r}\n" + text)
         flows = [target] + (["ecp5"] if pnr and target != "ecp5" else [])
         entry = {}

@@ -2,10 +2,17 @@
 
 Timing (all on the rising clock edge):
 
-* write: zero wait states; the register takes ``writedata`` in the cycle ``write`` is high.
-* read: one wait state. In the first cycle of ``read`` the slave holds ``waitrequest`` high
-  and registers the value; in the second ``waitrequest`` is low and ``readdata`` is valid.
+* write: zero wait states for the master, posted: ``address``, ``writedata`` and ``write``
+  are registered at the pins, so the register takes the value one cycle after the cycle
+  ``write`` is high (writes issued back to back take effect in order, one per cycle).
+* read: one wait state. In the first cycle of ``read`` the slave holds ``waitrequest`` high;
+  in the second ``waitrequest`` is low and ``readdata`` is the addressed register as it is
+  in that cycle, so a read issued right after a write returns the written value.
   A master must hold ``read`` (and ``address``) until ``waitrequest`` falls, as Avalon says.
+
+The write path is registered so that no register's next state depends on a pin in the same
+cycle: the decode and the saturators of every write sit between flip-flops (timing closure
+at the pins, and the compiled simulation model evaluates them once per cycle).
 
 Out-of-format writes saturate and report a ``cfg`` error to the register's block; writes to
 read-only registers and any access outside the map are reported as faults, never dropped.
@@ -92,45 +99,57 @@ class RegisterBank:
         if missing:
             raise ValueError(f"registers without hardware: {', '.join(sorted(set(missing)))}")
 
+        # Read: comb data in the second cycle, from the pins' address.
         pending = Signal()
-        readdata = Signal(DATA_WIDTH)
         first_read = bus.read & ~pending
-        m.d.comb += [bus.waitrequest.eq(first_read), bus.readdata.eq(readdata)]
+        m.d.comb += bus.waitrequest.eq(first_read)
         m.d.sync += pending.eq(first_read)
-
-        data_signed = bus.writedata.as_signed()
         hit_read = Signal()
+        with m.If(bus.read & pending):
+            with m.Switch(bus.address):
+                for address, mapped in self.regmap.entries.items():
+                    with m.Case(address >> 2):
+                        m.d.comb += bus.readdata.eq(
+                            self._reads.get(mapped.name, Const(0, DATA_WIDTH)))
+        with m.Switch(bus.address):
+            for address in self.regmap.entries:
+                with m.Case(address >> 2):
+                    m.d.comb += hit_read.eq(1)
+
+        # Write: decoded from the registered pins.
+        address = Signal.like(bus.address, name="write_address")
+        writedata = Signal.like(bus.writedata, name="write_data")
+        write = Signal(name="write_strobe")
+        m.d.sync += [address.eq(bus.address), writedata.eq(bus.writedata), write.eq(bus.write)]
+        data_signed = writedata.as_signed()
         hit_write = Signal()
         ro_write = Signal()
-        with m.Switch(bus.address):
-            for address, mapped in self.regmap.entries.items():
+        with m.Switch(address):
+            for address_value, mapped in self.regmap.entries.items():
                 reg = mapped.register
-                with m.Case(address >> 2):
-                    value = self._reads.get(mapped.name, Const(0, DATA_WIDTH))
-                    m.d.comb += hit_read.eq(1)
-                    with m.If(first_read):
-                        m.d.sync += readdata.eq(value)
+                with m.Case(address_value >> 2):
                     if reg.access is Access.RO:
-                        m.d.comb += ro_write.eq(bus.write)
+                        m.d.comb += ro_write.eq(write)
                         continue
                     m.d.comb += hit_write.eq(1)
                     kind, target, cfg_error = self._writes[mapped.name]
-                    with m.If(bus.write):
+                    with m.If(write):
                         if kind == "action":
-                            target(m, bus.writedata)
+                            target(m, writedata)
                         elif reg.fmt is not None:
-                            data = data_signed if reg.fmt.signed else bus.writedata
+                            data = data_signed if reg.fmt.signed else writedata
                             clamped, overflow = hdl_saturate(data, reg.fmt)
                             m.d.sync += target.eq(clamped)
                             m.d.comb += cfg_error.eq(overflow)
                         else:
-                            m.d.sync += target.eq(bus.writedata[:reg.width])
-                            m.d.comb += cfg_error.eq(bus.writedata[reg.width:].any())
-            with m.Default():
-                with m.If(first_read):
-                    m.d.sync += readdata.eq(0)
+                            m.d.sync += target.eq(writedata[:reg.width])
+                            m.d.comb += cfg_error.eq(writedata[reg.width:].any())
         bad_read = first_read & ~hit_read
-        bad_write = bus.write & ~hit_write & ~ro_write
+        bad_write = write & ~hit_write & ~ro_write
         m.d.comb += [unmapped.eq(bad_read | bad_write), readonly.eq(ro_write)]
-        with m.If(unmapped | readonly):
+        # A bad write (registered) and a bad read (at the pins) in one cycle: the write
+        # came first on the bus, so the read's address is the last one.
+        with m.If(bad_read):
             m.d.sync += bad_addr.eq(bus.address << 2)
+        with m.Elif(bad_write | ro_write):
+            m.d.sync += bad_addr.eq(address << 2)

@@ -2,6 +2,10 @@
 
 Every file starts with a comment naming the command and the parameters that made it, so a
 netlist found in a build tree can always be traced back and regenerated.
+
+Every block is clocked by one ``sync`` domain with an asynchronous reset (:func:`sync_domain`):
+``rst`` clears the registers at once and must be released synchronously to ``clk``. The
+simulators use the same domain, so the Verilog and the Amaranth simulation agree.
 """
 
 import hashlib
@@ -12,9 +16,21 @@ from importlib import metadata
 from pathlib import Path
 
 from amaranth.back import verilog
+from amaranth.hdl import ClockDomain
 
 
-__all__ = ["Design", "blocks", "write_all", "convert_with_header"]
+__all__ = ["Design", "blocks", "write_all", "convert_with_header", "to_verilog", "sync_domain"]
+
+
+def sync_domain(name="sync"):
+    """The clock domain of every block: rising edge of ``clk``, asynchronous ``rst``."""
+    return ClockDomain(name, async_reset=True)
+
+
+def to_verilog(elaboratable, name, **kwargs):
+    """Verilog text of ``elaboratable`` as module ``name``, its domain from
+    :func:`sync_domain` (``clk`` and ``rst`` become ports)."""
+    return verilog.convert(elaboratable, name=name, missing_domain=sync_domain, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -43,7 +59,7 @@ def _header(name, parameters, command):
 def convert_with_header(design, *, command=None):
     """Verilog text of one :class:`Design`, header included."""
     command = command or " ".join(["motion-ic"] + sys.argv[1:])
-    text = verilog.convert(design.elaboratable, name=design.name, emit_src=False)
+    text = to_verilog(design.elaboratable, design.name, emit_src=False)
     return _header(design.name, design.parameters, command) + text
 
 

@@ -14,8 +14,10 @@ windows and waveforms, and :class:`~cosim.engines.verilator.VerilatorEngine` for
 """
 
 import numpy as np
-from amaranth.hdl import ClockDomain, Module
+from amaranth.hdl import Module
 from amaranth.sim import Simulator
+
+from hdl.verilog import sync_domain
 
 from .base import LEG_STATES, LEGS, PIN_BITS, RESET_CYCLES, Engine
 
@@ -46,7 +48,7 @@ class AmaranthEngine(Engine):
     def __init__(self, ic, *, vcd=None, cache_dir=None):
         super().__init__(ic, vcd=vcd, cache_dir=cache_dir)
         m = Module()
-        m.domains.sync = self._domain = ClockDomain("sync")
+        m.domains.sync = self._domain = sync_domain()
         m.submodules.ic = ic
         self._sim = Simulator(m)
         period = 1 / ic.clk_freq

@@ -12,10 +12,12 @@ Cycle convention (every engine, exactly):
   values seen during cycle ``n``, after its inputs were applied (the gates are registered,
   so these are the values the edge that opened it produced).
 * ``write`` takes one cycle: in cycle ``n`` (``n = cycle`` at the call) ``write`` is high
-  with the word address and data; the register takes the data at the edge closing ``n``.
+  with the word address and data. The IC registers the bus pins, so the register takes the
+  data at the edge closing ``n+1`` (a posted write, see :mod:`hdl.bus`).
 * ``read`` takes two cycles: ``read`` is high in ``n`` (``waitrequest`` high) and ``n+1``
-  (``waitrequest`` low, ``readdata`` valid and taken); the transfer completes at the edge
-  closing ``n+1``. ``read`` and ``write`` are low in every other cycle.
+  (``waitrequest`` low, ``readdata`` valid and taken: the register's value during
+  ``n+1``); the transfer completes at the edge closing ``n+1``. ``read`` and ``write`` are
+  low in every other cycle.
 * The encoder pins hold their last value during bus cycles; they change only through
   ``run`` (an edge scheduled in the past holds from the present cycle on).
 * The leg-state counters run in every cycle after reset, bus cycles included; ``run``

@@ -345,8 +345,8 @@ def test_edges_move_position_at_the_cycle_the_qep_model_says(engine, small_ic):
                 seen[n].append((cycle, engine.read_signed(addr(f"axis{n}.POSITION"))))
     for n in (0, 1):
         model = model_positions(waveform[n], engine.cycle, qep)
-        # A read issued in cycle c returns the value during c: the model's after edge c-1.
-        expected = [(c, int(model[c - 1])) for c, _ in seen[n]]
+        # A read issued in cycle c returns the value during c+1: the model's after edge c.
+        expected = [(c, int(model[c])) for c, _ in seen[n]]
         assert seen[n] == expected
         assert seen[n][-1][1] == direction[n] * steps
     status = engine.read(addr("axis0.STATUS")), engine.read(addr("axis1.STATUS"))
@@ -365,7 +365,7 @@ def test_past_edges_of_an_empty_run_hold_from_the_next_cycle(engine, small_ic):
         cycle = engine.cycle
         seen.append((cycle, engine.read_signed(address)))
     model = model_positions([(now, GRAY_PINS[1])], engine.cycle, qep)
-    assert seen == [(c, int(model[c - 1])) for c, _ in seen]
+    assert seen == [(c, int(model[c])) for c, _ in seen]
     assert seen[-1][1] == 1
 
 

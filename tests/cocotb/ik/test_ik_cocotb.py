@@ -9,14 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from amaranth.back import verilog
-
 from cosim import toolchain
 from cosim.ik_run import CLOCK_HZ
 from firmware_model import kinematics as kin
 from firmware_model.models.ik import encode_pose, solve_raw
 from firmware_model.robot import load_robot
 from hdl.ik import COUNTS_WIDTH, IK
+from hdl.verilog import to_verilog
 
 
 HERE = Path(__file__).resolve().parent
@@ -65,7 +64,7 @@ def test_ik_on_simulator(sim, robot_name, tmp_path, monkeypatch):
     top = f"ik_{robot_name}"
     src = tmp_path / f"{top}.v"
     src.write_text(f"// motion-ic: hdl.ik.IK(load_robot({robot_name!r})) for cocotb\n"
-                   + verilog.convert(dut, name=top))
+                   + to_verilog(dut, top))
     inputs = ["x", "y", "z"] + (["pitch", "roll"] if robot.kinematics == "rvm1" else ["yaw"])
     spec = {"dof": robot.dof, "counts_width": COUNTS_WIDTH, "latency": dut.latency,
             "clock_ns": 1e9 / CLOCK_HZ, "inputs": inputs, "cases": _cases(robot, dut.plan)}
