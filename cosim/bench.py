@@ -5,7 +5,9 @@ Figures (clock cycles per wall-clock second, the RV-M1 IC with its IK unit):
 
 * ``free_run``: the compiled Verilator model alone, no Python in its loop;
 * ``quantum``: the compiled model driven quantum by quantum from Python with edge schedules;
-* ``closed_loop``: the whole co-simulation (plant, coupling, firmware) on a window of ``ptp``;
+* ``closed_loop``: the whole co-simulation (plant, coupling, firmware) on a window of ``ptp``,
+  in rounds alternating with free runs of the compiled model
+  (``free_run_beside_closed_loop``); ``closed_loop_vs_free_run`` is the ratio of the two;
 * ``cocotb_icarus``: cocotb on Icarus doing the harness's per-cycle work;
 * ``amaranth``: Amaranth's simulator through the same engine interface.
 """
@@ -18,7 +20,10 @@ from pathlib import Path
 from . import toolchain
 
 
-__all__ = ["run_bench", "cocotb_rate", "closed_loop_rate"]
+__all__ = ["run_bench", "cocotb_rate", "closed_loop_rate", "CLOSED_LOOP_ROUNDS"]
+
+#: Windows of the closed loop, each between two free runs of the compiled model.
+CLOSED_LOOP_ROUNDS = 3
 
 
 def cocotb_rate(ic, *, cycles=20000, edge_interval=1250, sim="icarus"):
@@ -69,13 +74,23 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
     from hdl.top import MotionIC
     from plant.bench import run_benchmark as plant_benchmark
 
-    from .engines.bench import run_benchmark as engine_benchmark
+    from .engines.bench import free_run_rate, run_benchmark as engine_benchmark
+    from .engines.verilator import VerilatorEngine
 
     ic = MotionIC(robot="rvm1")
     engines = engine_benchmark(ic, seconds=seconds, amaranth_seconds=min(seconds, 5.0))
-    start = time.perf_counter()
-    closed, _ = closed_loop_rate(window_s=window_s)
-    closed_wall = time.perf_counter() - start
+    # The closed loop against the free-running model in alternating rounds, so that the
+    # machine's load falls on both alike: free, closed, free, closed, ..., free.
+    closed_rates, beside = [], []
+    with VerilatorEngine(ic) as model:
+        beside.append(free_run_rate(model, seconds / CLOSED_LOOP_ROUNDS))
+        start = time.perf_counter()
+        for _ in range(CLOSED_LOOP_ROUNDS):
+            closed_rates.append(closed_loop_rate(window_s=window_s)[0])
+            beside.append(free_run_rate(model, seconds / CLOSED_LOOP_ROUNDS))
+        closed_wall = (time.perf_counter() - start) / CLOSED_LOOP_ROUNDS
+    closed = len(closed_rates) / sum(1 / rate for rate in closed_rates)
+    free_beside = len(beside) / sum(1 / rate for rate in beside)
     icarus, icarus_reason = cocotb_rate(ic, cycles=cocotb_cycles)
     plant = plant_benchmark()
     free = engines["free_run_cycles_per_s"]
@@ -85,12 +100,14 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
         "free_run_cycles_per_s": free,
         "quantum_cycles_per_s": engines["quantum_cycles_per_s"],
         "closed_loop_cycles_per_s": round(closed),
+        "free_run_beside_closed_loop_cycles_per_s": round(free_beside),
+        "closed_loop_rounds": CLOSED_LOOP_ROUNDS,
         "closed_loop_window_s": window_s,
         "closed_loop_wall_s": round(closed_wall, 2),
         "amaranth_cycles_per_s": engines["amaranth_cycles_per_s"],
         "cocotb_icarus_cycles_per_s": round(icarus) if icarus else None,
         "plant_us_per_step": plant.get("us_per_step"),
-        "closed_loop_vs_free_run": round(closed / free, 4),
+        "closed_loop_vs_free_run": round(closed / free_beside, 4),
         "closed_loop_vs_amaranth": round(closed / engines["amaranth_cycles_per_s"], 1),
         "closed_loop_vs_cocotb_icarus": round(closed / icarus, 1) if icarus else None,
         "wall_s_per_simulated_s": round(ic.clk_freq / closed, 2),

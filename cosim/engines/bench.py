@@ -30,7 +30,7 @@ from .base import PIN_BITS, edge_schedule
 from .verilator import OPT_LEVELS, VerilatorEngine
 
 
-__all__ = ["run_benchmark", "QUANTUM_S"]
+__all__ = ["run_benchmark", "free_run_rate", "QUANTUM_S"]
 
 
 #: Coupling quantum of the closed loop, s.
@@ -82,6 +82,17 @@ def _free_run(engine, cycles):
     start = time.perf_counter()
     engine.run(cycles)
     return cycles, time.perf_counter() - start
+
+
+def free_run_rate(engine, seconds):
+    """Cycles per second of ``engine`` (a :class:`VerilatorEngine`, configured by this
+    module's workload on first use) free-running for about ``seconds``."""
+    if not getattr(engine, "_bench_configured", False):
+        _configure(engine)
+        engine._bench_configured = True
+    cycles, elapsed = _free_run(engine, round(engine.clk_freq * QUANTUM_S) * 100)
+    cycles, elapsed = _free_run(engine, max(1, round(cycles / elapsed * seconds)))
+    return cycles / elapsed
 
 
 def run_benchmark(ic=None, seconds=3.0, *, edge_interval=1250, opt=OPT_LEVELS[0],

@@ -1,0 +1,26 @@
+"""The benchmark's building blocks measure what they say (the figures live in benchmarks)."""
+
+import pytest
+
+from cosim.engines.base import LEG_STATES, EngineUnavailable
+from cosim.engines.bench import free_run_rate
+from hdl.top import MotionIC
+
+
+def test_free_run_rate_runs_the_configured_model():
+    from cosim.engines.verilator import VerilatorEngine
+    try:
+        engine = VerilatorEngine(MotionIC(1))
+    except EngineUnavailable as exc:
+        pytest.skip(str(exc))
+    with engine:
+        before = engine.cycle
+        rate = free_run_rate(engine, 0.05)
+        ran = engine.cycle - before
+        # The calibration run (100 quanta) and the timed run both advance the model.
+        assert ran > 100 * 500
+        assert rate > 0
+        # The workload enabled the axis: one leg of its bridge switches (sign-magnitude).
+        legs = engine.run(2778 * 2).reshape(-1, len(LEG_STATES))
+        high, low = LEG_STATES.index("high"), LEG_STATES.index("low")
+        assert ((legs[:, high] > 0) & (legs[:, low] > 0)).any()
