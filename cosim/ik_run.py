@@ -33,9 +33,9 @@ def _robot(name):
 
 
 @functools.lru_cache(maxsize=None)
-def _plan(name):
+def _plan(name, **ik_kwargs):
     from hdl.ik import IKPlan
-    return IKPlan(_robot(name))
+    return IKPlan(_robot(name), **ik_kwargs)
 
 
 def decode_position(plan, raw):
@@ -226,7 +226,7 @@ def quantised_pose(raw):
     return np.concatenate([lengths, angles])
 
 
-def accuracy(robot_name, poses=10_000, seed=1):
+def accuracy(robot_name, poses=10_000, seed=1, **ik_kwargs):
     """The bit-true model of the IK gateware against the float reference.
 
     Random joint vectors inside the ranges give the poses; each pose is rounded to the
@@ -242,9 +242,12 @@ def accuracy(robot_name, poses=10_000, seed=1):
         rad), ``bound`` (the plan's predicted joint error bound per pose, rad),
         ``model_out_of_reach`` (poses the gateware flagged although the reference solved
         them).
+
+    ``ik_kwargs`` are parameters of :class:`hdl.ik.IKPlan` (``angle_bits``...) other than
+    the defaults the IC is built with.
     """
     from firmware_model.models.ik import encode_pose, solve_raw
-    robot, plan = _robot(robot_name), _plan(robot_name)
+    robot, plan = _robot(robot_name), _plan(robot_name, **ik_kwargs)
     rev = np.array([j.kind == "revolute" for j in robot.joints])
     per_unit = np.array([j.counts_per_joint_unit for j in robot.joints])
     elbow_index = 2 if robot.kinematics == "rvm1" else 1
@@ -269,9 +272,9 @@ def accuracy(robot_name, poses=10_000, seed=1):
             "bound": plan.joint_error_bound(elbow), "model_out_of_reach": flagged}
 
 
-def accuracy_summary(robot_name, poses=10_000, seed=1, goal_deg=1e-3):
+def accuracy_summary(robot_name, poses=10_000, seed=1, goal_deg=1e-3, **ik_kwargs):
     """Figures of :func:`accuracy` for a report (JSON-ready)."""
-    a = accuracy(robot_name, poses, seed)
+    a = accuracy(robot_name, poses, seed, **ik_kwargs)
     robot = _robot(robot_name)
     rev = np.array([j.kind == "revolute" for j in robot.joints])
     err_deg = np.degrees(np.abs(a["joint_error"][:, rev]))
@@ -292,4 +295,5 @@ def accuracy_summary(robot_name, poses=10_000, seed=1, goal_deg=1e-3):
         "counts_equal_fraction": float((a["count_error"] == 0).all(axis=1).mean()),
         "max_count_difference": int(np.abs(a["count_error"]).max()),
         "flagged_by_gateware_only": a["model_out_of_reach"],
+        "latency_cycles": _plan(robot_name, **ik_kwargs).latency,
     }

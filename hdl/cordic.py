@@ -43,7 +43,12 @@ from amaranth.lib import enum, wiring
 from amaranth.lib.wiring import In, Out
 
 
-__all__ = ["CordicMode", "CordicPlan", "Cordic", "SqrtPlan", "Sqrt"]
+__all__ = ["CordicMode", "CordicPlan", "Cordic", "SqrtPlan", "Sqrt", "FIRST_STAGE_ITERATIONS"]
+
+#: Micro-rotations in the first pipeline stage, behind the input multiplexer and the
+#: pre-rotation (two carry chains already): more puts that stage on the critical path
+#: (ECP5: 25.8 ns against 17.3 ns for three iterations alone).
+FIRST_STAGE_ITERATIONS = 1
 
 
 class CordicMode(enum.Enum, shape=1):
@@ -162,8 +167,8 @@ class CordicPlan:
 
     @property
     def stages(self):
-        """Pipeline stages of micro-rotations."""
-        return -(-self.iterations // self.iterations_per_cycle)
+        """Pipeline stages of micro-rotations (see :attr:`stage_iterations`)."""
+        return len(self.stage_iterations)
 
     def sign_bits(self, done):
         """Bits of ``y`` (vectoring) and ``z`` (rotation) that hold their signs after
@@ -189,11 +194,12 @@ class CordicPlan:
     @property
     def stage_iterations(self):
         """Micro-rotations of each pipeline stage. The first stage also holds the input
-        multiplexing and the pre-rotation, so it takes the remainder of the division."""
-        k = self.iterations_per_cycle
-        first = self.iterations - (self.stages - 1) * k
-        return (range(first),) + tuple(range(first + j * k, first + (j + 1) * k)
-                                       for j in range(self.stages - 1))
+        multiplexing and the pre-rotation, so it takes at most :data:`FIRST_STAGE_ITERATIONS`
+        of them; the others take ``iterations_per_cycle`` each, the last the remainder."""
+        n, k = self.iterations, self.iterations_per_cycle
+        first = min(n, FIRST_STAGE_ITERATIONS, k)
+        rest = [range(i, min(i + k, n)) for i in range(first, n, k)]
+        return (range(first), *rest)
 
     @property
     def latency(self):

@@ -44,8 +44,8 @@ its dead zone, or (RV-M1) within :data:`firmware_model.kinematics.AXIS_CLEARANCE
 axis; ``joint_limit`` -- one bit per joint outside its range. When ``out_of_reach`` is set
 the joint outputs are meaningless (the square root is fed zero), never a silent answer.
 
-Timing: ``done`` comes :attr:`IK.latency` cycles after ``start`` (38 for the RV-M1, 27
-for the SCARA with the defaults: 760 ns / 540 ns at 50 MHz); ``busy`` falls with ``done``,
+Timing: ``done`` comes :attr:`IK.latency` cycles after ``start`` (41 for the RV-M1, 29
+for the SCARA with the defaults: 820 ns / 580 ns at 50 MHz); ``busy`` falls with ``done``,
 so the next ``start`` is accepted in the ``done`` cycle. Predicted accuracy: :meth:`IKPlan.joint_error_bound`.
 
 The arithmetic is modelled bit for bit by :mod:`firmware_model.models.ik`, which reads the
@@ -66,7 +66,7 @@ from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan
 from .fixed import Q
 
 
-__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "IKPlan", "IK"]
+__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK"]
 
 #: Cartesian inputs and prismatic joint positions: mm in Q15.16.
 LENGTH_FORMAT = Q(15, 16)
@@ -74,6 +74,12 @@ LENGTH_FORMAT = Q(15, 16)
 ANGLE_IO_BITS = 32
 #: Width of the ``counts`` outputs.
 COUNTS_WIDTH = 32
+#: Internal angle precision (BAM bits) of the IK unit. Near the RV-M1's stretched arm the
+#: elbow's error grows as 1/sin(elbow) times the wrist point's rounding, which the tool
+#: vector's rotation by the pitch sets: 26 bits keep the joints within 0.001 deg on all but
+#: a few poses in 10**5 (elbow < 0.015 deg) in 41 cycles; 24 bits take 38 cycles and about
+#: 600 ALUTs less, with ten times as many such poses (elbow up to 0.13 deg).
+DEFAULT_ANGLE_BITS = 26
 
 #: Resolution of the elbow-triangle quantities C and S relative to ``2ab``, in bits beyond
 #: ``angle_bits``: C's rounding then moves the elbow angle by at most
@@ -132,7 +138,8 @@ class IKPlan:
         Square-root digits per clock, 1 ... 8.
     """
 
-    def __init__(self, robot, *, angle_bits=24, iterations_per_cycle=3, sqrt_steps_per_cycle=3):
+    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS, iterations_per_cycle=3,
+                 sqrt_steps_per_cycle=3):
         if getattr(robot, "kinematics", None) not in ("rvm1", "scara"):
             raise ValueError(f"robot must be a Robot with rvm1 or scara kinematics, "
                              f"not {robot!r}")
@@ -371,7 +378,8 @@ class IK(wiring.Component):
         Bit ``i``: joint ``i`` is outside its range.
     """
 
-    def __init__(self, robot, *, angle_bits=24, iterations_per_cycle=3, sqrt_steps_per_cycle=3):
+    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS, iterations_per_cycle=3,
+                 sqrt_steps_per_cycle=3):
         if isinstance(robot, str):
             robot = load_robot(robot)
         self._plan = IKPlan(robot, angle_bits=angle_bits,

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 from amaranth.sim import Simulator
 
-from cosim.ik_run import CLOCK_HZ, IKInputError, accuracy, random_poses, solve
+from cosim.ik_run import (CLOCK_HZ, IKInputError, accuracy, accuracy_summary,
+                          random_poses, solve)
 from firmware_model import kinematics as kin
 from firmware_model.models.ik import encode_pose, solve_raw
 from firmware_model.robot import load_robot
-from hdl.ik import IK, IKPlan, LENGTH_FORMAT
+from hdl.ik import DEFAULT_ANGLE_BITS, IK, IKPlan, LENGTH_FORMAT
 
 
 ROBOTS = ["rvm1", "scara"]
@@ -130,6 +131,20 @@ def test_accuracy_against_float_reference(robot):
     # reference only by the counts its angle error spans, plus one at a rounding boundary.
     per_unit = np.array([j.counts_per_joint_unit for j in robot.joints])
     assert (np.abs(a["count_error"]) <= 1 + np.floor(err * per_unit)).all()
+
+
+def test_finer_angles_shrink_the_error_near_the_stretched_arm():
+    # The RV-M1's worst joints are those with the arm nearly straight, where the wrist
+    # point's rounding is amplified as 1/sin(elbow); the default's two more angle bits than
+    # 24 refine the tool vector's rotation and the CORDIC, for a few cycles more (a longer
+    # square root and one more CORDIC stage per pass), still inside seed 003's 42.
+    coarse = accuracy_summary("rvm1", ACCURACY_POSES, seed=4, angle_bits=DEFAULT_ANGLE_BITS - 2)
+    fine = accuracy_summary("rvm1", ACCURACY_POSES, seed=4)
+    assert coarse["latency_cycles"] < fine["latency_cycles"] <= 42
+    assert fine["within_predicted_bound"] and coarse["within_predicted_bound"]
+    assert max(fine["max_joint_error_deg"].values()) \
+        < max(coarse["max_joint_error_deg"].values()) / 2
+    assert fine["max_position_error_um"] <= coarse["max_position_error_um"]
 
 
 @pytest.mark.parametrize("name,pose,message", [
