@@ -1,7 +1,7 @@
 """Engine speed benchmark: cycles per second of the compiled Verilator model (free-running,
 and driven from Python every 10 us quantum with encoder edges) and of Amaranth's simulator.
 
-    python benchmarks/bench_engines.py [--json] [--robot rvm1|scara] [--seconds S]
+    python benchmarks/bench_engines.py [--json] [--robot rvm1|scara|none] [--seconds S]
                                        [--opt O3|Os] [--compare-opt]
 
 With ``--json`` one JSON object is printed on stdout and nothing else (a first build's
@@ -23,8 +23,9 @@ from cosim.engines.verilator import OPT_LEVELS  # noqa: E402
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--robot", default="rvm1", choices=("rvm1", "scara"),
-                        help="robot whose IC is measured (default rvm1: 5 axes and IK)")
+    parser.add_argument("--robot", default="rvm1", choices=("rvm1", "scara", "none"),
+                        help="robot whose IC is measured (default rvm1: 5 axes and IK; "
+                             "none: 5 axes without an IK unit)")
     parser.add_argument("--seconds", type=float, default=3.0,
                         help="wall time per figure (default 3)")
     levels = [level.lstrip("-") for level in OPT_LEVELS]
@@ -36,7 +37,8 @@ def main(argv=None):
     if not args.seconds > 0:
         parser.error(f"--seconds must be > 0, not {args.seconds}")
     from hdl.top import MotionIC
-    result = run_benchmark(MotionIC(robot=args.robot), seconds=args.seconds,
+    ic = MotionIC(5) if args.robot == "none" else MotionIC(robot=args.robot)
+    result = run_benchmark(ic, seconds=args.seconds,
                            opt="-" + args.opt, compare_opt=args.compare_opt)
     if args.json:
         print(json.dumps(result))
