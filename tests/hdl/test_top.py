@@ -50,6 +50,23 @@ def test_read_back_and_sign_extension(small_ic):
     run(small_ic, bench)
 
 
+def test_writes_are_posted_one_cycle(small_ic):
+    # The bus pins are registered: the register takes a write at the edge after the one
+    # that closed the write cycle, and back-to-back writes land in order.
+    port = small_ic.axes[0].kp_pos
+    first, second = GAIN_FORMAT.quantize("kp", 1.5), GAIN_FORMAT.quantize("kp", 3.0)
+
+    async def bench(ctx, bus, addr):
+        before = ctx.get(port)
+        await bus.write(addr("axis0.KP_POS"), first)
+        assert ctx.get(port) == before
+        await bus.write(addr("axis0.KP_POS"), second)
+        assert ctx.get(port) == first
+        await ctx.tick()
+        assert ctx.get(port) == second
+    run(small_ic, bench)
+
+
 def test_out_of_format_write_saturates_and_flags(small_ic):
     cfg = 1 << FAULT_BIT["cfg"]
 
