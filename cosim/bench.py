@@ -74,7 +74,7 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
     from hdl.top import MotionIC
     from plant.bench import run_benchmark as plant_benchmark
 
-    from .engines.bench import free_run_rate, run_benchmark as engine_benchmark
+    from .engines.bench import configure, free_run_rate, run_benchmark as engine_benchmark
     from .engines.verilator import VerilatorEngine
 
     ic = MotionIC(robot="rvm1")
@@ -83,6 +83,7 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
     # machine's load falls on both alike: free, closed, free, closed, ..., free.
     closed_rates, beside = [], []
     with VerilatorEngine(ic) as model:
+        configure(model)
         beside.append(free_run_rate(model, seconds / CLOSED_LOOP_ROUNDS))
         start = time.perf_counter()
         for _ in range(CLOSED_LOOP_ROUNDS):

@@ -30,7 +30,7 @@ from .base import PIN_BITS, edge_schedule
 from .verilator import OPT_LEVELS, VerilatorEngine
 
 
-__all__ = ["run_benchmark", "free_run_rate", "QUANTUM_S"]
+__all__ = ["run_benchmark", "configure", "free_run_rate", "QUANTUM_S"]
 
 
 #: Coupling quantum of the closed loop, s.
@@ -41,7 +41,9 @@ _ROUNDS = 3
 _GRAY_PINS = np.array([a << PIN_BITS["a"] | b << PIN_BITS["b"] for a, b in GRAY_UP])
 
 
-def _configure(engine):
+def configure(engine):
+    """Put every axis of ``engine`` in speed mode with unit gains and a speed command (the
+    workload of this module's figures)."""
     addr, regmap = engine.regmap.address, engine.regmap
     layout = {name: lsb for name, lsb, _, _ in regmap.register("axis0.CTRL").fields}
     unit = GAIN_FORMAT.quantize("gain", 1.0)
@@ -85,11 +87,8 @@ def _free_run(engine, cycles):
 
 
 def free_run_rate(engine, seconds):
-    """Cycles per second of ``engine`` (a :class:`VerilatorEngine`, configured by this
-    module's workload on first use) free-running for about ``seconds``."""
-    if not getattr(engine, "_bench_configured", False):
-        _configure(engine)
-        engine._bench_configured = True
+    """Cycles per second of ``engine`` (a :class:`VerilatorEngine` set up by
+    :func:`configure`) free-running for about ``seconds``."""
     cycles, elapsed = _free_run(engine, round(engine.clk_freq * QUANTUM_S) * 100)
     cycles, elapsed = _free_run(engine, max(1, round(cycles / elapsed * seconds)))
     return cycles / elapsed
@@ -140,7 +139,7 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=1250, opt=OPT_LEVELS[0]
         models.update({level: VerilatorEngine(ic, opt=level)
                        for level in OPT_LEVELS if level != opt})
     for model in models.values():
-        _configure(model)
+        configure(model)
 
     # Size the free-run calls from a short calibration, then alternate the figures.
     cycles, elapsed = _free_run(fast, quantum * 100)
@@ -160,7 +159,7 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=1250, opt=OPT_LEVELS[0]
     quantum_rate = len(quanta) / sum(1 / rate for rate in quanta)
 
     with AmaranthEngine(ic) as slow:
-        _configure(slow)
+        configure(slow)
         amaranth_rate = _quanta(slow, quantum, amaranth_seconds or seconds, edge_interval)
 
     design = ic.robot.name if ic.robot is not None else f"{ic.n_axes} axes"

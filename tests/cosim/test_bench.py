@@ -3,7 +3,7 @@
 import pytest
 
 from cosim.engines.base import LEG_STATES, EngineUnavailable
-from cosim.engines.bench import free_run_rate
+from cosim.engines.bench import configure, free_run_rate
 from hdl.top import MotionIC
 
 
@@ -14,6 +14,7 @@ def test_free_run_rate_runs_the_configured_model():
     except EngineUnavailable as exc:
         pytest.skip(str(exc))
     with engine:
+        configure(engine)
         before = engine.cycle
         rate = free_run_rate(engine, 0.05)
         ran = engine.cycle - before
