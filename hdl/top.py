@@ -153,10 +153,26 @@ class MotionIC(wiring.Component):
         """The IK unit, or None for an IC built without a robot."""
         return self._ik
 
+    def without_ik(self):
+        """This IC with its IK unit left out, for a co-simulation that runs the unit as a
+        model of its own: an elaboratable with the IC's ports and, as port ``ik``, the IK
+        unit's ports flipped (``ik__start`` out, ``ik__busy`` in, ...). Connected to
+        :attr:`ik` port for port, it is this IC. None for an IC without an IK unit."""
+        if self._ik is None:
+            return None
+        # Elaborating the shell elaborates this IC's parts: the IC itself counts as used.
+        self._MustUse__silence = True
+        return _WithoutIK(self)
+
     def elaborate(self, platform):
+        return self._elaborate(self, self._ik)
+
+    def _elaborate(self, io, ik):
+        """The IC with its ports on ``io`` and ``ik`` as the IK unit: the unit itself (then a
+        submodule), or the ports of one outside."""
         m = Module()
         m.submodules.timer = timer = self._timer
-        m.d.comb += [self.speed_tick.eq(timer.speed_tick), self.pos_tick.eq(timer.pos_tick)]
+        m.d.comb += [io.speed_tick.eq(timer.speed_tick), io.pos_tick.eq(timer.pos_tick)]
         bank = RegisterBank(self._regmap)
 
         # Global registers.
@@ -187,25 +203,27 @@ class MotionIC(wiring.Component):
         for n, axis in enumerate(self._axes):
             m.submodules[f"axis{n}"] = axis
             any_fault = any_fault | axis.fault.any()
-            pos_cmds.append(self._wire_axis(m, bank, n, axis, timer))
-        if self._ik is not None:
-            self._wire_ik(m, bank, g_cfg, ik_error, pos_cmds)
+            pos_cmds.append(self._wire_axis(m, io, bank, n, axis, timer))
+        if ik is not None:
+            if ik is self._ik:
+                m.submodules.ik = ik
+            self._wire_ik(m, ik, bank, g_cfg, ik_error, pos_cmds)
 
-        bank.elaborate(m, self.bus, unmapped=g_unmapped, readonly=g_readonly, bad_addr=bad_addr)
-        m.d.comb += self.irq.eq(any_fault)
+        bank.elaborate(m, io.bus, unmapped=g_unmapped, readonly=g_readonly, bad_addr=bad_addr)
+        m.d.comb += io.irq.eq(any_fault)
         return m
 
-    def _wire_axis(self, m, bank, n, axis, timer):
+    def _wire_axis(self, m, io, bank, n, axis, timer):
         p = f"axis{n}."
         cfg = Signal(name=f"axis{n}_cfg_error")
         m.d.comb += [
-            axis.a.eq(self.enc_a[n]), axis.b.eq(self.enc_b[n]), axis.z.eq(self.enc_z[n]),
-            self.gates[4 * n:4 * n + 4].eq(axis.gates),
+            axis.a.eq(io.enc_a[n]), axis.b.eq(io.enc_b[n]), axis.z.eq(io.enc_z[n]),
+            io.gates[4 * n:4 * n + 4].eq(axis.gates),
             axis.pos_tick.eq(timer.pos_tick), axis.speed_tick.eq(timer.speed_tick),
             axis.cfg_error.eq(cfg),
         ]
         if self._current_loop:
-            m.d.comb += axis.current.eq(self.current[12 * n:12 * n + 12])
+            m.d.comb += axis.current.eq(io.current[12 * n:12 * n + 12])
 
         # CTRL: stored fields plus the index_clear strobe; mode 3 saturates to duty.
         ctrl = Signal(5, name=f"axis{n}_ctrl")
@@ -253,8 +271,7 @@ class MotionIC(wiring.Component):
             bank.read(p + "CUR_REF", axis.cur_ref)
         return storage["POS_CMD"]
 
-    def _wire_ik(self, m, bank, cfg, busy_error, pos_cmds):
-        m.submodules.ik = ik = self._ik
+    def _wire_ik(self, m, ik, bank, cfg, busy_error, pos_cmds):
         dof = self._robot.dof
         ctrl = Signal(2, name="ik_ctrl")          # [0] elbow, [1] apply
         valid = Signal()
@@ -294,3 +311,14 @@ class MotionIC(wiring.Component):
         for i in range(dof):
             bank.read(f"ik.COUNTS{i}", ik.counts[i])
             bank.read(f"ik.JOINT{i}", ik.position[i])
+
+
+class _WithoutIK(wiring.Component):
+    """:meth:`MotionIC.without_ik`: the IC's ports plus ``ik``, the IK unit's flipped."""
+
+    def __init__(self, ic):
+        self._ic = ic
+        super().__init__({**ic.signature.members, "ik": In(ic.ik.signature)})
+
+    def elaborate(self, platform):
+        return self._ic._elaborate(self, self.ik)

@@ -11,12 +11,31 @@
 //   MIC_CURRENT  1 when the IC has the current loop (the model then has a `current` port)
 //   MIC_ADC_BITS width of one axis's current sample in `current`
 //   MIC_TRACE    1 for the build made with --trace (waveform windows)
+//   MIC_IK       1 when the IK unit is a model of its own (Vmotion_ic_ik), joined here to
+//                the IC's `ik__*` ports; then MIC_IK_INPUTS(X) and MIC_IK_OUTPUTS(X) list
+//                the unit's input and output port names as X(name) X(name)...
+//
+// The IK unit as a model of its own: an idle unit is a large block of logic whose state no
+// longer changes, and evaluating it every cycle doubles the cost of a cycle. Every unit port
+// is taken from a register of the other model (the IC's `ik__*` outputs come from its bus
+// registers, the unit's outputs are registers of the unit), so one cycle of the pair is: the
+// unit's inputs set from the IC after the IC's clk = 0 eval, both models' edges, then the
+// IC's `ik__*` inputs set from the unit. The unit is evaluated while it is awake; it falls
+// asleep when a whole cycle left its state (every byte of the model) as it was with its
+// inputs unchanged: the state is then a fixed point, and every further cycle with the same
+// inputs would leave it as it is. A change of any input wakes it. So skipping it is exact.
 
 #include <cstdint>
 #include <cstring>
+#include <type_traits>
+#include <vector>
 
 #include "Vmotion_ic.h"
 #include "verilated.h"
+#if MIC_IK
+#include "Vmotion_ic_ik.h"
+#include "Vmotion_ic_ik___024root.h"
+#endif
 #if MIC_TRACE
 #include "verilated_vcd_c.h"
 #endif
@@ -26,12 +45,14 @@
 // Amaranth flattens the bus interface into `bus__address`...; Verilator escapes the double
 // underscore of those names in its C++ members.
 #define BUS(member) bus___05F##member
+#define IK_PORT(member) ik___05F##member
 
 namespace {
 
 constexpr int kWordBits = 32;
 constexpr int kLegs = 2 * MIC_N_AXES;
 constexpr int kLegStates = 4;   // index = high side | low side << 1
+constexpr int kSettlePasses = 8;   // IC <-> IK unit evaluations of one clk = 0 phase, at most
 
 // Ports up to 64 bits are integers in the model, wider ones VlWide arrays of 32-bit words.
 template <typename T>
@@ -56,6 +77,67 @@ struct Edge {
 };
 static_assert(sizeof(Edge) == 16, "Edge must match the aligned EDGE_DTYPE");
 
+// Copy `src` into `dst` (two ports of the same shape); true when `dst` changed.
+template <typename T, typename U>
+inline bool copy_port(T& dst, const U& src) {
+    static_assert(std::is_same_v<T, U>, "the IC's ik__ port and the unit's differ in width");
+    if (std::memcmp(&dst, &src, sizeof(T)) == 0) return false;
+    std::memcpy(&dst, &src, sizeof(T));
+    return true;
+}
+
+#if MIC_IK
+// The IK unit's model and its sleep (see the top of this file).
+struct IKUnit {
+    Vmotion_ic_ik model;
+    bool awake = true;
+    int64_t edges = 0;                 // edges evaluated since construction
+    std::vector<unsigned char> last;   // the state after the previous edge
+
+    explicit IKUnit(VerilatedContext* context)
+        : model{context}, last(sizeof(*model.rootp)) {}
+
+    // Inputs from the IC; wakes the unit when one changed.
+    void take(Vmotion_ic& ic) {
+        bool changed = false;
+#define MIC_TAKE(name) changed |= copy_port(model.name, ic.IK_PORT(name));
+        MIC_IK_INPUTS(MIC_TAKE)
+#undef MIC_TAKE
+        if (changed) awake = true;
+    }
+
+    // Outputs to the IC; true when one changed.
+    bool give(Vmotion_ic& ic) {
+        bool changed = false;
+#define MIC_GIVE(name) changed |= copy_port(ic.IK_PORT(name), model.name);
+        MIC_IK_OUTPUTS(MIC_GIVE)
+#undef MIC_GIVE
+        return changed;
+    }
+
+    void settle(Vmotion_ic& ic) {
+        take(ic);
+        if (!awake) return;
+        model.clk = 0;
+        model.eval();
+    }
+
+    void edge(Vmotion_ic& ic) {
+        if (!awake) return;
+        model.clk = 1;
+        model.eval();
+        ++edges;
+        const unsigned char* now = reinterpret_cast<const unsigned char*>(model.rootp);
+        if (std::memcmp(last.data(), now, last.size()) == 0) {
+            awake = false;
+        } else {
+            std::memcpy(last.data(), now, last.size());
+        }
+        give(ic);
+    }
+};
+#endif
+
 // Tracing must be allowed before the model is built on the context.
 struct Context : VerilatedContext {
     Context() { traceEverOn(MIC_TRACE); }
@@ -64,6 +146,9 @@ struct Context : VerilatedContext {
 struct Harness {
     Context context;
     Vmotion_ic model{&context};
+#if MIC_IK
+    IKUnit ik{&context};
+#endif
 #if MIC_TRACE
     VerilatedVcdC* vcd = nullptr;
 #endif
@@ -80,6 +165,10 @@ struct Harness {
         std::memset(counts, 0, sizeof(counts));
         model.clk = 0;
         model.eval();
+#if MIC_IK
+        ik.settle(model);
+        if (ik.give(model)) model.eval();
+#endif
     }
 
     void dump(uint64_t time) {
@@ -101,6 +190,18 @@ struct Harness {
     inline void settle() {
         model.clk = 0;
         model.eval();
+#if MIC_IK
+        // The unit's outputs are registers, so its clk = 0 eval leaves them as they were;
+        // were one to follow its inputs, the IC is evaluated again with it.
+        ik.settle(model);
+        for (int pass = 0; ik.awake && ik.give(model); ++pass) {
+            if (pass == kSettlePasses) {
+                VL_FATAL_MT(__FILE__, __LINE__, "", "IC and IK unit do not settle");
+            }
+            model.eval();
+            ik.settle(model);
+        }
+#endif
         dump(2 * edges * half_period);
         const uint32_t now = model.gates;
         if (now != gates) {
@@ -113,6 +214,9 @@ struct Harness {
     inline void edge() {
         model.clk = 1;
         model.eval();
+#if MIC_IK
+        ik.edge(model);
+#endif
         dump((2 * edges + 1) * half_period);
         ++edges;
         ++cycle;
@@ -150,10 +254,24 @@ MIC_API void mic_destroy(void* handle) {
     }
 #endif
     h->model.final();
+#if MIC_IK
+    h->ik.model.final();
+#endif
     delete h;
 }
 
 MIC_API int64_t mic_cycle(void* handle) { return static_cast<Harness*>(handle)->cycle; }
+
+// Clock edges the IK unit's own model was evaluated at since construction (-1: the unit is
+// inside the IC's model, or there is none).
+MIC_API int64_t mic_ik_edges(void* handle) {
+#if MIC_IK
+    return static_cast<Harness*>(handle)->ik.edges;
+#else
+    (void)handle;
+    return -1;
+#endif
+}
 
 // All inputs to 0, rst high for `cycles` cycles, then cycle 0 starts with rst low.
 MIC_API void mic_reset(void* handle, int cycles) {
@@ -169,8 +287,16 @@ MIC_API void mic_reset(void* handle, int cycles) {
     set_port(h->model.current, zero);
 #endif
     h->model.rst = 1;
+#if MIC_IK
+    h->ik.model.rst = 1;
+    h->ik.awake = true;
+#endif
     for (int i = 0; i < cycles; ++i) h->step();
     h->model.rst = 0;
+#if MIC_IK
+    h->ik.model.rst = 0;
+    h->ik.awake = true;
+#endif
     h->cycle = 0;
     h->since = 0;
     h->gates = h->model.gates;

@@ -5,6 +5,12 @@ The clock loop runs inside the library: per cycle it applies the due encoder edg
 the model at clk = 0 and clk = 1 and extends the leg-state run lengths, so Python is met only
 once per :meth:`~cosim.engines.base.Engine.run`, ``write`` or ``read`` call.
 
+An IC with an IK unit is compiled as two models joined by the harness port for port: the IC
+without the unit, and the unit, which is evaluated only while its state still changes. An
+idle unit is about as much logic as the five axes, so this nearly halves the cost of a cycle;
+the outputs are those of the whole IC to the bit (the harness explains why; the engine tests
+compare the two engines on IK sessions).
+
 Builds are cached in ``<cache>/verilator/<key>/`` (``<cache>`` from
 :func:`cosim.engines.base.cache_root`), where ``key`` hashes the Verilog text, the harness
 source, every build flag and the Verilator and compiler versions; a second engine of the
@@ -25,6 +31,7 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+from amaranth.lib.wiring import In, Out
 
 from cosim import toolchain
 from hdl.verilog import Design, convert_with_header
@@ -38,6 +45,8 @@ __all__ = ["VerilatorEngine", "build", "check_tools", "OPT_LEVELS", "TOP"]
 
 #: Module name of the IC in the generated Verilog (and ``V<TOP>`` in C++).
 TOP = "motion_ic"
+#: Module name of the IK unit when it is built as a model of its own.
+IK_TOP = "motion_ic_ik"
 #: Compiler optimisation levels the model may be built with (the first is the default: the
 #: faster of the two on this design, see benchmarks/bench_engines.py).
 OPT_LEVELS = ("-O3", "-Os")
@@ -48,7 +57,7 @@ _HARNESS = Path(__file__).with_name("harness.cpp")
 _LIBRARY = "libmotion_ic.so"
 #: Verilator options of every build. The generated Verilog gives every register an initial
 #: value and holds no assertions, so fast X handling and --noassert change nothing.
-_VERILATOR_FLAGS = ("--cc", "--top-module", TOP, "--timescale", "1ps/1ps",
+_VERILATOR_FLAGS = ("--cc", "--timescale", "1ps/1ps",
                     "--x-assign", "fast", "--x-initial", "fast", "--noassert",
                     *toolchain.VERILATOR_WARNINGS)
 #: VCD time units (ps, as --timescale says) per second.
@@ -72,23 +81,48 @@ def _version(path):
     return (result.stdout or result.stderr).strip().splitlines()[0]
 
 
+def _ik_wiring(ic):
+    """The IK unit's port names, as (inputs, outputs) of the unit."""
+    members = ic.ik.signature.members
+    inputs = [name for name, member in members.items() if member.flow == In]
+    outputs = [name for name, member in members.items() if member.flow == Out]
+    return inputs, outputs
+
+
 def _build_plan(ic, *, trace, opt):
-    """Everything a build depends on: the Verilog text and the commands' flags."""
+    """Everything a build depends on: the Verilog text of each model (``{module: text}``)
+    and the commands' flags.
+
+    An IC with an IK unit is built as two models, the IC without the unit
+    (:meth:`hdl.top.MotionIC.without_ik`) and the unit, which the harness evaluates only
+    while it is not at rest (see ``harness.cpp``); a ``--trace`` build keeps the IC whole,
+    so that its waveforms hold the unit too.
+    """
     if opt not in OPT_LEVELS:
         raise ValueError(f"opt must be one of {OPT_LEVELS}, not {opt!r}")
-    verilog = convert_with_header(Design(TOP, ic, ic.parameters), command=_COMMAND)
+    split = ic.ik is not None and not trace
+    sources = {TOP: convert_with_header(
+        Design(TOP, ic.without_ik() if split else ic, ic.parameters), command=_COMMAND)}
+    ik_flags = ["-DMIC_IK=0"]
+    if split:
+        sources[IK_TOP] = convert_with_header(
+            Design(IK_TOP, ic.ik, {"robot": ic.robot.name}), command=_COMMAND)
+        inputs, outputs = _ik_wiring(ic)
+        ik_flags = ["-DMIC_IK=1",
+                    "-DMIC_IK_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
+                    "-DMIC_IK_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
     verilator_flags = [*_VERILATOR_FLAGS, *(["--trace"] if trace else []),
                        *toolchain.VERILATOR_MAKEFLAGS,
                        "-MAKEFLAGS", f"OPT_FAST={opt} OPT_GLOBAL={opt}",
                        "-CFLAGS", "-fPIC"]
     harness_flags = [opt, "-std=c++17", "-fPIC", "-shared",
                      f"-DMIC_N_AXES={ic.n_axes}", f"-DMIC_CURRENT={int(ic.current_loop)}",
-                     f"-DMIC_ADC_BITS={ADC_BITS}",
+                     f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags,
                      f"-DMIC_TRACE={int(trace)}", f"-DVM_TRACE={int(trace)}"]
     # The model's static libraries stay private to this library, so two designs loaded in
     # one process never resolve each other's Verilated symbols.
     link_flags = ["-Wl,--exclude-libs,ALL", "-pthread"]
-    return verilog, verilator_flags, harness_flags, link_flags
+    return sources, verilator_flags, harness_flags, link_flags
 
 
 def build(ic, *, trace=False, opt=OPT_LEVELS[0], cache_dir=None):
@@ -117,9 +151,9 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], cache_dir=None):
         If the build fails (the message names the log).
     """
     verilator, cxx = check_tools()
-    verilog, verilator_flags, harness_flags, link_flags = _build_plan(ic, trace=trace, opt=opt)
+    sources, verilator_flags, harness_flags, link_flags = _build_plan(ic, trace=trace, opt=opt)
     key_source = json.dumps({
-        "verilog": verilog, "harness": _HARNESS.read_text(),
+        "verilog": sources, "harness": _HARNESS.read_text(),
         "verilator_flags": verilator_flags, "harness_flags": harness_flags,
         "link_flags": link_flags, "verilator": _version(verilator.path),
         "verilator_package": metadata.version("verilator"), "cxx": _version(cxx.path),
@@ -135,22 +169,26 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], cache_dir=None):
     work = root / f"{key}.tmp{os.getpid()}"
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
-    source = work / f"{TOP}.v"
-    source.write_text(verilog)
-    obj = work / "obj"
     log = work / "build.log"
-    what = f"{ic.n_axes}-axis IC" + (" with --trace" if trace else "")
+    what = (f"{ic.n_axes}-axis IC" + (" and its IK unit" if len(sources) > 1 else "")
+            + (" with --trace" if trace else ""))
     print(f"building Verilator model of the {what} (one-time, cached in {final})...",
           file=sys.stderr, flush=True)
     start = time.perf_counter()
     include = Path(os.environ["VERILATOR_ROOT"]) / "include"
-    commands = [
-        [verilator.path, "--build", "-j", _BUILD_JOBS, *verilator_flags, str(source),
-         "-Mdir", str(obj)],
-        [cxx.path, *harness_flags, f"-I{obj}", f"-I{include}", f"-I{include / 'vltstd'}",
-         str(_HARNESS), str(obj / f"V{TOP}__ALL.a"), str(obj / "libverilated.a"),
-         *link_flags, "-o", str(work / _LIBRARY)],
-    ]
+    commands, objs = [], []
+    for module, text in sources.items():
+        source = work / f"{module}.v"
+        source.write_text(text)
+        obj = work / f"obj_{module}"
+        objs.append(obj)
+        commands.append([verilator.path, "--build", "-j", _BUILD_JOBS, *verilator_flags,
+                         "--top-module", module, str(source), "-Mdir", str(obj)])
+    commands.append([
+        cxx.path, *harness_flags, *(f"-I{obj}" for obj in objs), f"-I{include}",
+        f"-I{include / 'vltstd'}", str(_HARNESS),
+        *(str(obj / f"V{module}__ALL.a") for obj, module in zip(objs, sources)),
+        str(objs[0] / "libverilated.a"), *link_flags, "-o", str(work / _LIBRARY)])
     with open(log, "w") as out:
         for command in commands:
             out.write(" ".join(command) + "\n")
@@ -160,7 +198,8 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], cache_dir=None):
                 tail = log.read_text()[-2000:]
                 raise EngineError(f"Verilator build failed ({Path(command[0]).name} exited "
                                   f"with {result.returncode}); log in {log}:\n{tail}")
-    shutil.rmtree(obj)
+    for obj in objs:
+        shutil.rmtree(obj)
     if final.exists() and not (final / _LIBRARY).exists():
         shutil.rmtree(final)     # left over from an interrupted clean-up
     try:
@@ -181,6 +220,7 @@ _SIGNATURES = {
     "mic_create": ([ctypes.c_uint64], _VOID),
     "mic_destroy": ([_VOID], None),
     "mic_cycle": ([_VOID], ctypes.c_int64),
+    "mic_ik_edges": ([_VOID], ctypes.c_int64),
     "mic_reset": ([_VOID, ctypes.c_int], None),
     "mic_run": ([_VOID, ctypes.c_int64, ctypes.c_int64, _VOID, _VOID], None),
     "mic_bus_write": ([_VOID, ctypes.c_uint32, ctypes.c_uint32], None),
@@ -250,6 +290,14 @@ class VerilatorEngine(Engine):
     @property
     def cycle(self):
         return self._lib.mic_cycle(self._handle)
+
+    @property
+    def ik_edges(self):
+        """Clock edges at which the IK unit's own model was evaluated since construction
+        (it sleeps while at rest), or None when the unit is inside the IC's model (a
+        ``--trace`` build) or the IC has none."""
+        edges = self._lib.mic_ik_edges(self._handle)
+        return None if edges < 0 else edges
 
     def _reset(self):
         self._lib.mic_reset(self._handle, RESET_CYCLES)

@@ -190,28 +190,55 @@ def test_engines_are_bit_identical(engines, small_ic, seed):
     assert counts[..., HIGH].sum() > 0
 
 
-def test_rvm1_engines_are_bit_identical():
-    """The 5-axis RV-M1 IC with its IK unit: one IK solution applied to the axes, then a
-    short random session."""
-    ic = MotionIC(robot="rvm1")
-    addr, fields = ic.regmap.address, ic.regmap.register("ik.CTRL").fields
-    ik_bits = {name: lsb for name, lsb, _, _ in fields}
-    pose = random_poses(ic.robot, 1, seed=3)[0]
+def ik_session(ic, rng, requests):
+    """Operations of a session with the IK unit: ``requests`` solutions of random poses and
+    elbows, some applied to the axes, at random gaps (back to back, inside the latency, long
+    after), a start while busy now and then, inputs rewritten while the unit is at rest,
+    and reads of its registers while it works and after."""
+    addr, regmap = ic.regmap.address, ic.regmap
+    ik_bits = {name: lsb for name, lsb, _, _ in regmap.register("ik.CTRL").fields}
     names = ["X", "Y", "Z", "PITCH", "ROLL"]
-    ops = [("write", addr(f"ik.{name}"), raw)
-           for name, raw in zip(names, encode_pose(ic.ik.plan, pose))]
-    ops.append(("write", addr("ik.CTRL"), 1 << ik_bits["start"] | 1 << ik_bits["apply"]))
-    ops.append(("run", ic.ik.latency + 1, None))
-    ops += [("read", addr(name)) for name in
-            ["ik.STATUS", "ik.CYCLES", *(f"ik.COUNTS{i}" for i in range(ic.n_axes)),
-             *(f"axis{i}.POS_CMD" for i in range(ic.n_axes))]]
+    status = ["ik.STATUS", "ik.CYCLES", *(f"ik.COUNTS{i}" for i in range(ic.n_axes)),
+              *(f"ik.JOINT{i}" for i in range(ic.n_axes)),
+              *(f"axis{i}.POS_CMD" for i in range(ic.n_axes)), "global.FAULT"]
+    ops = []
+    for pose in random_poses(ic.robot, requests, seed=int(rng.integers(1 << 30))):
+        ops += [("write", addr(f"ik.{name}"), raw)
+                for name, raw in zip(names, encode_pose(ic.ik.plan, pose))]
+        ctrl = (1 << ik_bits["start"] | int(rng.random() < 0.5) << ik_bits["elbow"]
+                | int(rng.random() < 0.5) << ik_bits["apply"])
+        ops.append(("write", addr("ik.CTRL"), ctrl))
+        if rng.random() < 0.3:
+            ops.append(("run", int(rng.integers(0, ic.ik.latency)), None))
+            ops.append(("write", addr("ik.CTRL"), ctrl))      # while busy: a config error
+        ops.append(("read", addr("ik.STATUS")))
+        ops.append(("run", int(rng.choice([0, 5, ic.ik.latency, 3 * ic.ik.latency])), None))
+        if rng.random() < 0.5:      # new inputs without a start
+            ops.append(("write", addr("ik.X"), int(rng.integers(-1 << 20, 1 << 20))))
+        ops += [("read", addr(name)) for name in status]
+    return ops
+
+
+def test_rvm1_engines_are_bit_identical():
+    """The 5-axis RV-M1 IC with its IK unit: a session of IK solutions, some applied to the
+    axes, then a short random session. The Verilator engine runs the unit as a model of its
+    own that sleeps at rest; the Amaranth engine simulates the IC whole."""
+    ic = MotionIC(robot="rvm1")
+    rng = np.random.default_rng(3)
+    ops = ik_session(ic, rng, requests=8)
     ops += random_script(ic, np.random.default_rng(4), quanta=4)
     with verilator_or_skip(ic) as fast, AmaranthEngine(ic) as slow:
         results = {"verilator": play(fast, ops)[0], "amaranth": play(slow, ops)[0]}
+        ik_edges = fast.ik_edges
     assert_same_results(ops, results)
-    valid = 1 << [name for name, *_ in ic.regmap.register("ik.STATUS").fields].index("valid")
-    status = results["verilator"][ops.index(("read", addr("ik.STATUS")))]
-    assert status & valid
+    addr = ic.regmap.address
+    fields = [name for name, *_ in ic.regmap.register("ik.STATUS").fields]
+    reads = [r for op, r in zip(ops, results["verilator"]) if op == ("read", addr("ik.STATUS"))]
+    assert any(r & 1 << fields.index("busy") for r in reads)      # read while working
+    assert any(r & 1 << fields.index("valid") for r in reads)     # and with a result
+    # The unit slept through most of the session, and was woken for every request.
+    cycles = sum(op_cycles(op) for op in ops)
+    assert 8 * ic.ik.latency < ik_edges < cycles / 2
 
 
 def current_loop_session(ic, rng):
