@@ -250,7 +250,7 @@ def _bad_bridge(c, bridge):
                                f"number (> 0) of cycles, got {c[bridge].sum(axis=1).tolist()}")
 
 
-def bridge_voltages(state_counts, currents, dc_link_voltage):
+def bridge_voltages(state_counts, currents, dc_link_voltage, out=None):
     """Average bridge voltages of several bridges at once (vectorised
     :meth:`HBridge.average_voltage`, same conventions and approximation).
 
@@ -261,7 +261,10 @@ def bridge_voltages(state_counts, currents, dc_link_voltage):
     currents : array_like, shape (bridges,)
         Motor currents at the start of the interval, A, positive out of leg A.
     dc_link_voltage : float or array_like, shape (bridges,)
-        V.
+        V. A float array of shape (bridges,) is used as it is; anything else is broadcast
+        at every call, so a caller stepping once per quantum passes the array.
+    out : numpy.ndarray of float, shape (bridges,), optional
+        Filled in place and returned (no new array per call).
 
     Returns
     -------
@@ -273,16 +276,25 @@ def bridge_voltages(state_counts, currents, dc_link_voltage):
     ShootThroughError
         Naming the first bridge and leg with both switches on.
     InverterConfigError
-        Negative counts, or legs counted over different intervals.
+        Negative counts, legs counted over different intervals, or arrays of the wrong
+        shape.
     """
     c = np.ascontiguousarray(state_counts, dtype=np.int64)
     if c.ndim != 3 or c.shape[1:] != (2, len(LegState)):
         raise InverterConfigError(f"state_counts must have shape (bridges, 2, "
                                   f"{len(LegState)}), got {c.shape}")
+    shape = c.shape[:1]
     currents = np.ascontiguousarray(currents, dtype=float)
-    dc_link = np.ascontiguousarray(np.broadcast_to(dc_link_voltage, currents.shape),
-                                   dtype=float)
-    out = np.empty(c.shape[0])
+    if currents.shape != shape:
+        raise InverterConfigError(f"currents must have shape {shape}, got {currents.shape}")
+    dc_link = np.ascontiguousarray(dc_link_voltage, dtype=float)
+    if dc_link.shape != shape:
+        dc_link = np.ascontiguousarray(np.broadcast_to(dc_link, shape))
+    if out is None:
+        out = np.empty(shape)
+    elif out.shape != shape or out.dtype != float or not out.flags.c_contiguous:
+        raise InverterConfigError(f"out must be a contiguous float array of shape {shape}, "
+                                  f"got {out.dtype} {out.shape}")
     bad = _average_voltages(c, currents, dc_link, out)
     if bad >= 0:
         raise _bad_bridge(c, bad)

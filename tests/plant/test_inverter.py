@@ -166,3 +166,18 @@ def test_vectorised_average_rejects_bad_counts():
     negative[1, 0, 2] = -1
     with pytest.raises(InverterConfigError, match=r"state_counts\[1, 0\] must be >= 0"):
         bridge_voltages(negative, [1.0, 1.0], VDC)
+
+
+def test_vectorised_average_fills_out_and_checks_shapes():
+    counts = state_count_array([BridgeCounts(LegCounts(7, 3, 0), LegCounts(0, 8, 2))] * 3)
+    currents = np.array([1.0, -1.0, 0.5])
+    expected = bridge_voltages(counts, currents, VDC)
+    out = np.empty(3)
+    assert bridge_voltages(counts, currents, np.full(3, VDC), out=out) is out
+    np.testing.assert_array_equal(out, expected)
+    with pytest.raises(InverterConfigError, match=r"currents must have shape \(3,\), "
+                                                  r"got \(2,\)"):
+        bridge_voltages(counts, currents[:2], VDC)
+    with pytest.raises(InverterConfigError, match=r"out must be a contiguous float array of "
+                                                  r"shape \(3,\), got float64 \(4,\)"):
+        bridge_voltages(counts, currents, VDC, out=np.empty(4))
