@@ -173,6 +173,8 @@ class Plant:
         self.P = self._parameters(robot, friction, disturbance or Disturbance(), coulomb_width)
 
         self._work = np.zeros((kernel.WORK_ROWS, 3 * n))
+        self._x = self._work[0].view()
+        self._x.flags.writeable = False
         self._stage_q = self._work[kernel.STAGE_STATE_ROW, n:2 * n]
         self._stage_qd = self._work[kernel.STAGE_STATE_ROW, 2 * n:]
         self._voltage = self._work[kernel.IO_ROW, :n]
@@ -223,6 +225,12 @@ class Plant:
     def state(self):
         """The current :class:`PlantState` (a copy)."""
         return PlantState(self.t, self._work[0].copy(), self.transmissions)
+
+    @property
+    def x(self):
+        """The state vector ``[i_a, q, q']`` itself: a read-only view that follows every
+        :meth:`step` and :meth:`reset` (no copy per call, unlike :attr:`state`)."""
+        return self._x
 
     # ------------------------------------------------------------------ dynamics
 

@@ -234,6 +234,18 @@ def test_step_counts_applies_the_bridges_and_reports_encoder_edges():
     np.testing.assert_array_equal(as_array.state.x, result.state.x)
 
 
+def test_x_is_a_read_only_view_that_follows_the_plant():
+    robot = load_robot("rvm1")
+    plant = Plant(robot)
+    x = plant.x
+    state = plant.step(QUANTUM_S, np.ones(robot.dof))
+    np.testing.assert_array_equal(x, state.x)
+    plant.reset(robot.home, qd=np.full(robot.dof, 2.0))
+    np.testing.assert_array_equal(x, plant.state.x)
+    with pytest.raises(ValueError, match="read-only"):
+        x[0] = 1.0
+
+
 def test_plant_options_are_checked():
     robot = load_robot("rvm1")
     with pytest.raises(PlantConfigError, match=r"coulomb_width must be > 0, got 0"):
