@@ -15,6 +15,8 @@ one quantum (10 us by default, against the speed loop's 655 us period and the ca
 55.6 us); halving the quantum bounds the effect, and a test does that.
 """
 
+import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,26 +29,30 @@ from .engines.base import EDGE_DTYPE
 __all__ = ["EDGE_DTYPE", "Coupling", "CurrentSensor", "schedule_edges"]
 
 
-
 def schedule_edges(edges_per_axis, t0, first_cycle, cycles, clk_freq):
     """Encoder edges of one quantum as an :data:`EDGE_DTYPE` array sorted by cycle.
 
     An edge at time ``t`` changes the pins from the cycle in which ``t`` falls.
     """
+    # A quantum holds a handful of edges: plain Python on lists beats numpy's per-call cost.
     rows = []
+    last = cycles - 1
     for axis, edges in enumerate(edges_per_axis):
         if not edges.size:
             continue
         level = list(edges.start)
-        offsets = np.floor((edges.times - t0) * clk_freq).astype(np.int64)
-        np.clip(offsets, 0, cycles - 1, out=offsets)
-        for offset, channel, value in zip(offsets, edges.channels, edges.levels):
+        for t, channel, value in zip(edges.times.tolist(), edges.channels.tolist(),
+                                     edges.levels.tolist()):
             level[channel] = value
+            offset = min(max(math.floor((t - t0) * clk_freq), 0), last)
             rows.append((first_cycle + offset, axis, level[0] | level[1] << 1 | level[2] << 2))
     if not rows:
         return None
-    out = np.array(rows, dtype=EDGE_DTYPE)
-    return out[np.argsort(out["cycle"], kind="stable")]
+    rows.sort(key=_cycle)                       # stable: edges of one cycle keep their order
+    return np.array(rows, dtype=EDGE_DTYPE)
+
+
+_cycle = operator.itemgetter(0)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,10 @@
 import numpy as np
 
 from cosim.coupling import EDGE_DTYPE, schedule_edges
-from plant.encoder import Encoder
+from plant.encoder import Encoder, EncoderEdges
+
+CLOCK_HZ = 50e6
+QUANTUM = 500
 
 
 def test_edges_land_in_the_cycle_of_their_time():
@@ -19,6 +22,23 @@ def test_edges_land_in_the_cycle_of_their_time():
     # The pins after the last edge are those of the final count.
     a, b, z = encoder.signals(encoder.count(theta1))
     assert out["pins"][-1] == a | b << 1 | z << 2
+
+
+def test_edges_of_several_axes_merge_by_cycle_in_axis_order():
+    t0, first = 2e-3, 100_000
+
+    def at(*cycles):
+        return t0 + (np.array(cycles) + 0.5) / CLOCK_HZ
+
+    # axis 0: A rises at cycle 10, B at 300; axis 1: B rises at 10, A falls at 20, and Z
+    # changes before the quantum and after it, which is held to its first and last cycle
+    axis0 = EncoderEdges(at(10, 300), np.array([0, 1]), np.array([1, 1]), (0, 0, 0))
+    axis1 = EncoderEdges(at(-3, 10, 20, 900), np.array([2, 1, 0, 2]), np.array([0, 1, 0, 1]),
+                         (1, 0, 1))
+    out = schedule_edges([axis0, axis1], t0, first, QUANTUM, CLOCK_HZ)
+    assert out.tolist() == [(first, 1, 0b001), (first + 10, 0, 0b001), (first + 10, 1, 0b011),
+                            (first + 20, 1, 0b010), (first + 300, 0, 0b011),
+                            (first + QUANTUM - 1, 1, 0b110)]
 
 
 def test_path_deviation_is_distance_to_the_polyline():
