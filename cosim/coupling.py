@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant.inverter import bridge_voltages
+from plant.kernel import njit
 
 from .engines.base import EDGE_DTYPE
 
@@ -53,6 +54,26 @@ def schedule_edges(edges_per_axis, t0, first_cycle, cycles, clk_freq):
 
 
 _cycle = operator.itemgetter(0)
+
+
+@njit(cache=True)
+def _motor_angles(q, transmissions, theta):
+    """``theta = q * transmissions``, in place."""
+    for k in range(q.shape[0]):
+        theta[k] = q[k] * transmissions[k]
+
+
+@njit(cache=True)
+def _moved_axes(q, transmissions, scales, theta0, theta1):
+    """The motor angles at ``q`` into ``theta1``; a bit mask of the axes whose encoder
+    count (``floor(theta * scale)``) differs from the one at ``theta0``."""
+    moved = 0
+    for k in range(q.shape[0]):
+        theta1[k] = q[k] * transmissions[k]
+        # floats, not integers: a NaN angle counts as a move, and the encoder reports it
+        if np.floor(theta0[k] * scales[k]) != np.floor(theta1[k] * scales[k]):
+            moved |= 1 << k
+    return moved
 
 
 @dataclass(frozen=True)
@@ -95,6 +116,14 @@ class Coupling:
         self._scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
         self._counts = None
         self.v_bridge = np.zeros(plant.dof)
+        # Views of the plant's state and buffers for the motor angles: a quantum reads the
+        # plant in place and fills the same arrays every time.
+        n = plant.dof
+        self._current = plant.x[:n]
+        self._q = plant.x[n:2 * n]
+        self._transmissions = plant.transmissions
+        self._theta0 = np.zeros(n)
+        self._theta1 = np.zeros(n)
         self.cycle0 = 0
         self.history = [] if record else None
 
@@ -124,19 +153,18 @@ class Coupling:
         bus transactions made between steps count inside the next quantum, and should they
         overrun it, the plant covers the longer interval (up to the cycle after them)."""
         plant, engine = self.plant, self.engine
-        state0 = plant.state
-        self.v_bridge = bridge_voltages(self._counts, state0.current, self.dc_link)
-        theta0 = state0.theta_m
-        t0 = state0.t
+        bridge_voltages(self._counts, self._current, self.dc_link, out=self.v_bridge)
+        theta0, theta1 = self._theta0, self._theta1
+        _motor_angles(self._q, self._transmissions, theta0)
+        t0 = plant.t
         c0 = self.cycle0 + round(t0 * self.clk_freq)
         cycles = max(self.quantum, engine.cycle + 1 - c0)
         state = plant.step(cycles / self.clk_freq, self.v_bridge)
-        theta1 = state.theta_m
-        moved = np.flatnonzero(np.floor(theta0 * self._scales) != np.floor(theta1 * self._scales))
+        moved = _moved_axes(self._q, self._transmissions, self._scales, theta0, theta1)
         edges = None
-        if moved.size:
+        if moved:
             per_axis = [plant.encoders[a].edges(theta0[a], theta1[a], t0, state.t)
-                        if a in moved else _NO_EDGES for a in range(plant.dof)]
+                        if moved >> a & 1 else _NO_EDGES for a in range(plant.dof)]
             edges = schedule_edges(per_axis, t0, c0, cycles, self.clk_freq)
         if self.current_sensor is not None:
             engine.set_currents(self.current_sensor.counts(state.current))

@@ -1,12 +1,39 @@
 """The coupling's edge scheduling against the plant's encoder."""
 
 import numpy as np
+import pytest
 
-from cosim.coupling import EDGE_DTYPE, schedule_edges
+from cosim.coupling import EDGE_DTYPE, Coupling, schedule_edges
+from firmware_model.robot import load_robot
 from plant.encoder import Encoder, EncoderEdges
+from plant.inverter import BridgeCounts, LegCounts, ShootThroughError, state_count_array
+from plant.plant import Plant
 
 CLOCK_HZ = 50e6
 QUANTUM = 500
+
+
+class CountsEngine:
+    """Stands in for the gateware: the same leg-state counts every run; keeps the edges."""
+
+    clk_freq = CLOCK_HZ
+
+    def __init__(self, counts):
+        self.n_axes = len(counts)
+        self.counts = counts
+        self.cycle = 0
+        self.edges = []
+
+    def run(self, cycles, edges=None):
+        self.cycle += cycles
+        self.edges.append(edges)
+        return self.counts.copy()
+
+
+def _counts(dof, top=QUANTUM // 2):
+    """Leg A high for ``top`` cycles of the quantum, leg B low throughout."""
+    return state_count_array([BridgeCounts(LegCounts(top, QUANTUM - top, 0),
+                                           LegCounts(0, QUANTUM, 0))] * dof)
 
 
 def test_edges_land_in_the_cycle_of_their_time():
@@ -39,6 +66,48 @@ def test_edges_of_several_axes_merge_by_cycle_in_axis_order():
     assert out.tolist() == [(first, 1, 0b001), (first + 10, 0, 0b001), (first + 10, 1, 0b011),
                             (first + 20, 1, 0b010), (first + 300, 0, 0b011),
                             (first + QUANTUM - 1, 1, 0b110)]
+
+
+def test_step_sends_the_edges_of_the_axes_that_moved():
+    robot = load_robot("rvm1")
+    plant = Plant(robot)
+    qd = np.zeros(robot.dof)
+    qd[1] = 2.0                                    # one joint turning, the others at rest
+    plant.reset(robot.home, qd=qd)
+    engine = CountsEngine(_counts(robot.dof))
+    coupling = Coupling(engine, plant, quantum=QUANTUM)
+    coupling.attach()
+    sent = 0
+    for _ in range(20):
+        c0 = engine.cycle
+        before = coupling.encoder_counts()
+        state = coupling.step()
+        after = coupling.encoder_counts(state)
+        edges = engine.edges[-1]
+        moved = np.flatnonzero(before != after)
+        if edges is None:
+            assert not moved.size
+            continue
+        sent += 1
+        assert set(edges["axis"]) == set(moved)
+        assert np.all((edges["cycle"] >= c0) & (edges["cycle"] < engine.cycle))
+        for axis in moved:
+            encoder = plant.encoders[axis]
+            a, b, z = encoder.signals(int(after[axis]))
+            assert edges["pins"][edges["axis"] == axis][-1] == a | b << 1 | z << 2
+    assert sent > 0
+    np.testing.assert_allclose(coupling.v_bridge, robot.joints[0].motor.nominal_voltage / 2)
+
+
+def test_step_names_the_bridge_with_bad_counts():
+    robot = load_robot("rvm1")
+    counts = _counts(robot.dof)
+    counts[2, 0, 3] = 4                            # bridge 2, leg A: both switches on
+    coupling = Coupling(CountsEngine(counts), Plant(robot), quantum=QUANTUM)
+    coupling.attach()
+    with pytest.raises(ShootThroughError, match=r"bridge 2 leg A: both switches on "
+                                                r"\(shoot-through\) in 4 cycle"):
+        coupling.step()
 
 
 def test_path_deviation_is_distance_to_the_polyline():
