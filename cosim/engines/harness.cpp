@@ -31,10 +31,25 @@
 #include <vector>
 
 #include "Vmotion_ic.h"
+#include "Vmotion_ic___024root.h"
 #include "verilated.h"
+
+// The clock loop evaluates a model with the generated `..___024root___eval` function that
+// the public eval() calls, after the first eval() has initialised the model: eval() adds per
+// call a flush of the model's thread message queue (a mutex; ~10 % of a cycle here), which a
+// design without $display and with one thread never fills. Should a Verilator version rename
+// the function, the build fails to link: it never runs a different model. A --trace build
+// keeps eval(), which also marks the model's activity for the waveform dump.
+void Vmotion_ic___024root___eval(Vmotion_ic___024root* vlSelf);
+#if MIC_TRACE
+#define MIC_EVAL(model, root) (model).eval()
+#else
+#define MIC_EVAL(model, root) root##___eval((model).rootp)
+#endif
 #if MIC_IK
 #include "Vmotion_ic_ik.h"
 #include "Vmotion_ic_ik___024root.h"
+void Vmotion_ic_ik___024root___eval(Vmotion_ic_ik___024root* vlSelf);
 #endif
 #if MIC_TRACE
 #include "verilated_vcd_c.h"
@@ -95,7 +110,10 @@ struct IKUnit {
     std::vector<unsigned char> last;   // the state after the previous edge
 
     explicit IKUnit(VerilatedContext* context)
-        : model{context}, last(sizeof(*model.rootp)) {}
+        : model{context}, last(sizeof(*model.rootp)) {
+        model.clk = 0;
+        model.eval();   // the first through the public API: it initialises the model
+    }
 
     // Inputs from the IC; wakes the unit when one changed.
     void take(Vmotion_ic& ic) {
@@ -119,13 +137,13 @@ struct IKUnit {
         take(ic);
         if (!awake) return;
         model.clk = 0;
-        model.eval();
+        MIC_EVAL(model, Vmotion_ic_ik___024root);
     }
 
     void edge(Vmotion_ic& ic) {
         if (!awake) return;
         model.clk = 1;
-        model.eval();
+        MIC_EVAL(model, Vmotion_ic_ik___024root);
         ++edges;
         const unsigned char* now = reinterpret_cast<const unsigned char*>(model.rootp);
         if (std::memcmp(last.data(), now, last.size()) == 0) {
@@ -189,7 +207,7 @@ struct Harness {
     // The first half of a cycle: clk low, the inputs applied, the gates of this cycle seen.
     inline void settle() {
         model.clk = 0;
-        model.eval();
+        MIC_EVAL(model, Vmotion_ic___024root);
 #if MIC_IK
         // The unit's outputs are registers, so its clk = 0 eval leaves them as they were;
         // were one to follow its inputs, the IC is evaluated again with it.
@@ -213,7 +231,7 @@ struct Harness {
     // The rising edge that closes the cycle.
     inline void edge() {
         model.clk = 1;
-        model.eval();
+        MIC_EVAL(model, Vmotion_ic___024root);
 #if MIC_IK
         ik.edge(model);
 #endif
