@@ -61,6 +61,8 @@ ADC_BITS = 12
 #: Aligned, so that a compiled harness reads the array in place (16 bytes per edge).
 EDGE_DTYPE = np.dtype([("cycle", np.int64), ("axis", np.int32), ("pins", np.uint8)],
                       align=True)
+_NO_EDGES = np.empty(0, dtype=EDGE_DTYPE)
+_NO_EDGES.flags.writeable = False
 
 #: Legs per axis (H-bridge legs A and B).
 LEGS = 2
@@ -247,7 +249,12 @@ class Engine(abc.ABC):
         if isinstance(cycles, bool) or not isinstance(cycles, Integral) or cycles < 0:
             raise ValueError(f"cycles must be an integer >= 0, not {cycles!r}")
         cycles = int(cycles)
-        counts = self._run(cycles, self._edges(edges, self.cycle + cycles))
+        if edges is None:
+            edges = _NO_EDGES
+        if not (self._checks_edges and type(edges) is np.ndarray and edges.dtype == EDGE_DTYPE
+                and edges.ndim == 1 and edges.flags.c_contiguous):
+            edges = self._edges(edges, self.cycle + cycles)
+        counts = self._run(cycles, edges)
         return counts.reshape(self.n_axes, LEGS, len(LEG_STATES))
 
     def set_currents(self, adc_counts):
@@ -389,10 +396,15 @@ class Engine(abc.ABC):
     def _read(self, word):
         """Two read cycles; the data, or None when ``waitrequest`` stayed high."""
 
+    #: The engine's ``_run`` checks an :data:`EDGE_DTYPE` schedule itself before simulating,
+    #: and raises :meth:`_edges`'s error when it is bad (the checks then cost nothing in
+    #: Python on the closed loop's path); otherwise :meth:`run` validates first.
+    _checks_edges = False
+
     @abc.abstractmethod
     def _run(self, cycles, edges):
-        """Advance through a validated schedule; returns the flat int64 counts,
-        ``n_axes * 2 * 4`` long."""
+        """Advance through a schedule (validated, unless :attr:`_checks_edges`); returns the
+        flat int64 counts, ``n_axes * 2 * 4`` long."""
 
     @abc.abstractmethod
     def _set_currents(self, packed):

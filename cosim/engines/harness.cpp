@@ -324,11 +324,20 @@ MIC_API void mic_reset(void* handle, int cycles) {
 // Advance `n` cycles; edge k sets the pins of axis `edges[k].axis` to `edges[k].pins`
 // (a | b << 1 | z << 2) from cycle `edges[k].cycle` on (sorted; past cycles apply at once,
 // so with n = 0 they hold from the next cycle). `counts_out` (2 * n_axes * 4 int64)
-// receives the leg-state counts since the last run.
-MIC_API void mic_run(void* handle, int64_t n, int64_t n_edges, const Edge* edges,
-                     int64_t* counts_out) {
+// receives the leg-state counts since the last run. Returns 0; or, before simulating
+// anything, k + 1 when edge k is out of order, at or after the end of the run, or names an
+// axis or pins that do not exist (the caller words the error).
+MIC_API int64_t mic_run(void* handle, int64_t n, int64_t n_edges, const Edge* edges,
+                        int64_t* counts_out) {
     Harness* h = static_cast<Harness*>(handle);
     const int64_t end = h->cycle + n;
+    for (int64_t k = 0; k < n_edges; ++k) {
+        const Edge& e = edges[k];
+        if ((k && e.cycle < edges[k - 1].cycle) || e.cycle >= end || e.axis < 0 ||
+            e.axis >= MIC_N_AXES || (e.pins >> 3)) {
+            return k + 1;
+        }
+    }
     const Edge* const last = edges + n_edges;
     for (;;) {
         if (edges != last && edges->cycle <= h->cycle) {
@@ -348,6 +357,7 @@ MIC_API void mic_run(void* handle, int64_t n, int64_t n_edges, const Edge* edges
     h->flush();
     std::memcpy(counts_out, h->counts, sizeof(h->counts));
     std::memset(h->counts, 0, sizeof(h->counts));
+    return 0;
 }
 
 // One write: a single cycle with `write` high.

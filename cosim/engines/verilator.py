@@ -222,7 +222,7 @@ _SIGNATURES = {
     "mic_cycle": ([_VOID], ctypes.c_int64),
     "mic_ik_edges": ([_VOID], ctypes.c_int64),
     "mic_reset": ([_VOID, ctypes.c_int], None),
-    "mic_run": ([_VOID, ctypes.c_int64, ctypes.c_int64, _VOID, _VOID], None),
+    "mic_run": ([_VOID, ctypes.c_int64, ctypes.c_int64, _VOID, _VOID], ctypes.c_int64),
     "mic_bus_write": ([_VOID, ctypes.c_uint32, ctypes.c_uint32], None),
     "mic_bus_read": ([_VOID, ctypes.c_uint32, ctypes.POINTER(ctypes.c_uint32)], ctypes.c_int),
     "mic_set_currents": ([_VOID, _VOID], None),
@@ -309,9 +309,16 @@ class VerilatorEngine(Engine):
         status = self._lib.mic_bus_read(self._handle, word, ctypes.byref(self._data_word))
         return None if status else self._data_word.value
 
+    _checks_edges = True
+
     def _run(self, cycles, edges):
         counts = np.empty(self.n_axes * LEGS * len(LEG_STATES), dtype=np.int64)
-        self._lib.mic_run(self._handle, cycles, len(edges), edges.ctypes.data, counts.ctypes.data)
+        bad = self._lib.mic_run(self._handle, cycles, len(edges), edges.ctypes.data,
+                                counts.ctypes.data)
+        if bad:
+            self._edges(edges, self.cycle + cycles)      # raises, naming what is wrong
+            raise EngineError(f"edges: the model refused edge {bad - 1} "
+                              f"({edges[bad - 1]}) of this run")
         return counts
 
     def _set_currents(self, packed):

@@ -463,9 +463,9 @@ def test_choose_engine(monkeypatch):
         choose_engine("verilator")
 
 
-def test_errors_name_the_input(amaranth_engine, small_ic):
-    engine = amaranth_engine
-    engine.reset()
+def test_errors_name_the_input(engine, small_ic):
+    """Both engines refuse bad input with the same words, before simulating anything (the
+    Verilator harness checks an edge schedule in C, the Amaranth engine in Python)."""
     size = small_ic.regmap.size
     with pytest.raises(ValueError, match="address must be a word-aligned .* not 2"):
         engine.read(2)
