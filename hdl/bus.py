@@ -124,26 +124,26 @@ class RegisterBank:
         data_signed = writedata.as_signed()
         hit_write = Signal()
         ro_write = Signal()
-        with m.Switch(address):
+        # The decode sits under the strobe, so a simulator walks it only on a write.
+        with m.If(write), m.Switch(address):
             for address_value, mapped in self.regmap.entries.items():
                 reg = mapped.register
                 with m.Case(address_value >> 2):
                     if reg.access is Access.RO:
-                        m.d.comb += ro_write.eq(write)
+                        m.d.comb += ro_write.eq(1)
                         continue
                     m.d.comb += hit_write.eq(1)
                     kind, target, cfg_error = self._writes[mapped.name]
-                    with m.If(write):
-                        if kind == "action":
-                            target(m, writedata)
-                        elif reg.fmt is not None:
-                            data = data_signed if reg.fmt.signed else writedata
-                            clamped, overflow = hdl_saturate(data, reg.fmt)
-                            m.d.sync += target.eq(clamped)
-                            m.d.comb += cfg_error.eq(overflow)
-                        else:
-                            m.d.sync += target.eq(writedata[:reg.width])
-                            m.d.comb += cfg_error.eq(writedata[reg.width:].any())
+                    if kind == "action":
+                        target(m, writedata)
+                    elif reg.fmt is not None:
+                        data = data_signed if reg.fmt.signed else writedata
+                        clamped, overflow = hdl_saturate(data, reg.fmt)
+                        m.d.sync += target.eq(clamped)
+                        m.d.comb += cfg_error.eq(overflow)
+                    else:
+                        m.d.sync += target.eq(writedata[:reg.width])
+                        m.d.comb += cfg_error.eq(writedata[reg.width:].any())
         bad_read = first_read & ~hit_read
         bad_write = write & ~hit_write & ~ro_write
         m.d.comb += [unmapped.eq(bad_read | bad_write), readonly.eq(ro_write)]
