@@ -35,18 +35,27 @@ def schedule_edges(edges_per_axis, t0, first_cycle, cycles, clk_freq):
 
     An edge at time ``t`` changes the pins from the cycle in which ``t`` falls.
     """
-    # A quantum holds a handful of edges: plain Python on lists beats numpy's per-call cost.
     rows = []
-    last = cycles - 1
     for axis, edges in enumerate(edges_per_axis):
-        if not edges.size:
-            continue
-        level = list(edges.start)
-        for t, channel, value in zip(edges.times.tolist(), edges.channels.tolist(),
-                                     edges.levels.tolist()):
-            level[channel] = value
-            offset = min(max(math.floor((t - t0) * clk_freq), 0), last)
-            rows.append((first_cycle + offset, axis, level[0] | level[1] << 1 | level[2] << 2))
+        if edges.size:
+            _append_rows(rows, axis, edges.times.tolist(), edges.channels.tolist(),
+                         edges.levels.tolist(), edges.start, t0, first_cycle, cycles, clk_freq)
+    return _edge_array(rows)
+
+
+# A quantum holds a handful of edges: plain Python on lists beats numpy's per-call cost.
+def _append_rows(rows, axis, times, channels, levels, start, t0, first_cycle, cycles,
+                 clk_freq):
+    """``(cycle, axis, pins)`` of one axis's edges (the fields of an EncoderEdges)."""
+    level = list(start)
+    last = cycles - 1
+    for t, channel, value in zip(times, channels, levels):
+        level[channel] = value
+        offset = min(max(math.floor((t - t0) * clk_freq), 0), last)
+        rows.append((first_cycle + offset, axis, level[0] | level[1] << 1 | level[2] << 2))
+
+
+def _edge_array(rows):
     if not rows:
         return None
     rows.sort(key=_cycle)                       # stable: edges of one cycle keep their order
@@ -163,19 +172,15 @@ class Coupling:
         moved = _moved_axes(self._q, self._transmissions, self._scales, theta0, theta1)
         edges = None
         if moved:
-            per_axis = [plant.encoders[a].edges(theta0[a], theta1[a], t0, state.t)
-                        if moved >> a & 1 else _NO_EDGES for a in range(plant.dof)]
-            edges = schedule_edges(per_axis, t0, c0, cycles, self.clk_freq)
+            rows, t1 = [], state.t
+            for axis, encoder in enumerate(plant.encoders):
+                if moved >> axis & 1:
+                    events = encoder.edge_lists(theta0[axis], theta1[axis], t0, t1)
+                    _append_rows(rows, axis, *events, t0, c0, cycles, self.clk_freq)
+            edges = _edge_array(rows)
         if self.current_sensor is not None:
             engine.set_currents(self.current_sensor.counts(state.current))
         self._counts = engine.run(c0 + cycles - engine.cycle, edges)
         if self.history is not None:
             self.history.append(self._counts.copy())
         return state
-
-
-class _Empty:
-    size = 0
-
-
-_NO_EDGES = _Empty()

@@ -165,12 +165,22 @@ class Encoder:
         -------
         EncoderEdges
         """
+        times, channels, levels, start = self.edge_lists(theta0, theta1, t0, t1)
+        if self.noise is None and not times:
+            return EncoderEdges(_NO_TIMES, _NO_EVENTS, _NO_EVENTS, start)
+        return EncoderEdges(times=np.asarray(times, dtype=float),
+                            channels=np.asarray(channels, dtype=int),
+                            levels=np.asarray(levels, dtype=int), start=start)
+
+    def edge_lists(self, theta0, theta1, t0, t1):
+        """:meth:`edges` as plain lists ``(times, channels, levels, start)``, the fields of
+        :class:`EncoderEdges`: cheaper for the few edges of one co-simulation quantum."""
         if not t1 > t0:
             raise EncoderConfigError(f"t1 must be > t0, got t0={t0!r}, t1={t1!r}")
         count0 = self.count(theta0)
         start = self.signals(count0)
         if self.noise is None and self.count(theta1) == count0:
-            return EncoderEdges(_NO_TIMES, _NO_EVENTS, _NO_EVENTS, start)
+            return [], [], [], start
         times, channels = self._crossings(theta0, theta1, t0, t1)
         if self.noise is not None:
             times, channels = self._add_noise(times, channels, t0, t1)
@@ -179,9 +189,7 @@ class Encoder:
         for channel in channels:
             levels[channel] ^= 1
             out.append(levels[channel])
-        return EncoderEdges(times=np.asarray(times, dtype=float),
-                            channels=np.asarray(channels, dtype=int),
-                            levels=np.asarray(out, dtype=int), start=start)
+        return times, channels, out, start
 
     def _add_noise(self, times, channels, t0, t1):
         rng, noise = self._rng, self.noise

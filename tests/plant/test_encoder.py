@@ -140,6 +140,19 @@ def test_jitter_moves_edges_within_the_interval():
     assert np.all((a.times >= 0) & (a.times <= 1e-3))
 
 
+@pytest.mark.parametrize("noise", [None, EncoderNoise(edge_jitter=50e-9, glitch_rate=2e3,
+                                                    glitch_width=1e-6, seed=3)])
+def test_edge_lists_are_the_edges(noise):
+    t, theta = _random_trajectory(4, peak_speed=2e3)
+    arrays, lists = Encoder(RESOLUTIONS[0], noise=noise), Encoder(RESOLUTIONS[0], noise=noise)
+    for k in range(len(t) - 1):
+        edges = arrays.edges(theta[k], theta[k + 1], t[k], t[k + 1])
+        times, channels, levels, start = lists.edge_lists(theta[k], theta[k + 1], t[k],
+                                                          t[k + 1])
+        assert edges.times.tolist() == times and edges.channels.tolist() == channels
+        assert edges.levels.tolist() == levels and edges.start == start
+
+
 def test_bad_encoder_parameters_are_rejected():
     with pytest.raises(EncoderConfigError, match=r"counts_per_rev must be a positive multiple "
                                                  r"of 4, got 801"):
