@@ -395,6 +395,12 @@ MIC_API void mic_set_currents(void* handle, const uint32_t* words) {
 #endif
 }
 
+#if MIC_PGO_TRAIN
+// The instrumented build of a profile-guided build: write the profile of the training run.
+extern "C" void __gcov_dump(void);
+MIC_API void mic_profile_dump() { __gcov_dump(); }
+#endif
+
 // Start a waveform window into `path`; returns 0, or -1 on a build without --trace.
 MIC_API int mic_trace_open(void* handle, const char* path) {
 #if MIC_TRACE
