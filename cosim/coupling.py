@@ -108,6 +108,12 @@ class Coupling:
         Feeds the IC's current inputs at every quantum (current-loop ICs).
     record : bool
         Keep every quantum's leg-state counts in :attr:`history` (engine comparisons).
+
+    Attributes
+    ----------
+    v_bridge : numpy.ndarray, shape (n,)
+        Average bridge voltages applied over the last quantum, V; the same array, filled
+        in place at every :meth:`step` (copy it to keep a quantum's values).
     """
 
     def __init__(self, engine, plant, *, quantum, current_sensor=None, record=False):
