@@ -23,9 +23,12 @@ multiplication in an extra pipeline stage (``compensate_gain=True``).
 
 Each micro-rotation is one carry chain per word (a subtraction is the addition of the
 complement with a carry in). Its direction is read from the lowest bit that still holds
-the sign of the converging word (:meth:`CordicPlan.sign_bits`), and both polarities of it
-come from parallel LUTs, so a stage of ``iterations_per_cycle`` micro-rotations is that
-many carry chains and LUT levels deep (57 MHz on an ECP5 at 3 per clock).
+the sign of the converging word (:meth:`CordicPlan.sign_bits`), so a stage of
+``iterations_per_cycle`` micro-rotations is that many carry chains and LUT levels deep.
+The direction has to select what each adder adds, one LUT per bit where the adder cannot
+absorb it; for the first half of the micro-rotations y is held complemented by its next
+direction, so one LUT per bit of y serves both adders. Until the guard bits below the
+input fill, the known low bits of x and y are left out of the adders.
 
 The square root is the restoring digit recurrence (one result bit per step, ``root =
 floor(sqrt(radicand))``, exact), iterated ``steps_per_cycle`` steps per clock.
@@ -164,6 +167,15 @@ class CordicPlan:
     def out_frac_bits(self):
         """``x_out``/``y_out`` are in units of ``2**-out_frac_bits`` input LSBs."""
         return self.xy_guard
+
+    @property
+    def complemented_iterations(self):
+        """Micro-rotations (the first ones) that hold y complemented by their direction.
+
+        That costs one select LUT per bit of the y word; selecting both shifted operands
+        costs ``2 * (internal_width - i)`` at iteration ``i``, less from the middle on.
+        """
+        return min(self.iterations, self.internal_width // 2)
 
     @property
     def stages(self):
@@ -381,65 +393,134 @@ class Cordic(wiring.Component):
         iw, zw = p.internal_width, p.z_width
         quarter = 1 << (zw - 2)
 
+        # While the guard bits shifted in below the inputs are still zero, x and y are
+        # held without them: ``lx``, ``ly`` low bits are known (zero in x and y, ``c`` in
+        # the complemented y below), so no adder carries them.
+        g = p.xy_guard
+
+        def part(word, low, fill, lo, width):
+            # A word whose lowest ``low`` bits all equal ``fill`` and whose others are
+            # ``word``, shifted right by ``lo`` and sign-extended to ``width``.
+            if lo >= low:
+                v = word >> (lo - low)
+            else:
+                v = Cat(fill.replicate(low - lo), word).as_signed()
+            s = Signal(signed(width))
+            m.d.comb += s.eq(v)
+            return s
+
         # Pre-rotation by +/-90 degrees brings the operation into the CORDIC's convergence
         # range (vectoring: x >= 0; rotation: |z| <= 90 degrees). It is exact.
-        x0 = Signal(signed(iw))
-        y0 = Signal(signed(iw))
+        x0 = Signal(signed(iw - g))
+        y0 = Signal(signed(iw - g))
         z0 = Signal(signed(zw))
-        xs = Signal(signed(iw))
-        ys = Signal(signed(iw))
         zs = Signal(signed(zw))
-        m.d.comb += [
-            xs.eq(self.x << p.xy_guard),
-            ys.eq(self.y << p.xy_guard),
-            zs.eq(self.z << (p.z_guard - p.z_in_frac_bits)),
-        ]
+        m.d.comb += zs.eq(self.z << (p.z_guard - p.z_in_frac_bits))
+        xi, yi = self.x, self.y
         vector = self.mode == CordicMode.VECTOR
         top = zs[zw - 2:]
         # Signs are read from the sign bits: a comparison with zero would cost a carry chain.
-        with m.If(vector & xs[-1] & ~ys[-1]):
-            m.d.comb += [x0.eq(ys), y0.eq(-xs), z0.eq(zs + quarter)]
-        with m.Elif(vector & xs[-1]):
-            m.d.comb += [x0.eq(-ys), y0.eq(xs), z0.eq(zs - quarter)]
+        with m.If(vector & xi[-1] & ~yi[-1]):
+            m.d.comb += [x0.eq(yi), y0.eq(-xi), z0.eq(zs + quarter)]
+        with m.Elif(vector & xi[-1]):
+            m.d.comb += [x0.eq(-yi), y0.eq(xi), z0.eq(zs - quarter)]
         with m.Elif(~vector & (top == 0b01)):
-            m.d.comb += [x0.eq(-ys), y0.eq(xs), z0.eq(zs - quarter)]
+            m.d.comb += [x0.eq(-yi), y0.eq(xi), z0.eq(zs - quarter)]
         with m.Elif(~vector & (top == 0b10)):
-            m.d.comb += [x0.eq(ys), y0.eq(-xs), z0.eq(zs + quarter)]
+            m.d.comb += [x0.eq(yi), y0.eq(-xi), z0.eq(zs + quarter)]
         with m.Else():
-            m.d.comb += [x0.eq(xs), y0.eq(ys), z0.eq(zs)]
+            m.d.comb += [x0.eq(xi), y0.eq(yi), z0.eq(zs)]
 
-        x, y, z, vec, valid = x0, y0, z0, vector, self.in_valid
+        # The first micro-rotations hold y as ``y ^ C``, complemented when the rotation it
+        # is about to take is counter-clockwise (``c``): x's update then adds it as it is,
+        # and y's update is always a subtraction; its result is complemented once (``e``),
+        # one LUT per bit instead of one per bit of both shifted operands. The later ones
+        # select both operands, which by then are shorter than y.
+        split = p.complemented_iterations
+        ybit, zbit = p.sign_bits(0)
+        c = Signal(name="ccw0")
+        m.d.comb += c.eq(Mux(vector, y0[ybit - g], ~z0[zbit]))
+        yh = Signal(signed(iw - g), name="yh0")
+        m.d.comb += yh.eq(y0 ^ c.replicate(iw - g))
+        x, yw, z, vec, valid = x0, yh, z0, vector, self.in_valid
+        lx = ly = g
         for stage in range(p.stages):
             for i in p.stage_iterations[stage]:
-                ybit, zbit = p.sign_bits(i)
-                ccw = Signal(name=f"ccw{i}")
-                cw = Signal(name=f"cw{i}")
-                # Both polarities of the decision feed carry chains directly, where an
-                # inverter would cost a LUT level. Each is read from its own copy of the
-                # sign (the bits above a sign tap are all sign copies), so synthesis keeps
-                # two parallel LUTs instead of a LUT and an inverter in series.
-                yb2, zb2 = min(ybit + 1, iw - 1), min(zbit + 1, zw - 1)
-                m.d.comb += [ccw.eq(Mux(vec, y[ybit], ~z[zbit])),
-                             cw.eq(Mux(vec, ~y[yb2], z[zb2]))]
-                xn = Signal(signed(iw), name=f"x{i + 1}")
-                yn = Signal(signed(iw), name=f"y{i + 1}")
                 zn = Signal(signed(zw), name=f"z{i + 1}")
-                # One adder per word: a subtraction is the addition of the complement
-                # plus a carry in, so the direction only selects what feeds the adder.
-                ty, tx = (y >> i), (x >> i)
-                m.d.comb += [
-                    xn.eq(_add_carry(x, Mux(ccw, ~ty, ty), ccw, iw)),
-                    yn.eq(_add_carry(y, Mux(ccw, tx, ~tx), cw, iw)),
-                    zn.eq(z + _select_bits(ccw, cw, -p.atan_table[i], p.atan_table[i], zw)),
-                ]
-                x, y, z = xn, yn, zn
-            xr = Signal(signed(iw), name=f"xr{stage}")
-            yr = Signal(signed(iw), name=f"yr{stage}")
+                if i < split:
+                    cw = Signal(name=f"cw{i}")
+                    # x - d (y >> i) = x + ((y ^ C) >> i) + c; bits below ``mx`` are zero.
+                    mx = min(lx, max(ly - i, 0))
+                    xn = Signal(signed(iw - mx), name=f"x{i + 1}")
+                    m.d.comb += xn.eq(_add_carry(part(x, lx, Const(0), mx, iw - mx),
+                                                 part(yw, ly, c, i + mx, iw - mx),
+                                                 c, iw - mx))
+                    # y + d (x >> i) = (y ^ C - (x >> i)) ^ C; bits below ``my`` are c.
+                    my = min(ly, max(lx - i, 0))
+                    w = Signal(signed(iw - my), name=f"w{i + 1}")
+                    m.d.comb += [
+                        cw.eq(~c),
+                        w.eq(part(yw, ly, c, my, iw - my) - part(x, lx, Const(0), i + my,
+                                                                  iw - my)),
+                        zn.eq(z + _select_bits(c, cw, -p.atan_table[i], p.atan_table[i], zw)),
+                    ]
+                    lx, ly = mx, my
+                    if i + 1 < split:
+                        # The next decision, and e = c ^ (next c).
+                        yb, zb = p.sign_bits(i + 1)
+                        cn = Signal(name=f"ccw{i + 1}")
+                        e = Signal(name=f"e{i + 1}")
+                        yh = Signal(signed(iw - my), name=f"yh{i + 1}")
+                        wb = w[yb - my] if yb >= my else c
+                        m.d.comb += [cn.eq(Mux(vec, wb ^ c, ~zn[zb])),
+                                     e.eq(Mux(vec, wb, c ^ ~zn[zb])),
+                                     yh.eq(w ^ e.replicate(iw - my))]
+                        yw, c = yh, cn
+                    else:
+                        # Back to y itself: (y ^ C) ^ C.
+                        yn = Signal(signed(iw - my), name=f"y{i + 1}")
+                        m.d.comb += yn.eq(w ^ c.replicate(iw - my))
+                        yw, c = yn, None
+                else:
+                    if lx or ly:
+                        x, yw = part(x, lx, Const(0), 0, iw), part(yw, ly, Const(0), 0, iw)
+                        lx = ly = 0
+                    ybit, zbit = p.sign_bits(i)
+                    ccw = Signal(name=f"ccw{i}")
+                    cw = Signal(name=f"cw{i}")
+                    # Both polarities of the decision feed carry chains directly, where an
+                    # inverter would cost a LUT level. Each is read from its own copy of the
+                    # sign (the bits above a sign tap are all sign copies), so synthesis
+                    # keeps two parallel LUTs instead of a LUT and an inverter in series.
+                    yb2, zb2 = min(ybit + 1, iw - 1), min(zbit + 1, zw - 1)
+                    m.d.comb += [ccw.eq(Mux(vec, yw[ybit], ~z[zbit])),
+                                 cw.eq(Mux(vec, ~yw[yb2], z[zb2]))]
+                    xn = Signal(signed(iw), name=f"x{i + 1}")
+                    yn = Signal(signed(iw), name=f"y{i + 1}")
+                    # One adder per word: a subtraction is the addition of the complement
+                    # plus a carry in, so the direction only selects what feeds the adder.
+                    ty, tx = (yw >> i), (x >> i)
+                    m.d.comb += [
+                        xn.eq(_add_carry(x, Mux(ccw, ~ty, ty), ccw, iw)),
+                        yn.eq(_add_carry(yw, Mux(ccw, tx, ~tx), cw, iw)),
+                        zn.eq(z + _select_bits(ccw, cw, -p.atan_table[i], p.atan_table[i],
+                                               zw)),
+                    ]
+                    yw = yn
+                x, z = xn, zn
+            xr = Signal(signed(iw - lx), name=f"xr{stage}")
+            yr = Signal(signed(iw - ly), name=f"yr{stage}")
             zr = Signal(signed(zw), name=f"zr{stage}")
             vr = Signal(name=f"vec{stage}")
             valr = Signal(name=f"valid{stage}")
-            m.d.sync += [xr.eq(x), yr.eq(y), zr.eq(z), vr.eq(vec), valr.eq(valid)]
-            x, y, z, vec, valid = xr, yr, zr, vr, valr
+            m.d.sync += [xr.eq(x), yr.eq(yw), zr.eq(z), vr.eq(vec), valr.eq(valid)]
+            if c is not None:
+                cr = Signal(name=f"ccw_r{stage}")
+                m.d.sync += cr.eq(c)
+                c = cr
+            x, yw, z, vec, valid = xr, yr, zr, vr, valr
+        x = part(x, lx, Const(0), 0, iw)
+        y = part(yw, ly, Const(0), 0, iw)
 
         # Angle out: round to nearest, wrap at one turn.
         zo = Signal(signed(p.angle_bits))

@@ -14,6 +14,12 @@ CONFIGS = [
     (16, 20, 3, False),
     (26, 22, 3, False),
 ]
+#: Configurations whose y word is complemented for only part of the micro-rotations (a
+#: large min_magnitude needs fewer guard bits): the switch inside a stage and between two.
+SPLIT_CONFIGS = [
+    (16, 20, 3, True, 1 << 12),
+    (12, 16, 2, False, 1 << 8),
+]
 
 
 def wrap_angle(rad):
@@ -130,11 +136,9 @@ def run_cordic(dut, ops):
     return results
 
 
-@pytest.mark.parametrize("xy_width,angle_bits,per_cycle,compensate", CONFIGS)
-def test_gateware_equals_model(xy_width, angle_bits, per_cycle, compensate):
-    dut = Cordic(xy_width=xy_width, angle_bits=angle_bits, iterations_per_cycle=per_cycle,
-                 compensate_gain=compensate)
-    rng = random.Random(xy_width * angle_bits)
+def check_gateware_equals_model(dut, seed):
+    xy_width, angle_bits = len(dut.x), dut.plan.angle_bits
+    rng = random.Random(seed)
     lo, hi = -(1 << (xy_width - 1)), (1 << (xy_width - 1)) - 1
     zlo, zhi = -(1 << (angle_bits - 1)), (1 << (angle_bits - 1)) - 1
     corners = [(m, x, y, z) for m in CordicMode for x in (lo, hi, 0) for y in (lo, hi, 0)
@@ -145,6 +149,23 @@ def test_gateware_equals_model(xy_width, angle_bits, per_cycle, compensate):
     for op, g in zip(ops, got):
         r = cordic(dut.plan, *op)
         assert g == (r.x, r.y, r.z), op
+
+
+@pytest.mark.parametrize("xy_width,angle_bits,per_cycle,compensate", CONFIGS)
+def test_gateware_equals_model(xy_width, angle_bits, per_cycle, compensate):
+    dut = Cordic(xy_width=xy_width, angle_bits=angle_bits, iterations_per_cycle=per_cycle,
+                 compensate_gain=compensate)
+    check_gateware_equals_model(dut, seed=xy_width * angle_bits)
+
+
+@pytest.mark.parametrize("xy_width,angle_bits,per_cycle,compensate,min_magnitude",
+                         SPLIT_CONFIGS)
+def test_gateware_equals_model_with_both_forms_of_y(xy_width, angle_bits, per_cycle,
+                                                    compensate, min_magnitude):
+    dut = Cordic(xy_width=xy_width, angle_bits=angle_bits, iterations_per_cycle=per_cycle,
+                 compensate_gain=compensate, min_magnitude=min_magnitude)
+    assert dut.plan.complemented_iterations < dut.iterations
+    check_gateware_equals_model(dut, seed=min_magnitude)
 
 
 def test_latency_is_as_declared():
