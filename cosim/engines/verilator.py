@@ -41,8 +41,8 @@ from amaranth.lib.wiring import In, Out
 from cosim import toolchain
 from hdl.verilog import Design, convert_with_header
 
-from .base import ADC_BITS, LEG_STATES, LEGS, RESET_CYCLES, Engine, EngineError, \
-    EngineUnavailable, cache_root
+from .base import ADC_BITS, LEG_STATES, LEGS, READ_CYCLES, RESET_CYCLES, WRITE_CYCLES, \
+    Engine, EngineError, EngineUnavailable, cache_root
 
 
 __all__ = ["VerilatorEngine", "build", "check_tools", "OPT_LEVELS", "TOP"]
@@ -359,6 +359,11 @@ class VerilatorEngine(Engine):
         half_period = round(_TIME_PER_SECOND / (2 * ic.clk_freq))
         self._handle = self._lib.mic_create(half_period)
         self._data_word = ctypes.c_uint32()
+        # The closed loop calls run() every quantum: its buffer and the cycle count are kept
+        # here, so that a call costs one crossing into the library.
+        self._cycle = self._lib.mic_cycle(self._handle)
+        self._counts = np.empty(self.n_axes * LEGS * len(LEG_STATES), dtype=np.int64)
+        self._counts_address = self._counts.ctypes.data
         # The `current` port as the model stores it: little-endian 32-bit words.
         words = np.dtype("<u4")
         self._current_words = np.zeros(-(-ADC_BITS * ic.n_axes // (8 * words.itemsize)),
@@ -372,7 +377,7 @@ class VerilatorEngine(Engine):
 
     @property
     def cycle(self):
-        return self._lib.mic_cycle(self._handle)
+        return self._cycle
 
     @property
     def ik_edges(self):
@@ -384,25 +389,29 @@ class VerilatorEngine(Engine):
 
     def _reset(self):
         self._lib.mic_reset(self._handle, RESET_CYCLES)
+        self._cycle = self._lib.mic_cycle(self._handle)
 
     def _write(self, word, data):
         self._lib.mic_bus_write(self._handle, word, data)
+        self._cycle += WRITE_CYCLES
 
     def _read(self, word):
         status = self._lib.mic_bus_read(self._handle, word, ctypes.byref(self._data_word))
+        self._cycle += READ_CYCLES
         return None if status else self._data_word.value
 
     _checks_edges = True
 
     def _run(self, cycles, edges):
-        counts = np.empty(self.n_axes * LEGS * len(LEG_STATES), dtype=np.int64)
-        bad = self._lib.mic_run(self._handle, cycles, len(edges), edges.ctypes.data,
-                                counts.ctypes.data)
+        n_edges = len(edges)
+        bad = self._lib.mic_run(self._handle, cycles, n_edges,
+                                edges.ctypes.data if n_edges else None, self._counts_address)
         if bad:
-            self._edges(edges, self.cycle + cycles)      # raises, naming what is wrong
+            self._edges(edges, self._cycle + cycles)      # raises, naming what is wrong
             raise EngineError(f"edges: the model refused edge {bad - 1} "
                               f"({edges[bad - 1]}) of this run")
-        return counts
+        self._cycle += cycles
+        return self._counts.copy()
 
     def _set_currents(self, packed):
         words = self._current_words

@@ -180,7 +180,10 @@ def test_engines_are_bit_identical(engines, small_ic, seed):
     for name, engine in engines.items():
         engine.reset()
         results[name], cycles = play(engine, ops)
-    assert cycles == sum(op_cycles(op) for op in ops)
+        assert cycles == sum(op_cycles(op) for op in ops)
+    # The Verilator engine keeps its cycle count in Python: the harness's agrees.
+    fast = engines["verilator"]
+    assert fast._lib.mic_cycle(fast._handle) == fast.cycle
     assert_same_results(ops, results)
     # The stimulus did exercise the IC: the encoders moved and the bridges switched.
     positions = [r for op, r in zip(ops, results["verilator"])
