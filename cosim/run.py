@@ -234,9 +234,11 @@ def _run_hdl(scenario, options, robot, ic, plant):
         bar = _progress(end_cycle - cycle_start, options.progress, ic.clk_freq)
         last_bar = cycle_start
         k = 0
+        # The cycle from which each tick's work is done, as plain ints (checked every quantum).
+        due = [int(tick) - FIRMWARE_LEAD - options.quantum for tick in ticks] + [end_cycle]
         with _Interrupt() as stop:
             while engine.cycle < end_cycle and not stop.hit:
-                if k < len(ticks) and engine.cycle >= ticks[k] - FIRMWARE_LEAD - options.quantum:
+                if engine.cycle >= due[k]:
                     # The firmware's tick: read back, log, then the next setpoint.
                     state = plant.state
                     pos = [engine.read_signed(ic.regmap.address(p + "POSITION")) for p in prefix]
