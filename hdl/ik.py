@@ -62,7 +62,7 @@ from amaranth.lib.wiring import In, Out
 from firmware_model.kinematics import AXIS_CLEARANCE
 from firmware_model.robot import load_robot
 
-from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan
+from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
 from .fixed import Q
 
 
@@ -95,6 +95,11 @@ SQUARE_FRAC_BITS = 24
 FULL_PRECISION_RADIUS = 16.0
 
 
+#: Widest signed multiplier input of a DSP block (Cyclone V: 27 x 27). Wider products are
+#: built from parts that fit it (:func:`_square`, :func:`_times_const`).
+DSP_WIDTH = 27
+
+
 def _round_shift(value, shift):
     """``value / 2**shift`` rounded to nearest, ties up (:attr:`hdl.fixed.Rounding.NEAREST`).
 
@@ -106,9 +111,89 @@ def _round_shift(value, shift):
     return ((value >> (shift - 1)) + 1) >> 1
 
 
+def _minus_round_shift(a, value, shift, width):
+    """``a - _round_shift(value, shift)`` in ``width`` bits (wrapping) as one carry chain.
+
+    The rounded value is ``(value >> shift) + value[shift - 1]``; that bit rides in on an
+    extra low bit of the subtrahend, so the rounding needs no adder of its own.
+    """
+    if shift == 0:
+        return (a - value)[:width]
+    return (Cat(Const(0, 1), a) - Cat(value[shift - 1], value[shift:]))[1:width + 1]
+
+
 def _bits(maxabs):
     """Signed width holding every integer of magnitude <= ``maxabs``."""
     return int(math.ceil(maxabs)).bit_length() + 1
+
+
+def _below(v, c):
+    """``v < c`` for a signed value and an integer constant, as a chain of gates.
+
+    Compared from the lowest bit up (``v < c`` so far, unless this bit decides), the test
+    is a chain that a 6-input LUT advances by five bits; the comparison operator would
+    be a carry chain as long as ``v``.
+    """
+    n = len(v)
+    c += 1 << (n - 1)                   # compare v + 2**(n-1) unsigned: flip the sign bit
+    if c <= 0:
+        return Const(0)
+    if c >= 1 << n:
+        return Const(1)
+    u = Cat(v[:n - 1], ~v[n - 1])
+    less = Const(0)
+    for i in range(n):
+        less = (~u[i] | less) if (c >> i) & 1 else (~u[i] & less)
+    return less
+
+
+def _times_const(m, v, const, shift, name):
+    """``(v * const) >> shift`` for a positive constant wider than a DSP input.
+
+    The constant's trailing zeros (up to ``shift``) are dropped and the rest split as
+    ``ch 2**s + cl`` with ``cl`` filling an unsigned DSP input: two products, and the
+    adder that joins them starts at bit ``s``.
+    """
+    zeros = min((const & -const).bit_length() - 1, shift)
+    const, shift = const >> zeros, shift - zeros
+    split = DSP_WIDTH - 1
+    if const >> split == 0:
+        return (v * const) >> shift
+    low = Signal(signed(len(v) + split + 1), name=f"{name}_lo")
+    high = Signal(signed(len(v) + const.bit_length() - split + 1), name=f"{name}_hi")
+    m.d.comb += [low.eq(v * (const & ((1 << split) - 1))), high.eq(v * (const >> split))]
+    return (Cat(low[:split], (low >> split) + high).as_signed()) >> shift
+
+
+def _square(m, v, name):
+    """``v * v`` (unsigned) from three partial products of the halves of ``v``.
+
+    With ``v = h 2**k + l`` (``l`` the unsigned low half, one bit shorter so that it
+    takes an 18-bit signed multiplier input as it is), ``v**2 = h**2 2**2k +
+    h l 2**(k+1) + l**2``: one multiplier fewer than a general product of two words. The
+    low product meets only the low bits of the cross product, and the adders start where
+    their operands do: the sum's carry into the high half is the one bit that the high
+    sum takes in.
+    """
+    n = len(v)
+    if n <= DSP_WIDTH:
+        return v * v
+    k = (n - 1) // 2
+    h, l = v[k:].as_signed(), v[:k]
+    hh = Signal(2 * (n - k), name=f"{name}_hh")
+    hl = Signal(signed(n + 1), name=f"{name}_hl")
+    ll = Signal(2 * k, name=f"{name}_ll")
+    low = Signal(k, name=f"{name}_lo")        # bits k+1 ... 2k of the square, and a carry
+    cross = Signal(signed(2 * (n - k)), name=f"{name}_cross")
+    m.d.comb += [
+        hh.eq(h * h),
+        hl.eq(h * l),
+        ll.eq(l * l),
+        low.eq(ll[k + 1:] + hl[:k - 1]),
+        cross.eq(hl >> (k - 1)),
+    ]
+    high = _add_carry(hh.as_signed(), cross, low[k - 1], 2 * (n - k))
+    return Cat(ll[:k + 1], low[:k - 1], high)
 
 
 @dataclass(frozen=True)
@@ -236,7 +321,6 @@ class IKPlan:
         self.sum_width = _bits(max(su, sv) ** 2 / 2 ** self.c_shift) - 1   # unsigned
         c_max = max(total >> self.c_shift, self.c_offset)
         self.c_width = _bits(c_max)
-        self.factor_width = _bits(self.two_ab + c_max)
 
         joints = []
         turn = 2 ** angle_bits
@@ -438,7 +522,7 @@ class IK(wiring.Component):
         x = Signal(signed(xw))
         y = Signal(signed(xw))
         z = Signal(signed(xw) if p.kinematics == "rvm1" else LENGTH_FORMAT.shape)
-        ang = Signal(signed(ab))          # pitch (RV-M1) or yaw (SCARA), rounded to ab bits
+        ang = Signal(signed(ANGLE_IO_BITS))   # pitch (RV-M1) or yaw (SCARA), rounded at J4
         pitch_fine = Signal(signed(ab + zf))   # RV-M1: the pitch at the CORDIC's z input
         roll = Signal(signed(ab))
         elbow = Signal()
@@ -460,12 +544,12 @@ class IK(wiring.Component):
                 z_in = Signal(signed(LENGTH_FORMAT.width + 1))
                 m.d.comb += z_in.eq(self.z - p.height_raw)    # height above the shoulder
                 beyond = ~fits(self.x) | ~fits(self.y) | ~fits(z_in)
-                m.d.sync += [ang.eq(to_internal(self.pitch)), roll.eq(to_internal(self.roll)),
+                m.d.sync += [ang.eq(self.pitch), roll.eq(to_internal(self.roll)),
                              pitch_fine.eq(to_internal(self.pitch, zf))]
             else:
                 z_in = self.z
                 beyond = ~fits(self.x) | ~fits(self.y)
-                m.d.sync += ang.eq(to_internal(self.yaw))
+                m.d.sync += ang.eq(self.yaw)
             # A target beyond the coarse reach is flagged and replaced by a harmless one, so
             # no intermediate word ever needs more bits than the CORDIC's inputs give it.
             m.d.sync += [x.eq(Mux(beyond, 0, self.x)), y.eq(Mux(beyond, 0, self.y)),
@@ -513,8 +597,9 @@ class IK(wiring.Component):
         if p.kinematics == "rvm1":
             g = cp.xy_guard
             zk = Signal(signed(p.zk_width))
+            zk_next = _times_const(m, z, p.k_const, p.k_shift - g, "zk")
             with m.If(t == s["v_base"]):
-                m.d.sync += zk.eq((z * p.k_const) >> (p.k_shift - g))
+                m.d.sync += zk.eq(zk_next)
             rk = Signal(signed(p.rk_width))
             with m.If(t == s["v_base"] + cp.latency):
                 m.d.sync += [rk.eq(cordic.out_x), q[0].eq(cordic.out_z)]
@@ -523,11 +608,11 @@ class IK(wiring.Component):
             near_axis = Signal()
             with m.If(t == s["wrist"]):
                 m.d.sync += [u.eq(rk - cordic.out_x), v.eq(zk - cordic.out_y),
-                             near_axis.eq(rk < p.axis_raw)]
+                             near_axis.eq(_below(rk, p.axis_raw))]
             with m.If(t == s["v_wrist"]):
                 issue(CordicMode.VECTOR, wrap_xy(u >> p.wrist_cordic_shift),
                       wrap_xy(v >> p.wrist_cordic_shift))
-            su, sv = u >> p.square_shift, v >> p.square_shift
+            su, sv = u[p.square_shift:].as_signed(), v[p.square_shift:].as_signed()
         else:
             near_axis = Const(0)
             su, sv = xc, yc
@@ -536,20 +621,33 @@ class IK(wiring.Component):
 
         # C = D**2 - a**2 - b**2 with each square floored to C's resolution first: the
         # adders are then as wide as C, not as the exact squares.
+        # The squares (and C**2 below) are registered every cycle, read one step after
+        # their operands settle: with no step of their own, synthesis does not share a
+        # multiplier between them behind input multiplexers.
         sq_u = Signal(unsigned(p.sum_width))
         sq_v = Signal(unsigned(p.sum_width))
-        with m.If(t == s["square"]):
-            m.d.sync += [sq_u.eq((su * su) >> p.c_shift), sq_v.eq((sv * sv) >> p.c_shift)]
+        m.d.sync += [sq_u.eq(_square(m, su, "su")[p.c_shift:]),
+                     sq_v.eq(_square(m, sv, "sv")[p.c_shift:])]
         with m.If(t == s["c"]):
             m.d.sync += c_reg.eq(sq_u + sq_v - p.c_offset)
-        fa = Signal(signed(p.factor_width))
-        fb = Signal(signed(p.factor_width))
+        # S**2 = (2ab - C)(2ab + C) = (2ab)**2 - C**2: one square instead of a product.
+        # Both factors are non-negative (the arm reaches) exactly when |C| <= 2ab, that is
+        # when C fits the square root's width and C**2 <= (2ab)**2.
+        aw = p.sqrt.width
+        c_fits = Signal()
+        c_sq = Signal(2 * aw)
+        top = c_reg[aw - 1:]
+        m.d.sync += [c_fits.eq((top == 0) | (top == (1 << len(top)) - 1)),
+                     c_sq.eq(_square(m, c_reg[:aw].as_signed(), "c"))]
         with m.If(t == s["factors"]):
-            m.d.sync += [fa.eq(two_ab - c_reg), fb.eq(two_ab + c_reg),
-                         cb_reg.eq(c_reg + two_aa)]
-        arm_ok = ~fa[-1] & ~fb[-1]        # both factors non-negative (sign bits)
+            m.d.sync += cb_reg.eq(c_reg + two_aa)
+        s_sq = Signal(signed(2 * aw))
+        m.d.comb += s_sq.eq(two_ab * two_ab - c_sq)
+        arm_ok = Signal()
         with m.If(t == s["sqrt"]):
-            m.d.comb += [sqrt.start.eq(1), sqrt.radicand.eq(Mux(arm_ok, fa * fb, 0))]
+            m.d.sync += arm_ok.eq(c_fits & ~s_sq[-1])
+            m.d.comb += [sqrt.start.eq(1),
+                         sqrt.radicand.eq(Mux(c_fits & ~s_sq[-1], s_sq, 0))]
         with m.If(t == s["phi"]):
             m.d.sync += phi.eq(cordic.out_z)
 
@@ -560,11 +658,13 @@ class IK(wiring.Component):
         with m.If(t == s["shoulder"]):
             if p.kinematics == "rvm1":
                 m.d.sync += [q[1].eq(cordic.out_z),
-                             q[3].eq(cordic.out_z - q[2] - ang),
+                             q[3].eq(_minus_round_shift(cordic.out_z - q[2], ang,
+                                                        ANGLE_IO_BITS - ab, ab)),
                              q[4].eq(roll)]
             else:
                 m.d.sync += [q[0].eq(cordic.out_z),
-                             q[3].eq(cordic.out_z + q[1] - ang)]
+                             q[3].eq(_minus_round_shift(cordic.out_z + q[1], ang,
+                                                        ANGLE_IO_BITS - ab, ab))]
 
         # -- counts, limits, flags -------------------------------------------------------------
         with m.If(t == s["counts"]):
@@ -575,9 +675,9 @@ class IK(wiring.Component):
                 pos = qi if j.revolute else prism
                 counts = _round_shift(pos * j.counts_mul, j.counts_shift)
                 out_pos = (qi << (ANGLE_IO_BITS - ab)) if j.revolute else pos
-                # A range covering the whole turn needs no comparator.
-                full = j.revolute and j.lo == -(1 << (ab - 1)) and j.hi == (1 << (ab - 1)) - 1
-                limits.append(Const(0) if full else (pos < j.lo) | (pos > j.hi))
+                # (A range covering the whole turn compares with constants out of range: no
+                # logic at all.)
+                limits.append(_below(pos, j.lo) | ~_below(pos, j.hi + 1))
                 m.d.sync += [self.counts[i].eq(counts), self.position[i].eq(out_pos)]
             m.d.sync += self.joint_limit.eq(Mux(far | near_axis | ~arm_ok, 0, Cat(*limits)))
         return m

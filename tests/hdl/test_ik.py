@@ -2,6 +2,7 @@ import math
 
 import numpy as np
 import pytest
+from amaranth.hdl import Const, Module, Signal, signed
 from amaranth.sim import Simulator
 
 from cosim.ik_run import (CLOCK_HZ, IKInputError, accuracy, accuracy_summary,
@@ -9,7 +10,8 @@ from cosim.ik_run import (CLOCK_HZ, IKInputError, accuracy, accuracy_summary,
 from firmware_model import kinematics as kin
 from firmware_model.models.ik import encode_pose, solve_raw
 from firmware_model.robot import load_robot
-from hdl.ik import DEFAULT_ANGLE_BITS, IK, IKPlan, LENGTH_FORMAT
+from hdl.ik import (DEFAULT_ANGLE_BITS, IK, IKPlan, LENGTH_FORMAT, _below,
+                    _minus_round_shift, _round_shift, _square, _times_const)
 
 
 ROBOTS = ["rvm1", "scara"]
@@ -221,3 +223,58 @@ def test_ik_places_and_routes_at_the_system_clock(tmp_path):
         pytest.skip(str(exc))
     entry = result["blocks"]["ik_rvm1"]
     assert entry["fmax_mhz"] >= CLOCK_HZ / 1e6, entry["critical_path"]
+
+
+def comb_values(build, width, values, out_width):
+    """Values of the combinational function ``build(m, a)`` of a signed ``width``-bit input."""
+    a = Signal(signed(width))
+    o = Signal(out_width)
+    m = Module()
+    m.d.comb += o.eq(build(m, a))
+    got = []
+
+    async def bench(ctx):
+        for v in values:
+            ctx.set(a, v)
+            got.append(ctx.get(o))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    return got
+
+
+@pytest.mark.parametrize("width", [28, 32, 35, 36])
+def test_square_from_halves_is_exact(width):
+    rng = np.random.default_rng(width)
+    lo, hi = -(1 << (width - 1)), (1 << (width - 1)) - 1
+    values = [lo, hi, 0, -1, 1, lo + 1] + [int(v) for v in rng.integers(lo, hi, 200)]
+    got = comb_values(lambda m, a: _square(m, a, "t"), width, values, 2 * width)
+    assert got == [v * v for v in values]
+
+
+@pytest.mark.parametrize("const,shift", [(113164503248, 26), ((1 << 40) - 1, 30),
+                                         ((5 << 35) + 12345, 3)])
+def test_product_by_a_wide_constant_is_exact(const, shift):
+    rng = np.random.default_rng(shift)
+    width = 26
+    lo, hi = -(1 << (width - 1)), (1 << (width - 1)) - 1
+    values = [lo, hi, 0, -1, 1] + [int(v) for v in rng.integers(lo, hi, 200)]
+    out = width + const.bit_length() - shift + 1
+    got = comb_values(lambda m, a: _times_const(m, a, const, shift, "t"), width, values, out)
+    assert got == [((v * const) >> shift) % (1 << out) for v in values]
+
+
+@pytest.mark.parametrize("const", [-129, -128, -100, -1, 0, 1, 37, 127, 128])
+def test_comparison_with_a_constant(const):
+    values = list(range(-128, 128))
+    got = comb_values(lambda m, a: _below(a, const), 8, values, 1)
+    assert got == [int(v < const) for v in values]
+
+
+@pytest.mark.parametrize("a", [0, 5, -7, 511, -512])
+def test_rounding_rides_in_the_subtraction(a):
+    values = list(range(-(1 << 10), 1 << 10, 3)) + [-(1 << 15), (1 << 15) - 1, 31, 32, -33]
+    got = comb_values(lambda m, v: _minus_round_shift(Const(a, signed(10)), v, 6, 10),
+                      16, values, 10)
+    assert got == [(a - _round_shift(v, 6)) % (1 << 10) for v in values]
