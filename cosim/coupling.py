@@ -141,6 +141,19 @@ class Coupling:
         self._theta1 = np.zeros(n)
         self.cycle0 = 0
         self.history = [] if record else None
+        self._warm_up()
+
+    def _warm_up(self):
+        """Load every compiled kernel of a quantum before the first (numba loads them at
+        their first call, ~0.4 s in all), on scratch arrays; the plant's state is kept."""
+        self.plant.warm_up()
+        n = self.plant.dof
+        theta0, theta1 = np.zeros(n), np.zeros(n)
+        _motor_angles(self._q, self._transmissions, theta0)
+        _moved_axes(self._q, self._transmissions, self._scales, theta0, theta1)
+        counts = np.zeros((n, 2, 4), dtype=np.int64)
+        counts[:, :, 0] = 1
+        bridge_voltages(counts, np.zeros(n), self.dc_link, out=theta1)
 
     def encoder_counts(self, state=None):
         """The counts the encoders read at the plant's state (floor of the motor angle)."""

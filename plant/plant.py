@@ -221,6 +221,15 @@ class Plant:
         self._work[0, :n] = 0.0 if current is None else _per_axis("current", current, n)
         self.t = float(t)
 
+    def warm_up(self):
+        """Load the compiled RK4 kernels now: numba loads them at their first call (~0.2 s
+        here), which would otherwise fall in the first quantum of a run. One step from a
+        copy of the state, which is then put back."""
+        saved, t = self._work.copy(), self.t
+        self.step(1e-9, np.zeros(self.dof))
+        self._work[...] = saved
+        self.t = t
+
     @property
     def state(self):
         """The current :class:`PlantState` (a copy)."""
