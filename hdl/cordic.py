@@ -437,9 +437,15 @@ class Cordic(wiring.Component):
         # one LUT per bit instead of one per bit of both shifted operands. The later ones
         # select both operands, which by then are shorter than y.
         split = p.complemented_iterations
+        # Both polarities of each decision feed carry chains directly, where an inverter
+        # would cost a LUT level. Each is read from its own copy of the sign (the bits
+        # above a sign tap are all sign copies), so synthesis keeps two parallel LUTs
+        # instead of a LUT and an inverter in series.
         ybit, zbit = p.sign_bits(0)
-        c = Signal(name="ccw0")
-        m.d.comb += c.eq(Mux(vector, y0[ybit - g], ~z0[zbit]))
+        yb2, zb2 = min(ybit + 1, iw - 1), min(zbit + 1, zw - 1)
+        c, cw = Signal(name="ccw0"), Signal(name="cw0")
+        m.d.comb += [c.eq(Mux(vector, y0[ybit - g], ~z0[zbit])),
+                     cw.eq(Mux(vector, ~y0[yb2 - g], z0[zb2]))]
         yh = Signal(signed(iw - g), name="yh0")
         m.d.comb += yh.eq(y0 ^ c.replicate(iw - g))
         x, yw, z, vec, valid = x0, yh, z0, vector, self.in_valid
@@ -448,7 +454,6 @@ class Cordic(wiring.Component):
             for i in p.stage_iterations[stage]:
                 zn = Signal(signed(zw), name=f"z{i + 1}")
                 if i < split:
-                    cw = Signal(name=f"cw{i}")
                     # x - d (y >> i) = x + ((y ^ C) >> i) + c; bits below ``mx`` are zero.
                     mx = min(lx, max(ly - i, 0))
                     xn = Signal(signed(iw - mx), name=f"x{i + 1}")
@@ -459,7 +464,6 @@ class Cordic(wiring.Component):
                     my = min(ly, max(lx - i, 0))
                     w = Signal(signed(iw - my), name=f"w{i + 1}")
                     m.d.comb += [
-                        cw.eq(~c),
                         w.eq(part(yw, ly, c, my, iw - my) - part(x, lx, Const(0), i + my,
                                                                   iw - my)),
                         zn.eq(z + _select_bits(c, cw, -p.atan_table[i], p.atan_table[i], zw)),
@@ -468,14 +472,17 @@ class Cordic(wiring.Component):
                     if i + 1 < split:
                         # The next decision, and e = c ^ (next c).
                         yb, zb = p.sign_bits(i + 1)
-                        cn = Signal(name=f"ccw{i + 1}")
+                        yb2, zb2 = min(yb + 1, iw - 1), min(zb + 1, zw - 1)
+                        cn, cwn = Signal(name=f"ccw{i + 1}"), Signal(name=f"cw{i + 1}")
                         e = Signal(name=f"e{i + 1}")
                         yh = Signal(signed(iw - my), name=f"yh{i + 1}")
                         wb = w[yb - my] if yb >= my else c
+                        wb2 = w[yb2 - my] if yb2 >= my else c
                         m.d.comb += [cn.eq(Mux(vec, wb ^ c, ~zn[zb])),
-                                     e.eq(Mux(vec, wb, c ^ ~zn[zb])),
+                                     cwn.eq(Mux(vec, wb2 ^ cw, zn[zb2])),
+                                     e.eq(Mux(vec, wb, cw ^ zn[zb])),
                                      yh.eq(w ^ e.replicate(iw - my))]
-                        yw, c = yh, cn
+                        yw, c, cw = yh, cn, cwn
                     else:
                         # Back to y itself: (y ^ C) ^ C.
                         yn = Signal(signed(iw - my), name=f"y{i + 1}")
@@ -488,10 +495,6 @@ class Cordic(wiring.Component):
                     ybit, zbit = p.sign_bits(i)
                     ccw = Signal(name=f"ccw{i}")
                     cw = Signal(name=f"cw{i}")
-                    # Both polarities of the decision feed carry chains directly, where an
-                    # inverter would cost a LUT level. Each is read from its own copy of the
-                    # sign (the bits above a sign tap are all sign copies), so synthesis
-                    # keeps two parallel LUTs instead of a LUT and an inverter in series.
                     yb2, zb2 = min(ybit + 1, iw - 1), min(zbit + 1, zw - 1)
                     m.d.comb += [ccw.eq(Mux(vec, yw[ybit], ~z[zbit])),
                                  cw.eq(Mux(vec, ~yw[yb2], z[zb2]))]
@@ -515,9 +518,9 @@ class Cordic(wiring.Component):
             valr = Signal(name=f"valid{stage}")
             m.d.sync += [xr.eq(x), yr.eq(yw), zr.eq(z), vr.eq(vec), valr.eq(valid)]
             if c is not None:
-                cr = Signal(name=f"ccw_r{stage}")
-                m.d.sync += cr.eq(c)
-                c = cr
+                cr, cwr = Signal(name=f"ccw_r{stage}"), Signal(name=f"cw_r{stage}")
+                m.d.sync += [cr.eq(c), cwr.eq(cw)]
+                c, cw = cr, cwr
             x, yw, z, vec, valid = xr, yr, zr, vr, valr
         x = part(x, lx, Const(0), 0, iw)
         y = part(yw, ly, Const(0), 0, iw)
