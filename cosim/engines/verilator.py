@@ -107,7 +107,7 @@ def _gcc_version(path):
         return ()
 
 
-def _build_plan(ic, *, trace, opt):
+def _build_plan(ic, *, trace, opt, split_ik=True):
     """Everything a build depends on: the Verilog text of each model (``{module: text}``)
     and the commands' flags.
 
@@ -118,7 +118,7 @@ def _build_plan(ic, *, trace, opt):
     """
     if opt not in OPT_LEVELS:
         raise ValueError(f"opt must be one of {OPT_LEVELS}, not {opt!r}")
-    split = ic.ik is not None and not trace
+    split = split_ik and ic.ik is not None and not trace
     sources = {TOP: convert_with_header(
         Design(TOP, ic.without_ik() if split else ic, ic.parameters), command=_COMMAND)}
     ik_flags = ["-DMIC_IK=0"]
@@ -143,7 +143,7 @@ def _build_plan(ic, *, trace, opt):
     return sources, verilator_flags, harness_flags, link_flags
 
 
-def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, cache_dir=None):
+def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, split_ik=True, cache_dir=None):
     """The compiled library of ``ic``, from the cache or built now.
 
     Parameters
@@ -158,6 +158,9 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, cache_dir=None):
         profile (about 1.5 times the build time; the model measured 11 % faster). Needs
         g++ >= 10 (another compiler builds without); not for a ``trace`` build, which is for
         waveforms, not speed.
+    split_ik : bool
+        Build the IK unit as a model of its own (see the module docstring); False keeps the
+        IC whole, as a trace build does.
     cache_dir : path or None
         Cache root (default :func:`cosim.engines.base.cache_root`).
 
@@ -176,7 +179,8 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, cache_dir=None):
     verilator, cxx = check_tools()
     # The profile flags are gcc's: another compiler builds without a profile.
     pgo = pgo and not trace and _gcc_version(cxx.path) >= (10,)
-    sources, verilator_flags, harness_flags, link_flags = _build_plan(ic, trace=trace, opt=opt)
+    sources, verilator_flags, harness_flags, link_flags = _build_plan(ic, trace=trace, opt=opt,
+                                                                      split_ik=split_ik)
     key_source = json.dumps({
         "verilog": sources, "harness": _HARNESS.read_text(),
         "verilator_flags": verilator_flags, "harness_flags": harness_flags,
@@ -332,6 +336,9 @@ class VerilatorEngine(Engine):
         C++ optimisation level of the model, one of :data:`OPT_LEVELS`.
     pgo : bool
         Build the model profile-guided (default; see :func:`build`).
+    split_ik : bool
+        Run the IK unit as a model of its own that sleeps at rest (default; see
+        :func:`build`).
 
     Raises
     ------
@@ -344,11 +351,11 @@ class VerilatorEngine(Engine):
     name = "verilator"
 
     def __init__(self, ic, *, vcd=None, cache_dir=None, opt=OPT_LEVELS[0], pgo=True,
-                 _library=None):
+                 split_ik=True, _library=None):
         super().__init__(ic, vcd=vcd, cache_dir=cache_dir)
         self._trace = vcd is not None and vcd is not False
         self._library_path = _library or build(ic, trace=self._trace, opt=opt, pgo=pgo,
-                                               cache_dir=self._cache_dir)
+                                               split_ik=split_ik, cache_dir=self._cache_dir)
         self._lib = _load(self._library_path)
         built = (self._lib.mic_n_axes(), bool(self._lib.mic_has_current()),
                  bool(self._lib.mic_has_trace()))

@@ -244,6 +244,21 @@ def test_rvm1_engines_are_bit_identical():
     assert 8 * ic.ik.latency < ik_edges < cycles / 2
 
 
+def test_sleeping_ik_unit_equals_the_whole_ic():
+    """The IK unit as a model of its own against the IC compiled whole, both by Verilator:
+    a long session of IK requests between random quanta of axis work."""
+    ic = MotionIC(robot="rvm1")
+    rng = np.random.default_rng(11)
+    ops = []
+    for _ in range(6):
+        ops += ik_session(ic, rng, requests=25)
+        ops += random_script(ic, rng, quanta=3)
+    with verilator_or_skip(ic) as split, verilator_or_skip(ic, split_ik=False) as whole:
+        results = {"split": play(split, ops)[0], "whole": play(whole, ops)[0]}
+        assert whole.ik_edges is None and split.ik_edges < split.cycle / 2
+    assert_same_results(ops, results)
+
+
 def current_loop_session(ic, rng):
     """Reads and counts of a session in which every axis runs the current loop on random
     current samples, one sample per quantum, on both engines."""
