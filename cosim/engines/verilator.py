@@ -237,10 +237,13 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, split_ik=True, cache
 
         if pgo:
             profile = work / "profile"
+            print("  1/3 instrumented build", file=sys.stderr, flush=True)
             run(commands([f"-fprofile-generate={profile}", "-DMIC_PGO_TRAIN=1"]))
             out.write(f"training run: {_TRAINING}\n")
             out.flush()
+            print("  2/3 training run", file=sys.stderr, flush=True)
             _train(ic, work / _LIBRARY)
+            print("  3/3 build with the profile", file=sys.stderr, flush=True)
             for obj in objs:
                 shutil.rmtree(obj)
             (work / _LIBRARY).unlink()
