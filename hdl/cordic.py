@@ -28,7 +28,10 @@ the sign of the converging word (:meth:`CordicPlan.sign_bits`), so a stage of
 The direction has to select what each adder adds, one LUT per bit where the adder cannot
 absorb it; for the first half of the micro-rotations y is held complemented by its next
 direction, so one LUT per bit of y serves both adders. Until the guard bits below the
-input fill, the known low bits of x and y are left out of the adders.
+input fill, the known low bits of x and y are left out of the adders. The words are only
+as wide as what they can hold: the angle accumulator narrows as the table entries still
+to come shrink (:attr:`CordicPlan.z_splits`), and y as the vectoring residue does, down
+to what a rotation of the largest vector asked for needs (:attr:`CordicPlan.y_widths`).
 
 The square root is the restoring digit recurrence (one result bit per step, ``root =
 floor(sqrt(radicand))``, exact), iterated ``steps_per_cycle`` steps per clock.
@@ -40,6 +43,7 @@ constants below (iteration count, table, gain constant) are computed once, in
 
 import math
 from dataclasses import dataclass, field
+from itertools import combinations
 
 from amaranth.hdl import Module, Signal, Mux, signed, unsigned, Cat, Const
 from amaranth.lib import enum, wiring
@@ -90,6 +94,11 @@ class CordicPlan:
         Extra bits of the ``z`` input below the output's LSB, 0 ... :attr:`z_guard`: a
         rotation by an angle finer than the output resolution (the internal angle has
         :attr:`z_guard` such bits anyway).
+    rotate_magnitude : int, optional
+        Largest ``hypot(x, y)`` of a rotation's input vector, in input LSBs, 0 ...
+        ``2**xy_width`` (0: the unit only vectors). The y word then needs no more bits
+        than that and the vectoring residue (:attr:`y_widths`); a larger rotation input
+        would wrap. Default: any input.
     """
 
     xy_width: int
@@ -98,6 +107,7 @@ class CordicPlan:
     iterations_per_cycle: int = 1
     compensate_gain: bool = True
     z_in_frac_bits: int = 0
+    rotate_magnitude: int = None
     iterations: int = field(init=False)
     z_guard: int = field(init=False)
     xy_guard: int = field(init=False)
@@ -131,6 +141,8 @@ class CordicPlan:
         set_(self, "gain_shift", shift)
         set_(self, "gain_constant", round(2 ** shift / gain))
         _check_int("z_in_frac_bits", self.z_in_frac_bits, 0, z_guard)
+        if self.rotate_magnitude is not None:
+            _check_int("rotate_magnitude", self.rotate_magnitude, 0, 1 << self.xy_width)
 
     @staticmethod
     def _error_growth(n):
@@ -169,6 +181,27 @@ class CordicPlan:
         return self.xy_guard
 
     @property
+    def y_widths(self):
+        """Width of the y word before each micro-rotation and at the output (``n + 1``).
+
+        Vectoring drives y to zero: after ``i`` micro-rotations it holds its sign below
+        bit ``sign_bits(i)[0]``, which needs that bit and the one above it. A rotation
+        keeps the vector's length, times the gain so far plus the rounding: at most
+        :attr:`rotate_magnitude`, scaled. The word needs the larger of the two.
+        """
+        iw, n = self.internal_width, self.iterations
+        if self.rotate_magnitude is None:
+            return (iw,) * (n + 1)
+        widths = [iw]
+        for i in range(1, n + 1):
+            gain = math.prod(math.sqrt(1 + 2.0 ** (-2 * j)) for j in range(i))
+            err = sum(math.sqrt(2) * math.prod(math.sqrt(1 + 2.0 ** (-2 * j))
+                                               for j in range(k + 1, i)) for k in range(i))
+            turn = math.ceil(gain * self.rotate_magnitude * 2 ** self.xy_guard + err) + 2
+            widths.append(min(iw, max(self.sign_bits(i)[0] + 2, turn.bit_length() + 1)))
+        return tuple(widths)
+
+    @property
     def complemented_iterations(self):
         """Micro-rotations (the first ones) that hold y complemented by their direction.
 
@@ -176,6 +209,42 @@ class CordicPlan:
         costs ``2 * (internal_width - i)`` at iteration ``i``, less from the middle on.
         """
         return min(self.iterations, self.internal_width // 2)
+
+    @property
+    def z_splits(self):
+        """Where the angle accumulator narrows: ``((iteration, low_bits, width), ...)``.
+
+        From iteration ``k`` on, the rotation decisions read only the low ``low_bits`` of
+        ``z`` (:meth:`sign_bits`), and what is still added to it is bounded by the table.
+        So ``z`` is held as ``high * 2**low_bits + acc``: ``high`` is frozen, ``acc``
+        starts as the low bits and takes the remaining micro-rotations in ``width``
+        bits, enough for their sum and the output rounding (exact in both modes). A
+        later narrowing moves the accumulator's carry into ``high`` (an adder as wide as
+        ``high``), and so does the output. The points are those, at most two, that need
+        the fewest adder bits.
+        """
+        n, zw = self.iterations, self.z_width
+        half = 1 << (self.z_guard - 1) if self.z_guard else 0
+
+        def segment(k):
+            low = min(self.sign_bits(k)[1] + 2, zw)
+            rest = sum(self.atan_table[k:])
+            top = max(((1 << low) - 1 + rest + half).bit_length(), (rest - 1).bit_length())
+            return low, top + 1
+
+        def cost(ks):
+            bits, width, low = 0, zw, zw
+            for j, k in enumerate((0, *ks)):
+                end = ks[j] if j < len(ks) else n
+                if j:
+                    bits += zw - low if j > 1 else 0     # the previous carry into high
+                    low, width = segment(k)
+                bits += width * (end - k)
+            return bits + (zw - low if ks else 0)
+
+        options = [()] + [(k,) for k in range(1, n)] + list(combinations(range(1, n), 2))
+        best = min(options, key=lambda ks: (cost(ks), len(ks)))
+        return tuple((k, *segment(k)) for k in best)
 
     @property
     def stages(self):
@@ -308,7 +377,8 @@ class Cordic(wiring.Component):
 
     Parameters
     ----------
-    xy_width, angle_bits, min_magnitude, iterations_per_cycle, compensate_gain, z_in_frac_bits
+    xy_width, angle_bits, min_magnitude, iterations_per_cycle, compensate_gain, z_in_frac_bits,
+    rotate_magnitude
         See :class:`CordicPlan`.
 
     Members
@@ -331,12 +401,13 @@ class Cordic(wiring.Component):
     """
 
     def __init__(self, *, xy_width, angle_bits, min_magnitude=1, iterations_per_cycle=1,
-                 compensate_gain=True, z_in_frac_bits=0):
+                 compensate_gain=True, z_in_frac_bits=0, rotate_magnitude=None):
         self._plan = CordicPlan(xy_width=xy_width, angle_bits=angle_bits,
                                 min_magnitude=min_magnitude,
                                 iterations_per_cycle=iterations_per_cycle,
                                 compensate_gain=bool(compensate_gain),
-                                z_in_frac_bits=z_in_frac_bits)
+                                z_in_frac_bits=z_in_frac_bits,
+                                rotate_magnitude=rotate_magnitude)
         p = self._plan
         super().__init__({
             "in_valid": In(1),
@@ -450,9 +521,58 @@ class Cordic(wiring.Component):
         m.d.comb += yh.eq(y0 ^ c.replicate(iw - g))
         x, yw, z, vec, valid = x0, yh, z0, vector, self.in_valid
         lx = ly = g
+        yws = p.y_widths
+        # z = zh * 2**lz + z, zh frozen (:attr:`CordicPlan.z_splits`); the output's
+        # rounding is added with the last micro-rotation's constant.
+        zh, lz = None, zw
+        splits = {k: (low, width) for k, low, width in p.z_splits}
+        half = 1 << (p.z_guard - 1) if p.z_guard else 0
+
+        def carry_into(zh, z, lz):
+            # zh + (z >> lz): the accumulator's carry (-1, 0 or 1) into the frozen bits
+            if zh is None:
+                return Const(0, 0)
+            s = Signal(len(zh))
+            m.d.comb += s.eq(zh + z[lz:].as_signed())
+            return s
+
+        def angle(i, z, ccw, cw):
+            a = p.atan_table[i]
+            h = half if i == p.iterations - 1 else 0
+            zn = Signal(signed(len(z)), name=f"z{i + 1}")
+            m.d.comb += zn.eq(z + _select_bits(ccw, cw, h - a, h + a, len(z)))
+            return zn
+
+        def settle(i, w, low, c, cw, z, vec):
+            # y before micro-rotation i from w = (y ^ C) of the one before, c its decision:
+            # y ^ (next C) and the next decision (e = c ^ next c), or y if i == split.
+            if i == split:
+                y = Signal(signed(len(w)), name=f"y{i}")
+                m.d.comb += y.eq(w ^ c.replicate(len(w)))
+                return y, None, None
+            yb, zb = p.sign_bits(i)
+            yb2, zb2 = min(yb + 1, yws[i] - 1), min(zb + 1, zw - 1)
+            cn, cwn = Signal(name=f"ccw{i}"), Signal(name=f"cw{i}")
+            e = Signal(name=f"e{i}")
+            yh = Signal(signed(len(w)), name=f"yh{i}")
+            wb = w[yb - low] if yb >= low else c
+            wb2 = w[yb2 - low] if yb2 >= low else c
+            m.d.comb += [cn.eq(Mux(vec, wb ^ c, ~z[zb])),
+                         cwn.eq(Mux(vec, wb2 ^ cw, z[zb2])),
+                         e.eq(Mux(vec, wb, cw ^ z[zb])),
+                         yh.eq(w ^ e.replicate(len(w)))]
+            return yh, cn, cwn
+
+        pending = None
         for stage in range(p.stages):
             for i in p.stage_iterations[stage]:
-                zn = Signal(signed(zw), name=f"z{i + 1}")
+                if i in splits:
+                    low, width = splits[i]
+                    zhn = Signal(zw - low, name=f"zh{i}")
+                    zl = Signal(signed(width), name=f"zl{i}")
+                    m.d.comb += [zhn.eq(Cat(z[low:lz], carry_into(zh, z, lz))),
+                                 zl.eq(z[:low])]
+                    zh, z, lz = zhn, zl, low
                 if i < split:
                     # x - d (y >> i) = x + ((y ^ C) >> i) + c; bits below ``mx`` are zero.
                     mx = min(lx, max(ly - i, 0))
@@ -462,58 +582,46 @@ class Cordic(wiring.Component):
                                                  c, iw - mx))
                     # y + d (x >> i) = (y ^ C - (x >> i)) ^ C; bits below ``my`` are c.
                     my = min(ly, max(lx - i, 0))
-                    w = Signal(signed(iw - my), name=f"w{i + 1}")
-                    m.d.comb += [
-                        w.eq(part(yw, ly, c, my, iw - my) - part(x, lx, Const(0), i + my,
-                                                                  iw - my)),
-                        zn.eq(z + _select_bits(c, cw, -p.atan_table[i], p.atan_table[i], zw)),
-                    ]
+                    wy = yws[i + 1] - my
+                    w = Signal(signed(wy), name=f"w{i + 1}")
+                    m.d.comb += w.eq(part(yw, ly, c, my, wy) - part(x, lx, Const(0), i + my, wy))
+                    zn = angle(i, z, c, cw)
                     lx, ly = mx, my
-                    if i + 1 < split:
-                        # The next decision, and e = c ^ (next c).
-                        yb, zb = p.sign_bits(i + 1)
-                        yb2, zb2 = min(yb + 1, iw - 1), min(zb + 1, zw - 1)
-                        cn, cwn = Signal(name=f"ccw{i + 1}"), Signal(name=f"cw{i + 1}")
-                        e = Signal(name=f"e{i + 1}")
-                        yh = Signal(signed(iw - my), name=f"yh{i + 1}")
-                        wb = w[yb - my] if yb >= my else c
-                        wb2 = w[yb2 - my] if yb2 >= my else c
-                        m.d.comb += [cn.eq(Mux(vec, wb ^ c, ~zn[zb])),
-                                     cwn.eq(Mux(vec, wb2 ^ cw, zn[zb2])),
-                                     e.eq(Mux(vec, wb, cw ^ zn[zb])),
-                                     yh.eq(w ^ e.replicate(iw - my))]
-                        yw, c, cw = yh, cn, cwn
-                    else:
-                        # Back to y itself: (y ^ C) ^ C.
-                        yn = Signal(signed(iw - my), name=f"y{i + 1}")
-                        m.d.comb += yn.eq(w ^ c.replicate(iw - my))
-                        yw, c = yn, None
+                    # The next form of y: complemented by the next decision, or y itself.
+                    # After a stage's last micro-rotation this happens behind its register,
+                    # so that no LUT follows the last carry chain.
+                    pending = (i + 1, w, my, c, cw, zn)
+                    yw = w
+                    if i != p.stage_iterations[stage][-1]:
+                        yw, c, cw = settle(*pending, vec)
+                        pending = None
                 else:
                     if lx or ly:
-                        x, yw = part(x, lx, Const(0), 0, iw), part(yw, ly, Const(0), 0, iw)
+                        x = part(x, lx, Const(0), 0, iw)
+                        yw = part(yw, ly, Const(0), 0, yws[i])
                         lx = ly = 0
                     ybit, zbit = p.sign_bits(i)
                     ccw = Signal(name=f"ccw{i}")
                     cw = Signal(name=f"cw{i}")
-                    yb2, zb2 = min(ybit + 1, iw - 1), min(zbit + 1, zw - 1)
+                    yb2, zb2 = min(ybit + 1, yws[i] - 1), min(zbit + 1, zw - 1)
                     m.d.comb += [ccw.eq(Mux(vec, yw[ybit], ~z[zbit])),
                                  cw.eq(Mux(vec, ~yw[yb2], z[zb2]))]
+                    wy = yws[i + 1]
                     xn = Signal(signed(iw), name=f"x{i + 1}")
-                    yn = Signal(signed(iw), name=f"y{i + 1}")
+                    yn = Signal(signed(wy), name=f"y{i + 1}")
                     # One adder per word: a subtraction is the addition of the complement
                     # plus a carry in, so the direction only selects what feeds the adder.
-                    ty, tx = (yw >> i), (x >> i)
+                    ty, tx = part(yw, 0, None, i, iw), part(x, 0, None, i, wy)
                     m.d.comb += [
                         xn.eq(_add_carry(x, Mux(ccw, ~ty, ty), ccw, iw)),
-                        yn.eq(_add_carry(yw, Mux(ccw, tx, ~tx), cw, iw)),
-                        zn.eq(z + _select_bits(ccw, cw, -p.atan_table[i], p.atan_table[i],
-                                               zw)),
+                        yn.eq(_add_carry(part(yw, 0, None, 0, wy), Mux(ccw, tx, ~tx), cw, wy)),
                     ]
+                    zn = angle(i, z, ccw, cw)
                     yw = yn
                 x, z = xn, zn
             xr = Signal(signed(iw - lx), name=f"xr{stage}")
-            yr = Signal(signed(iw - ly), name=f"yr{stage}")
-            zr = Signal(signed(zw), name=f"zr{stage}")
+            yr = Signal(signed(len(yw)), name=f"yr{stage}")
+            zr = Signal(signed(len(z)), name=f"zr{stage}")
             vr = Signal(name=f"vec{stage}")
             valr = Signal(name=f"valid{stage}")
             m.d.sync += [xr.eq(x), yr.eq(yw), zr.eq(z), vr.eq(vec), valr.eq(valid)]
@@ -521,17 +629,20 @@ class Cordic(wiring.Component):
                 cr, cwr = Signal(name=f"ccw_r{stage}"), Signal(name=f"cw_r{stage}")
                 m.d.sync += [cr.eq(c), cwr.eq(cw)]
                 c, cw = cr, cwr
+            if zh is not None:
+                zhr = Signal(len(zh), name=f"zhr{stage}")
+                m.d.sync += zhr.eq(zh)
+                zh = zhr
             x, yw, z, vec, valid = xr, yr, zr, vr, valr
+            if pending is not None:
+                yw, c, cw = settle(pending[0], yw, ly, c, cw, z, vec)
+                pending = None
         x = part(x, lx, Const(0), 0, iw)
         y = part(yw, ly, Const(0), 0, iw)
 
-        # Angle out: round to nearest, wrap at one turn.
+        # Angle out: rounded to nearest (half an output LSB is in), wraps at one turn.
         zo = Signal(signed(p.angle_bits))
-        if p.z_guard:
-            # Nearest: ((z >> (g-1)) + 1) >> 1 equals (z + half) >> g with a narrower adder.
-            m.d.comb += zo.eq(((z >> (p.z_guard - 1)) + 1) >> 1)
-        else:
-            m.d.comb += zo.eq(z)
+        m.d.comb += zo.eq(Cat(z[:lz], carry_into(zh, z, lz))[p.z_guard:])
 
         if p.compensate_gain:
             half = 1 << (p.gain_shift - 1)

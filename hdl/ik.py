@@ -265,8 +265,11 @@ class IKPlan:
         # The tool vector is rotated by the pitch at the CORDIC's full internal angle
         # resolution: rounding the pitch to angle_bits would move the wrist point by
         # Lt * LSB / 2, which the elbow triangle amplifies near the stretched arm.
+        # The only rotation is the RV-M1's tool vector (Lt, 0); the SCARA only vectors.
         self.cordic = CordicPlan(**request,
-                                 z_in_frac_bits=CordicPlan(**request).z_guard)
+                                 z_in_frac_bits=CordicPlan(**request).z_guard,
+                                 rotate_magnitude=self.tool_raw if robot.kinematics == "rvm1"
+                                 else 0)
         g = self.cordic.xy_guard
         k = self.cordic.gain if self.kinematics == "rvm1" else 1.0
         self.scale = k
@@ -513,7 +516,7 @@ class IK(wiring.Component):
         m.submodules.cordic = cordic = Cordic(
             xy_width=xw, angle_bits=ab, min_magnitude=cp.min_magnitude,
             iterations_per_cycle=cp.iterations_per_cycle, compensate_gain=False,
-            z_in_frac_bits=cp.z_in_frac_bits)
+            z_in_frac_bits=cp.z_in_frac_bits, rotate_magnitude=cp.rotate_magnitude)
         zf = cp.z_in_frac_bits
         m.submodules.sqrt = sqrt = Sqrt(width=p.sqrt.width,
                                         steps_per_cycle=p.sqrt.steps_per_cycle)

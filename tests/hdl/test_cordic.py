@@ -103,6 +103,8 @@ def test_precision_sets_iterations_and_guards():
      r"min_magnitude must be an integer in \[1, 128\]"),
     ("z_in_frac_bits", dict(xy_width=16, angle_bits=16, z_in_frac_bits=9),
      r"z_in_frac_bits must be an integer in \[0, 6\]"),
+    ("rotate_magnitude", dict(xy_width=8, angle_bits=16, rotate_magnitude=-1),
+     r"rotate_magnitude must be an integer in \[0, 256\]"),
 ])
 def test_bad_configuration(name, kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -136,15 +138,29 @@ def run_cordic(dut, ops):
     return results
 
 
-def check_gateware_equals_model(dut, seed):
-    xy_width, angle_bits = len(dut.x), dut.plan.angle_bits
+def random_ops(plan, seed, n=150):
+    """Corners of the input square and random operations; rotations within
+    ``plan.rotate_magnitude`` when it is set."""
     rng = random.Random(seed)
-    lo, hi = -(1 << (xy_width - 1)), (1 << (xy_width - 1)) - 1
-    zlo, zhi = -(1 << (angle_bits - 1)), (1 << (angle_bits - 1)) - 1
-    corners = [(m, x, y, z) for m in CordicMode for x in (lo, hi, 0) for y in (lo, hi, 0)
-               for z in (zlo, zhi, 0)]
-    ops = corners + [(rng.choice(list(CordicMode)), rng.randint(lo, hi), rng.randint(lo, hi),
-                      rng.randint(zlo, zhi)) for _ in range(150)]
+    lo, hi = -(1 << (plan.xy_width - 1)), (1 << (plan.xy_width - 1)) - 1
+    zlo, zhi = -(1 << (plan.angle_bits - 1)), (1 << (plan.angle_bits - 1)) - 1
+    ops = [(m, x, y, z) for m in CordicMode for x in (lo, hi, 0) for y in (lo, hi, 0)
+           for z in (zlo, zhi, 0)]
+    ops += [(rng.choice(list(CordicMode)), rng.randint(lo, hi), rng.randint(lo, hi),
+             rng.randint(zlo, zhi)) for _ in range(n)]
+    r = plan.rotate_magnitude
+    if r is None:
+        return ops
+    ops = [op for op in ops if op[0] is CordicMode.VECTOR]
+    edge = [(r, 0), (-r, 0), (0, r), (0, -r), (0, 0)]
+    for _ in range(n):
+        t, f = rng.uniform(-math.pi, math.pi), rng.choice([1.0, rng.random()])
+        edge.append((math.trunc(r * f * math.cos(t)), math.trunc(r * f * math.sin(t))))
+    return ops + [(CordicMode.ROTATE, x, y, rng.randint(zlo, zhi)) for x, y in edge]
+
+
+def check_gateware_equals_model(dut, seed):
+    ops = random_ops(dut.plan, seed)
     got = run_cordic(dut, ops)
     for op, g in zip(ops, got):
         r = cordic(dut.plan, *op)
@@ -166,6 +182,35 @@ def test_gateware_equals_model_with_both_forms_of_y(xy_width, angle_bits, per_cy
                  compensate_gain=compensate, min_magnitude=min_magnitude)
     assert dut.plan.complemented_iterations < dut.iterations
     check_gateware_equals_model(dut, seed=min_magnitude)
+
+
+#: (xy_width, angle_bits, min_magnitude, rotate_magnitude): rotations of short vectors
+#: only (the IK's tool vector), and a unit that only vectors.
+ROTATE_CONFIGS = [(16, 20, 1 << 10, 3000), (12, 16, 1, 0), (26, 26, 1 << 20, 4718592)]
+
+
+@pytest.mark.parametrize("xy_width,angle_bits,min_magnitude,rotate_magnitude", ROTATE_CONFIGS)
+def test_y_word_holds_every_value(xy_width, angle_bits, min_magnitude, rotate_magnitude):
+    """The narrowed y words hold y before every micro-rotation and at the output."""
+    plan = CordicPlan(xy_width=xy_width, angle_bits=angle_bits, min_magnitude=min_magnitude,
+                      compensate_gain=False, rotate_magnitude=rotate_magnitude)
+    assert plan.y_widths[-1] < plan.internal_width
+    for mode, x, y, z in random_ops(plan, seed=xy_width, n=400):
+        trace = []
+        r = cordic(plan, mode, x, y, z, trace=trace)
+        ys = [yi for _, yi, _ in trace] + [r.y]
+        for width, yi in zip(plan.y_widths, ys):
+            assert -(1 << (width - 1)) <= yi < (1 << (width - 1)), (mode, x, y, z)
+
+
+@pytest.mark.parametrize("xy_width,angle_bits,min_magnitude,rotate_magnitude",
+                         ROTATE_CONFIGS[:2])
+def test_gateware_equals_model_with_short_rotations(xy_width, angle_bits, min_magnitude,
+                                                    rotate_magnitude):
+    dut = Cordic(xy_width=xy_width, angle_bits=angle_bits, min_magnitude=min_magnitude,
+                 iterations_per_cycle=3, compensate_gain=False,
+                 rotate_magnitude=rotate_magnitude)
+    check_gateware_equals_model(dut, seed=rotate_magnitude)
 
 
 def test_latency_is_as_declared():
