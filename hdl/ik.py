@@ -9,8 +9,9 @@ is solved as two angles of the same ``(C, S)`` pair,
     elbow    = atan2(e S, C),
     shoulder = phi - atan2(-e S, C + 2 a**2),     phi = atan2(v, u) of the wrist point,
 
-with ``e = +/-1`` the elbow configuration. ``S**2 = (2ab - C)(2ab + C)`` is formed exactly,
-so the out-of-reach test (a negative factor) is exact for the rounded ``C``.
+with ``e = +/-1`` the elbow configuration. ``S**2 = (2ab - C)(2ab + C) = (2ab)**2 - C**2``
+is formed exactly, so the out-of-reach test (a negative factor, ``|C| > 2ab``) is exact for
+the rounded ``C``.
 
 RV-M1 (x, y, z, pitch, roll -> J1..J5), joint conventions of :mod:`firmware_model.robot`::
 
@@ -78,7 +79,7 @@ COUNTS_WIDTH = 32
 #: elbow's error grows as 1/sin(elbow) times the wrist point's rounding, which the tool
 #: vector's rotation by the pitch sets: 26 bits keep the joints within 0.001 deg on all but
 #: a few poses in 10**5 (elbow < 0.015 deg) in 41 cycles; 24 bits take 38 cycles and about
-#: 600 ALUTs less, with ten times as many such poses (elbow up to 0.13 deg).
+#: 450 ALUTs less, with ten times as many such poses (elbow up to 0.13 deg).
 DEFAULT_ANGLE_BITS = 26
 
 #: Resolution of the elbow-triangle quantities C and S relative to ``2ab``, in bits beyond
