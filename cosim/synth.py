@@ -72,7 +72,7 @@ def _cordic():
     p = IKPlan(load_robot("rvm1")).cordic
     return Cordic(xy_width=p.xy_width, angle_bits=p.angle_bits, min_magnitude=p.min_magnitude,
                   iterations_per_cycle=p.iterations_per_cycle, compensate_gain=False,
-                  z_in_frac_bits=p.z_in_frac_bits)
+                  z_in_frac_bits=p.z_in_frac_bits, rotate_magnitude=p.rotate_magnitude)
 
 
 def _ik(name):
