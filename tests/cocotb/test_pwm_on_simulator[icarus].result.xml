@@ -1,9 +1,0 @@
-<?xml version='1.0' encoding='utf-8'?>
-<testsuites name="cocotb tests"><testsuite name="tb_pwm" errors="0" failures="1" skipped="0" tests="1" time="1.095" timestamp="2026-12-13T20:21:30.969935+00:00" hostname="vm"><testcase classname="tb_pwm" name="gates_match_model_and_rules" time="1.095"><failure message="assert (1339, 1247, 0, 2778) == (1338, 1312, 0, 2778)&#10; +  where (1338, 1312, 0, 2778) = tuple(Gates(a_hi=1338, a_lo=1312, b_hi=0, b_lo=2778))&#10; +    where Gates(a_hi=1338, a_lo=1312, b_hi=0, b_lo=2778) = on_cycles(701, half_period=1389, dead_time=64)" type="AssertionError">Traceback (most recent call last):
-  File "/work/main/tests/cocotb/tb_pwm.py", line 92, in gates_match_model_and_rules
-    assert measured == tuple(on_cycles(steady, half_period=half, dead_time=dead))
-AssertionError: assert (1339, 1247, 0, 2778) == (1338, 1312, 0, 2778)
- +  where (1338, 1312, 0, 2778) = tuple(Gates(a_hi=1338, a_lo=1312, b_hi=0, b_lo=2778))
- +    where Gates(a_hi=1338, a_lo=1312, b_hi=0, b_lo=2778) = on_cycles(701, half_period=1389, dead_time=64)
-</failure><properties><property name="cocotb" value="True" /><property name="random_seed" value="1797193289" /><property name="file" value="/work/main/tests/cocotb/tb_pwm.py" /><property name="line" value="21" /><property name="sim_time_unit" value="ns" /><property name="sim_time_start" value="0.0" /><property name="sim_time_stop" value="444520.0" /><property name="sim_time_duration" value="444520.0" /><property name="sim_time_ratio" value="405928.68839639117" /></properties><system-err>Test failed with COCOTB_RANDOM_SEED=1797193289
-</system-err></testcase></testsuite></testsuites>
