@@ -246,10 +246,12 @@ class Engine(abc.ABC):
             only, 3 both on: shoot-through).
         """
         self._check_open()
-        if type(cycles) is not int or cycles < 0:
-            if isinstance(cycles, bool) or not isinstance(cycles, Integral) or cycles < 0:
+        if type(cycles) is not int:
+            if isinstance(cycles, bool) or not isinstance(cycles, Integral):
                 raise ValueError(f"cycles must be an integer >= 0, not {cycles!r}")
             cycles = int(cycles)
+        if cycles < 0:
+            raise ValueError(f"cycles must be an integer >= 0, not {cycles!r}")
         if edges is None:
             edges = _NO_EDGES
         if not (self._checks_edges and type(edges) is np.ndarray and edges.dtype == EDGE_DTYPE

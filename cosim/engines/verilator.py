@@ -273,12 +273,12 @@ _TRAINING = ("bench workload (every axis in speed mode, encoder steps every 1250
 
 def _train(ic, library):
     """Run the training workload on the instrumented ``library`` and write its profile."""
-    from .bench import _schedule, configure
+    from .bench import QUANTUM_S, _schedule, configure
 
     engine = VerilatorEngine(ic, _library=library)
     try:
         configure(engine)
-        regmap, quantum = ic.regmap, round(ic.clk_freq * 10e-6)
+        regmap, quantum = ic.regmap, round(ic.clk_freq * QUANTUM_S)
         reads = [regmap.address(f"axis{n}.{name}") for n in range(ic.n_axes)
                  for name in ("POSITION", "SPEED", "DUTY", "FAULT")]
         ik_start = 0
