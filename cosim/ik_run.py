@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from firmware_model import kinematics as kin
-from firmware_model.robot import load_robot
+from reference import kinematics as kin
+from description.robot import load_robot
 
 
 __all__ = ["IKInputError", "CLOCK_HZ", "solve", "decode_position", "random_poses",
@@ -69,9 +69,9 @@ def _reach_message(robot, pose_si):
     x, y, z = pose_si[:3]
     radius = math.hypot(x, y)
     if robot.kinematics == "rvm1":
-        if radius < kin.AXIS_CLEARANCE:
+        if radius < robot.axis_clearance:
             return (f"(x, y) = ({x * 1e3:g}, {y * 1e3:g}) mm is within "
-                    f"{kin.AXIS_CLEARANCE * 1e3:g} mm of the J1 axis, where J1 is undefined")
+                    f"{robot.axis_clearance * 1e3:g} mm of the J1 axis, where J1 is undefined")
         a, b = robot.length("upper_arm"), robot.length("forearm")
         rw = radius - robot.tool_length * math.cos(pose_si[3])
         zw = z - robot.length("shoulder_height") - robot.tool_length * math.sin(pose_si[3])
@@ -146,7 +146,7 @@ def solve(robot_name, pose, engine="hdl", elbow=1, *, strict=True):
         SCARA: ``x, y, z, yaw``.
     engine : {"hdl", "float"}
         ``"hdl"`` runs :class:`hdl.ik.IK` in Amaranth's simulator and measures the cycles
-        from ``start`` to ``done``; ``"float"`` is :func:`firmware_model.kinematics.inverse`.
+        from ``start`` to ``done``; ``"float"`` is :func:`reference.kinematics.inverse`.
     elbow : {1, -1}
         Sign of the elbow joint (RV-M1 J3, SCARA J2).
     strict : bool
@@ -182,7 +182,7 @@ def solve(robot_name, pose, engine="hdl", elbow=1, *, strict=True):
         counts = [int(round(qi * j.counts_per_joint_unit)) for qi, j in zip(q, robot.joints)]
         oor, limits = bool(sol.out_of_reach), [bool(b) for b in sol.joint_limit]
     else:
-        from firmware_model.models.ik import encode_pose
+        from hdl.models.ik import encode_pose
         plan = _plan(robot_name)
         try:
             raw = encode_pose(plan, pose)
@@ -246,7 +246,7 @@ def accuracy(robot_name, poses=10_000, seed=1, **ik_kwargs):
     ``ik_kwargs`` are parameters of :class:`hdl.ik.IKPlan` (``angle_bits``...) other than
     the defaults the IC is built with.
     """
-    from firmware_model.models.ik import encode_pose, solve_raw
+    from hdl.models.ik import encode_pose, solve_raw
     robot, plan = _robot(robot_name), _plan(robot_name, **ik_kwargs)
     rev = np.array([j.kind == "revolute" for j in robot.joints])
     per_unit = np.array([j.counts_per_joint_unit for j in robot.joints])

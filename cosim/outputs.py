@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model import kinematics
+from reference import kinematics
 
 
 __all__ = ["Trace", "write_trace", "summarize", "rise_times", "write_plots", "path_deviation"]

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model import kinematics
-from firmware_model.robot import load_robot
+from reference import kinematics
+from description.robot import load_robot
 from hdl.top import MotionIC
 
 from .outputs import summarize, write_plots, write_trace

@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model import kinematics
+from reference import kinematics
 from firmware_model.driver import ICDriver
-from firmware_model.float_controller import float_cascades
-from firmware_model.robot import load_robot
+from reference.float_controller import float_cascades
+from description.robot import load_robot
 from firmware_model.scenarios import build_trajectory
-from hdl.regmap import AXIS_FAULTS
+from description.regmap import AXIS_FAULTS
 from hdl.top import MotionIC
 
 from .coupling import Coupling, CurrentSensor

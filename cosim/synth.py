@@ -68,7 +68,7 @@ class _Factory:
 def _cordic():
     from hdl.cordic import Cordic
     from hdl.ik import IKPlan
-    from firmware_model.robot import load_robot
+    from description.robot import load_robot
     p = IKPlan(load_robot("rvm1")).cordic
     return Cordic(xy_width=p.xy_width, angle_bits=p.angle_bits, min_magnitude=p.min_magnitude,
                   iterations_per_cycle=p.iterations_per_cycle, compensate_gain=False,

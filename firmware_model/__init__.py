@@ -1,1 +1,2 @@
-"""The Nios-II-side software model: planner, kinematics reference, bit-true models."""
+"""The Nios-II side of the system in Python: the IC driver (through the register-map
+description only), the trajectory planner and the scenarios."""

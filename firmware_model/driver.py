@@ -8,7 +8,7 @@ kinematics from the IK unit. It reaches the IC only through a bus object with tw
     bus.write(byte_address, value)     # value is sent as its low 32 bits
 
 (an engine of :mod:`cosim`, or a fake in the tests), and it knows the IC only through its
-:class:`hdl.regmap.RegisterMap`: addresses, formats and bit fields all come from there.
+:class:`description.regmap.RegisterMap`: addresses, formats and bit fields all come from there.
 
 Values are checked before they are written: a gain outside its format or a position outside
 Q31.0 raises a :class:`DriverError` naming the axis and the quantity, instead of being
@@ -19,8 +19,8 @@ import math
 import numbers
 from dataclasses import dataclass
 
-from hdl.fixed import Rounding
-from hdl.regmap import (
+from description.fixed import Rounding
+from description.regmap import (
     ANGLE_FORMAT, AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, Access, RegisterMap,
 )
 
@@ -120,7 +120,7 @@ class AxisReadout:
     duty : int
         Duty applied to the PWM, carrier counts.
     faults : tuple of str
-        Sticky faults set, names of :data:`hdl.regmap.AXIS_FAULTS`.
+        Sticky faults set, names of :data:`description.regmap.AXIS_FAULTS`.
     status : tuple of str
         STATUS bits set: ``running``, ``dir``, ``index_seen``, ``braking``.
     current, current_ref : int or None
@@ -150,9 +150,9 @@ class FaultReport:
     Attributes
     ----------
     global_faults : tuple of str
-        Names of :data:`hdl.regmap.GLOBAL_FAULTS` that are set.
+        Names of :data:`description.regmap.GLOBAL_FAULTS` that are set.
     axes : tuple of tuple of str
-        Per axis, names of :data:`hdl.regmap.AXIS_FAULTS` that are set.
+        Per axis, names of :data:`description.regmap.AXIS_FAULTS` that are set.
     bad_addr : int or None
         ``BAD_ADDR`` when a bus fault is set, else None.
     """
@@ -211,7 +211,7 @@ class ICDriver:
     ----------
     bus
         Object with ``read(byte_address) -> int`` and ``write(byte_address, value)``.
-    regmap : hdl.regmap.RegisterMap
+    regmap : description.regmap.RegisterMap
         The map of the IC on the bus (``MotionIC.regmap``).
     ik_polls : int
         STATUS reads an IK request may take before :class:`IKTimeout`.
@@ -224,7 +224,7 @@ class ICDriver:
 
     def __init__(self, bus, regmap, *, ik_polls=DEFAULT_IK_POLLS):
         if not isinstance(regmap, RegisterMap):
-            raise DriverError(f"regmap must be an hdl.regmap.RegisterMap, not {regmap!r}")
+            raise DriverError(f"regmap must be an description.regmap.RegisterMap, not {regmap!r}")
         if not isinstance(ik_polls, int) or isinstance(ik_polls, bool) or ik_polls < 1:
             raise DriverError(f"ik_polls must be a positive integer, not {ik_polls!r}")
         self.bus = bus
@@ -274,7 +274,7 @@ class ICDriver:
         Raises
         ------
         ICMismatch
-            The ID is not :data:`hdl.regmap.IC_ID`, or a CONFIG field differs from the map.
+            The ID is not :data:`description.regmap.IC_ID`, or a CONFIG field differs from the map.
         """
         ident = self.read("global.ID")
         if ident != IC_ID:
@@ -307,7 +307,7 @@ class ICDriver:
             Current-loop gains; required when the IC has the current loop, refused
             otherwise.
         trip_mask : iterable of str
-            Faults (names of :data:`hdl.regmap.AXIS_FAULTS` but ``tripped``) that disable
+            Faults (names of :data:`description.regmap.AXIS_FAULTS` but ``tripped``) that disable
             the axis.
 
         Raises
@@ -370,7 +370,7 @@ class ICDriver:
                                 trip_mask=trip_mask)
 
     def enable(self, n, mode="position", *, hold=False):
-        """Close the loops of axis ``n`` in ``mode`` (a key of :data:`hdl.regmap.AXIS_MODES`).
+        """Close the loops of axis ``n`` in ``mode`` (a key of :data:`description.regmap.AXIS_MODES`).
 
         ``hold`` keeps the loop integrators at zero.
         """

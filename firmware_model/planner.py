@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import inverse
+from reference.kinematics import inverse
 
 
 __all__ = [
@@ -96,7 +96,7 @@ class JointLimits:
 
         Parameters
         ----------
-        robot : firmware_model.robot.Robot
+        robot : description.robot.Robot
         accel : array-like, shape (dof,), optional
             Acceleration limits in counts/s^2 (the description has none).
         """
@@ -417,7 +417,7 @@ def joint_counts(robot, q):
 
 
 def float_ik(robot, elbow=1):
-    """IK callable on the float reference :func:`firmware_model.kinematics.inverse`.
+    """IK callable on the float reference :func:`reference.kinematics.inverse`.
 
     Returns
     -------

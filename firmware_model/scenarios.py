@@ -61,9 +61,9 @@ from typing import Mapping
 
 import numpy as np
 
+from description.robot import POSE_NAMES, load_robot
+
 from . import planner
-from .kinematics import POSE_NAMES
-from .robot import load_robot
 
 
 __all__ = [
@@ -506,7 +506,7 @@ def build_trajectory(scenario, *, rate_hz, driver=None, ik=None, robot=None):
     ik : callable, optional
         ``ik(pose_mm_deg) -> counts``: solves the points instead of what ``options.ik``
         names.
-    robot : firmware_model.robot.Robot, optional
+    robot : description.robot.Robot, optional
         Loaded from ``scenario.robot`` when not given.
 
     Returns

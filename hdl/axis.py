@@ -8,7 +8,7 @@ count difference per speed period, 18 kHz PWM with 1.28 us dead band); the optio
 current loop follows seed 000 and runs once per PWM period on a current sample taken at the
 carrier bottom, where the ripple of a centred PWM crosses its mean.
 
-Units and formats (see :mod:`hdl.regmap`): positions in encoder counts (Q31.0); the speed
+Units and formats (see :mod:`description.regmap`): positions in encoder counts (Q31.0); the speed
 reference in counts per speed period with 8 fraction bits (Q15.8); the speed estimate in
 whole counts per speed period; the duty in PWM carrier counts (+/- ``duty_max``); currents in
 ADC counts (Q11.0). Loop gains are UQ4.12 registers with a fixed per-loop power-of-two scaling
@@ -23,7 +23,7 @@ from .fixed import Q
 from .loops import PI, GAIN_FORMAT
 from .pwm import PWM
 from .qep import QEP
-from .regmap import AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT, POSITION_FORMAT, SPEED_REF_FORMAT
+from description.regmap import AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT, POSITION_FORMAT, SPEED_REF_FORMAT
 from .speed import SpeedEstimator
 
 
@@ -68,7 +68,7 @@ class Axis(wiring.Component):
         Loop strobes from the IC's :class:`hdl.timers.LoopTimer`.
     enable, brake, hold : In(1)
     mode : In(2)
-        :data:`hdl.regmap.AXIS_MODES`.
+        :data:`description.regmap.AXIS_MODES`.
     pos_cmd, spd_cmd, duty_cmd : In
         Commands for the position, speed and duty modes.
     kp_pos, kp_spd, ki_spd, kp_cur, ki_cur : In(UQ4.12)

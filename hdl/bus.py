@@ -1,4 +1,4 @@
-"""Avalon-MM style register slave built from a :class:`hdl.regmap.RegisterMap`.
+"""Avalon-MM style register slave built from a :class:`description.regmap.RegisterMap`.
 
 Timing (all on the rising clock edge):
 
@@ -23,7 +23,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .fixed import hdl_saturate
-from .regmap import Access
+from description.regmap import Access
 
 
 __all__ = ["avalon_signature", "RegisterBank"]

@@ -36,7 +36,7 @@ to what a rotation of the largest vector asked for needs (:attr:`CordicPlan.y_wi
 The square root is the restoring digit recurrence (one result bit per step, ``root =
 floor(sqrt(radicand))``, exact), iterated ``steps_per_cycle`` steps per clock.
 
-The arithmetic is modelled bit for bit by :mod:`firmware_model.models.cordic`; the
+The arithmetic is modelled bit for bit by :mod:`hdl.models.cordic`; the
 constants below (iteration count, table, gain constant) are computed once, in
 :class:`CordicPlan`, and read by the gateware, the model and the tests.
 """

@@ -13,7 +13,7 @@ with ``e = +/-1`` the elbow configuration. ``S**2 = (2ab - C)(2ab + C) = (2ab)**
 is formed exactly, so the out-of-reach test (a negative factor, ``|C| > 2ab``) is exact for
 the rounded ``C``.
 
-RV-M1 (x, y, z, pitch, roll -> J1..J5), joint conventions of :mod:`firmware_model.robot`::
+RV-M1 (x, y, z, pitch, roll -> J1..J5), joint conventions of :mod:`description.robot`::
 
     J1 = atan2(y, x),  K r = |CORDIC(x, y)|
     K (Lt cos p, Lt sin p) = CORDIC-rotate((Lt, 0), p)          (Lt: wrist axis to tool)
@@ -41,7 +41,7 @@ Formats (the register interface carries them unchanged):
   revolute joints in 32-bit BAM, prismatic joints in Q15.16 mm).
 
 Flags (valid with ``done``): ``out_of_reach`` -- the target is beyond the arm's reach, inside
-its dead zone, or (RV-M1) within :data:`firmware_model.kinematics.AXIS_CLEARANCE` of the J1
+its dead zone, or (RV-M1) within :attr:`description.robot.Robot.axis_clearance` of the J1
 axis; ``joint_limit`` -- one bit per joint outside its range. When ``out_of_reach`` is set
 the joint outputs are meaningless (the square root is fed zero), never a silent answer.
 
@@ -49,7 +49,7 @@ Timing: ``done`` comes :attr:`IK.latency` cycles after ``start`` (41 for the RV-
 for the SCARA with the defaults: 820 ns / 580 ns at 50 MHz); ``busy`` falls with ``done``,
 so the next ``start`` is accepted in the ``done`` cycle. Predicted accuracy: :meth:`IKPlan.joint_error_bound`.
 
-The arithmetic is modelled bit for bit by :mod:`firmware_model.models.ik`, which reads the
+The arithmetic is modelled bit for bit by :mod:`hdl.models.ik`, which reads the
 constants from :class:`IKPlan`.
 """
 
@@ -60,8 +60,8 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from firmware_model.kinematics import AXIS_CLEARANCE
-from firmware_model.robot import load_robot
+from description.formats import ANGLE_IO_BITS, COUNTS_WIDTH, LENGTH_FORMAT
+from description.robot import load_robot
 
 from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
 from .fixed import Q
@@ -69,12 +69,6 @@ from .fixed import Q
 
 __all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK"]
 
-#: Cartesian inputs and prismatic joint positions: mm in Q15.16.
-LENGTH_FORMAT = Q(15, 16)
-#: Width of every angle on the ports: binary angle, one turn = 2**ANGLE_IO_BITS.
-ANGLE_IO_BITS = 32
-#: Width of the ``counts`` outputs.
-COUNTS_WIDTH = 32
 #: Internal angle precision (BAM bits) of the IK unit. Near the RV-M1's stretched arm the
 #: elbow's error grows as 1/sin(elbow) times the wrist point's rounding, which the tool
 #: vector's rotation by the pitch sets: 26 bits keep the joints within 0.001 deg on all but
@@ -215,7 +209,7 @@ class IKPlan:
 
     Parameters
     ----------
-    robot : firmware_model.robot.Robot
+    robot : description.robot.Robot
     angle_bits : int
         Internal angle precision (BAM bits), 16 ... 30.
     iterations_per_cycle : int
@@ -299,7 +293,7 @@ class IKPlan:
             self.k_shift = self.xy_width + g
             self.k_const = round(k * 2 ** self.k_shift)
             # K r below K * AXIS_CLEARANCE (in CORDIC output units) is too near the J1 axis.
-            self.axis_raw = math.ceil(k * mm(AXIS_CLEARANCE) * 2 ** (f + g))
+            self.axis_raw = math.ceil(k * mm(robot.axis_clearance) * 2 ** (f + g))
             # u, v of the wrist reach at most K (a + b) when reachable: fit them in xy_width.
             self.wrist_cordic_shift = max(
                 0, math.ceil(math.log2(k * (a + b) * 2 ** (f + g) + 1)) - (self.xy_width - 1))
@@ -436,7 +430,7 @@ class IK(wiring.Component):
 
     Parameters
     ----------
-    robot : firmware_model.robot.Robot or str
+    robot : description.robot.Robot or str
         The robot description, or the name of a built-in one (``"rvm1"``, ``"scara"``).
     angle_bits, iterations_per_cycle, sqrt_steps_per_cycle
         See :class:`IKPlan`.

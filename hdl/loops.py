@@ -21,21 +21,21 @@ Anti-windup is clamping plus conditional integration: the integrator never leave
 the integration would push it. Both events raise the ``windup`` pulse, an output clip raises
 ``sat``; the top latches them into sticky fault bits.
 
-The same arithmetic is modelled bit for bit in :mod:`firmware_model.models.loops`.
+The same arithmetic is modelled bit for bit in :mod:`hdl.models.loops`.
 """
 
 from amaranth.hdl import Module, Signal, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .fixed import QFormat, Rounding, UQ, hdl_shift_round
+from description.formats import GAIN_FORMAT
+
+from .fixed import QFormat, Rounding, hdl_shift_round
 
 
 __all__ = ["PI", "GAIN_FORMAT"]
 
 
-#: Format of every loop gain register: 0 ... 15.99976 in steps of 2**-12.
-GAIN_FORMAT = UQ(4, 12)
 
 
 class PI(wiring.Component):

@@ -20,6 +20,8 @@ from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
+from description.formats import ILLEGAL_COUNT_WIDTH
+
 from .fixed import Q
 
 
@@ -35,8 +37,6 @@ FILTER_LEN_RANGE = range(1, 256)
 #: Accepted range of the position width.
 WIDTH_RANGE = range(2, 65)
 
-#: Width of the saturating illegal-transition counter.
-ILLEGAL_COUNT_WIDTH = 16
 
 
 def _check_filter_len(filter_len):

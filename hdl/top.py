@@ -3,7 +3,7 @@
 """The motion-control IC: N axes sharing one loop timer, the register bus, and the IK unit.
 
 The Nios II (here: :mod:`firmware_model`) reaches everything through the Avalon-MM slave
-``bus``; the map is :class:`hdl.regmap.RegisterMap`, printed in the README.
+``bus``; the map is :class:`description.regmap.RegisterMap`, printed in the README.
 """
 
 from amaranth.hdl import Module, Signal, Cat, Const, Mux
@@ -13,7 +13,7 @@ from amaranth.lib.wiring import In, Out
 from .axis import Axis
 from .bus import RegisterBank, avalon_signature
 from .ik import IK
-from .regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, RegisterMap, ik_registers
+from description.regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, RegisterMap, ik_registers
 from .timers import LoopTimer
 
 
@@ -30,7 +30,7 @@ class MotionIC(wiring.Component):
     n_axes : int or None
         Number of axes, 1 to 8; with a ``robot``, its joint count (5 for the RV-M1, 4 for a
         SCARA). Without either, 5.
-    robot : firmware_model.robot.Robot or str or None
+    robot : description.robot.Robot or str or None
         The robot whose IK unit the IC carries (its constants come from the description).
         None builds the servo axes alone.
     ik_kwargs : dict
@@ -66,7 +66,7 @@ class MotionIC(wiring.Component):
     def __init__(self, n_axes=None, *, robot=None, clk_freq=50e6, current_loop=False,
                  speed_log2=15, pos_ratio=2, ik_kwargs=None, **axis_kwargs):
         if isinstance(robot, str):
-            from firmware_model.robot import load_robot
+            from description.robot import load_robot
             robot = load_robot(robot)
         if robot is not None:
             if n_axes is not None and n_axes != robot.dof:

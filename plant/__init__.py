@@ -9,7 +9,7 @@ per-axis equations), :mod:`plant.bench` (wall-time benchmark).
 
 One co-simulation quantum, as the harness drives it::
 
-    from firmware_model.robot import load_robot
+    from description.robot import load_robot
     from plant.inverter import BridgeCounts, LegCounts
     from plant.plant import Plant
 

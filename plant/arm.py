@@ -1,7 +1,7 @@
 """Rigid-body dynamics of the arm, on Pinocchio.
 
 ``D(q) q'' + H(q, q') + G(q) = tau`` (seed 000, eq. 8), joint side, for any robot of
-:mod:`firmware_model.robot`: the joint frames come from :meth:`Robot.joint_frames`, the
+:mod:`description.robot`: the joint frames come from :meth:`Robot.joint_frames`, the
 link inertias and the payload (at the tool point) from the description. The motors'
 rotor inertia reflected through the gear, ``Jm n^2``, can be added to the diagonal of
 ``D`` (Pinocchio's *armature*), which is how the drive model couples motor and arm.
@@ -40,7 +40,7 @@ def build_model(robot, *, payload=True, armature=False):
 
     Parameters
     ----------
-    robot : firmware_model.robot.Robot
+    robot : description.robot.Robot
     payload : bool
         Attach ``robot.payload`` at the tool point.
     armature : bool
@@ -97,7 +97,7 @@ class ArmModel:
 
     Parameters
     ----------
-    robot : firmware_model.robot.Robot
+    robot : description.robot.Robot
     payload : bool
         Include the payload at the tool point.
     armature : bool

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from . import kernel
 from .inverter import BridgeCounts, LegCounts, state_count_array
 from .plant import Plant

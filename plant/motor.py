@@ -64,7 +64,7 @@ def derivatives(t, x, u, motor):
         ``[i_a, theta_m, omega_m]``.
     u : array_like, shape (2,)
         ``[Va, tau_load]``.
-    motor : firmware_model.robot.Motor
+    motor : description.robot.Motor
 
     Returns
     -------
@@ -84,7 +84,7 @@ def steady_state(motor, voltage, load=0.0):
 
     Parameters
     ----------
-    motor : firmware_model.robot.Motor
+    motor : description.robot.Motor
     voltage : float
         V.
     load : float

@@ -130,7 +130,7 @@ class Plant:
 
     Parameters
     ----------
-    robot : firmware_model.robot.Robot
+    robot : description.robot.Robot
     payload : bool
         Attach the description's payload at the tool point.
     friction : bool

@@ -171,7 +171,7 @@ class Engine(abc.ABC):
 
     @property
     def regmap(self):
-        """The IC's :class:`hdl.regmap.RegisterMap` (byte addresses)."""
+        """The IC's :class:`description.regmap.RegisterMap` (byte addresses)."""
         return self._ic.regmap
 
     @property

@@ -21,9 +21,9 @@ import time
 
 import numpy as np
 
-from firmware_model.models.qep import GRAY_UP
+from hdl.models.qep import GRAY_UP
 from hdl.loops import GAIN_FORMAT
-from hdl.regmap import AXIS_MODES, SPEED_REF_FORMAT
+from description.regmap import AXIS_MODES, SPEED_REF_FORMAT
 
 from .amaranth import AmaranthEngine
 from .base import PIN_BITS, edge_schedule

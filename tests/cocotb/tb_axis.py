@@ -8,8 +8,8 @@ import cocotb
 from cocotb.clock import Clock
 from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 
-from firmware_model.models.axis import expected, random_program
-from firmware_model.models.qep import GRAY_UP
+from hdl.models.axis import expected, random_program
+from hdl.models.qep import GRAY_UP
 from hdl.axis import Axis
 from hdl.loops import GAIN_FORMAT
 

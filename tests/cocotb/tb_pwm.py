@@ -8,7 +8,7 @@ import cocotb
 from cocotb.clock import Clock
 from cocotb.triggers import FallingEdge, RisingEdge
 
-from firmware_model.models.pwm import PWMModel, on_cycles, simulate
+from hdl.models.pwm import PWMModel, on_cycles, simulate
 
 
 CLOCK_NS = 20

@@ -6,7 +6,7 @@ import cocotb
 from cocotb.clock import Clock
 from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 
-from firmware_model.models.qep import simulate
+from hdl.models.qep import simulate
 from stimulus import encoder_walk
 
 

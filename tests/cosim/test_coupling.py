@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cosim.coupling import EDGE_DTYPE, Coupling, schedule_edges
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from plant.encoder import Encoder, EncoderEdges
 from plant.inverter import BridgeCounts, LegCounts, ShootThroughError, state_count_array
 from plant.plant import Plant

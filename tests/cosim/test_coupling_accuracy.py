@@ -10,7 +10,7 @@ from cosim.engines.verilator import VerilatorEngine
 from cosim.outputs import summarize
 from cosim.run import RunOptions, run_scenario
 from firmware_model.driver import ICDriver
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from firmware_model.scenarios import builtin_scenarios
 from hdl.top import MotionIC
 from plant.plant import Plant

@@ -16,12 +16,12 @@ from cosim.engines import (ADC_BITS, ENGINES, LEG_STATES, PIN_BITS, READ_CYCLES,
 from cosim.engines.amaranth import AmaranthEngine
 from cosim.engines.verilator import VerilatorEngine
 from cosim.ik_run import random_poses
-from firmware_model.models import qep as qep_model
-from firmware_model.models.ik import encode_pose
-from firmware_model.models.pwm import on_cycles
+from hdl.models import qep as qep_model
+from hdl.models.ik import encode_pose
+from hdl.models.pwm import on_cycles
 from hdl.loops import GAIN_FORMAT
 from hdl.qep import SYNC_STAGES
-from hdl.regmap import AXIS_FAULTS, AXIS_MODES, POSITION_FORMAT, SPEED_REF_FORMAT
+from description.regmap import AXIS_FAULTS, AXIS_MODES, POSITION_FORMAT, SPEED_REF_FORMAT
 from hdl.top import MotionIC
 
 

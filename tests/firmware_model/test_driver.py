@@ -14,13 +14,13 @@ from firmware_model.driver import (
     DEFAULT_IK_POLLS, AxisReadout, DriverError, ICDriver, ICMismatch, IKTimeout,
     UnreachablePoint,
 )
-from firmware_model.kinematics import forward
-from firmware_model.models.ik import encode_pose, solve_raw
-from firmware_model.models.loops import PIModel
+from reference.kinematics import forward
+from hdl.models.ik import encode_pose, solve_raw
+from hdl.models.loops import PIModel
 from firmware_model.scenarios import builtin_scenarios
 from hdl.fixed import saturate_int
 from hdl.loops import GAIN_FORMAT
-from hdl.regmap import (
+from description.regmap import (
     AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, LENGTH_FORMAT, Access, RegisterMap,
 )
 from hdl.top import MotionIC
@@ -45,7 +45,7 @@ FAR_POSE = (2000.0, 0.0, 200.0, 0.0, 0.0)
 
 
 class FakeBus:
-    """The register semantics of :mod:`hdl.regmap` in Python, for one IC.
+    """The register semantics of :mod:`description.regmap` in Python, for one IC.
 
     RW registers saturate out-of-format writes and raise their block's ``cfg`` fault; W1C
     clears written ones; RO writes raise ``bus_readonly``; unmapped accesses raise

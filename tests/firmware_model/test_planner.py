@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from firmware_model import planner
-from firmware_model.kinematics import forward, inverse
+from reference.kinematics import forward, inverse
 from firmware_model.planner import (
     JointLimits, LimitExceeded, PlannerError, UnreachablePathPoint,
 )
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from hdl.timers import LoopTimer
 
 

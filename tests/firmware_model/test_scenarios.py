@@ -9,8 +9,8 @@ import pytest
 from cosim.engines.amaranth import AmaranthEngine
 from firmware_model import planner
 from firmware_model.driver import ICDriver
-from firmware_model.kinematics import forward
-from firmware_model.robot import load_robot
+from reference.kinematics import forward
+from description.robot import load_robot
 from firmware_model.scenarios import (
     ScenarioError, build_trajectory, builtin_scenarios, load_scenario, scenario_from_table,
 )

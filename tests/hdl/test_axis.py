@@ -5,9 +5,9 @@ from amaranth.sim import Simulator
 
 from hdl.axis import Axis, FAULT_BIT
 from hdl.loops import GAIN_FORMAT
-from hdl.regmap import AXIS_MODES
-from firmware_model.models.axis import expected, random_program
-from firmware_model.models.qep import GRAY_UP
+from description.regmap import AXIS_MODES
+from hdl.models.axis import expected, random_program
+from hdl.models.qep import GRAY_UP
 
 
 def settle_cycles(axis):
@@ -139,7 +139,7 @@ def test_current_loop_cascade_bit_exact():
     """Speed PI -> current reference -> current PI at every PWM period -> duty, against the
     loop models; the current is sampled at the carrier bottom."""
     import random
-    from firmware_model.models.loops import PIModel
+    from hdl.models.loops import PIModel
 
     axis = Axis(qep_filter=1, pwm_freq=1e6, dead_time=4, current_loop=True,
                 current_limit=1500, cur_scale_log2=-5)

@@ -5,7 +5,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from hdl.cordic import Cordic, CordicMode, CordicPlan, Sqrt
-from firmware_model.models.cordic import cordic, isqrt
+from hdl.models.cordic import cordic, isqrt
 
 
 #: (xy_width, angle_bits, iterations_per_cycle, compensate_gain) under test.

@@ -7,9 +7,9 @@ from amaranth.sim import Simulator
 
 from cosim.ik_run import (CLOCK_HZ, IKInputError, accuracy, accuracy_summary,
                           random_poses, solve)
-from firmware_model import kinematics as kin
-from firmware_model.models.ik import encode_pose, solve_raw
-from firmware_model.robot import load_robot
+from reference import kinematics as kin
+from hdl.models.ik import encode_pose, solve_raw
+from description.robot import load_robot
 from hdl.ik import (DEFAULT_ANGLE_BITS, IK, IKPlan, LENGTH_FORMAT, _below,
                     _minus_round_shift, _round_shift, _square, _times_const)
 

@@ -5,7 +5,7 @@ from amaranth.sim import Simulator
 
 from hdl.fixed import Q
 from hdl.loops import PI, GAIN_FORMAT
-from firmware_model.models.loops import PIModel
+from hdl.models.loops import PIModel
 
 
 SPEED_IN = Q(15, 8)     # speed command / estimate: counts per speed period, 8 fraction bits

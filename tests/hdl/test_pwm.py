@@ -9,7 +9,7 @@ from amaranth.back import verilog
 from amaranth.sim import Simulator
 
 from hdl.pwm import PWM, Gate
-from firmware_model.models.pwm import Gates, PWMModel, PWMTrace, clip_duty, on_cycles, simulate
+from hdl.models.pwm import Gates, PWMModel, PWMTrace, clip_duty, on_cycles, simulate
 
 
 # Generic properties run on short carriers (50 and 20 cycles at 50 MHz), the second with the

@@ -1,7 +1,7 @@
-"""QEP gateware against the reference model of ``firmware_model.models.qep``.
+"""QEP gateware against the reference model of ``hdl.models.qep``.
 
 Stimuli are sampled waveforms, one sample per clock cycle, driven before each edge; the
-outputs read after each edge are compared with :func:`firmware_model.models.qep.simulate`
+outputs read after each edge are compared with :func:`hdl.models.qep.simulate`
 at every cycle, and with the ideal count of the clean encoder walk delayed by
 :attr:`hdl.qep.QEP.latency`.
 """
@@ -11,7 +11,7 @@ import pytest
 from amaranth.back import verilog
 from amaranth.sim import Simulator
 
-from firmware_model.models import qep as model
+from hdl.models import qep as model
 from hdl.qep import QEP, GlitchFilter
 
 

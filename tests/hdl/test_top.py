@@ -6,7 +6,7 @@ from amaranth.sim import Simulator
 from cosim.amaranth_bus import AvalonMaster
 from hdl.axis import FAULT_BIT
 from hdl.loops import GAIN_FORMAT
-from hdl.regmap import AXIS_MODES, GLOBAL_FAULTS, IC_ID, RegisterMap
+from description.regmap import AXIS_MODES, GLOBAL_FAULTS, IC_ID, RegisterMap
 from hdl.top import MotionIC, MAX_AXES
 
 

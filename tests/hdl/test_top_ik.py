@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from amaranth.sim import Simulator
 
-from firmware_model.kinematics import forward
+from reference.kinematics import forward
 from cosim.amaranth_bus import AvalonMaster
-from firmware_model.models.ik import encode_pose, solve_raw
-from hdl.regmap import AXIS_MODES
+from hdl.models.ik import encode_pose, solve_raw
+from description.regmap import AXIS_MODES
 from hdl.top import MotionIC
 
 

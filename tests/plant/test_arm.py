@@ -4,7 +4,7 @@ inertia matrix against the closed form of seeds 001/002."""
 import numpy as np
 import pytest
 
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from plant.arm import ArmModel
 from plant.integrate import rk4_step
 from plant.plant import Plant

@@ -6,7 +6,7 @@ import tomllib
 
 import pytest
 
-from firmware_model.robot import ROBOTS_DIR, RobotConfigError, load_robot, robot_from_table
+from description.robot import ROBOTS_DIR, RobotConfigError, load_robot, robot_from_table
 
 
 def _table(name="rvm1"):

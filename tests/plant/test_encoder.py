@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from plant.encoder import (CHANNEL_A, CHANNEL_B, CHANNEL_Z, Encoder, EncoderConfigError,
                            EncoderNoise)
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from plant.inverter import (GATE_BITS, BridgeCounts, HBridge, InverterConfigError, LegCounts,
                             ShootThroughError, bridge_voltages, count_states,
                             state_count_array)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from plant import motor as dc
 from plant.integrate import rk4
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model.robot import load_robot
+from description.robot import load_robot
 from plant.arm import ArmModel
 from plant.integrate import reference, rk4_step
 from plant.inverter import BridgeCounts, LegCounts, state_count_array

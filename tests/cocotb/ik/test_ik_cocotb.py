@@ -11,9 +11,9 @@ import pytest
 
 from cosim import toolchain
 from cosim.ik_run import CLOCK_HZ
-from firmware_model import kinematics as kin
-from firmware_model.models.ik import encode_pose, solve_raw
-from firmware_model.robot import load_robot
+from reference import kinematics as kin
+from hdl.models.ik import encode_pose, solve_raw
+from description.robot import load_robot
 from hdl.ik import COUNTS_WIDTH, IK
 from hdl.verilog import to_verilog
 

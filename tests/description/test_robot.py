@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from firmware_model.robot import KINEMATICS, load_robot
+from description.robot import KINEMATICS, load_robot
 
 DEG = math.pi / 180
 
@@ -112,7 +112,7 @@ def test_user_file_extends_a_builtin(tmp_path):
 
 
 def test_import_does_not_pull_in_the_dynamics_library():
-    code = ("import sys, firmware_model.robot as r; r.load_robot('rvm1'); "
+    code = ("import sys, description.robot as r; r.load_robot('rvm1'); "
             "print('pinocchio' in sys.modules, 'scipy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout

@@ -21,8 +21,8 @@ import enum
 from dataclasses import dataclass, field
 
 from .fixed import Q, QFormat
-from .ik import ANGLE_IO_BITS, LENGTH_FORMAT
-from .loops import GAIN_FORMAT
+from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, GAIN_FORMAT, LENGTH_FORMAT, POSITION_FORMAT,
+                      SPEED_FORMAT, SPEED_REF_FORMAT)
 
 
 __all__ = [
@@ -48,12 +48,6 @@ IK_BASE = 0x100
 AXIS_BASE = 0x400
 AXIS_STRIDE = 0x80
 
-#: Encoder position and position command: counts after x4 decoding.
-POSITION_FORMAT = Q(31, 0)
-#: Speed reference of the speed loop: counts per speed-loop period, 8 fraction bits.
-SPEED_REF_FORMAT = Q(15, 8)
-#: Sampled motor current (ADC counts of a signed 12-bit converter).
-CURRENT_FORMAT = Q(11, 0)
 
 #: Axis operating modes (CTRL.mode).
 AXIS_MODES = {"position": 0, "speed": 1, "duty": 2}
@@ -168,7 +162,7 @@ def axis_registers(*, current_loop, duty_format, gain_format=GAIN_FORMAT):
             ("braking", 3, 1, "brake requested"),
         )),
         Register("POSITION", 0x30, Access.RO, "encoder position, counts", fmt=POSITION_FORMAT),
-        Register("SPEED", 0x34, Access.RO, "measured speed, counts/speed period", fmt=Q(15, 0)),
+        Register("SPEED", 0x34, Access.RO, "measured speed, counts/speed period", fmt=SPEED_FORMAT),
         Register("SPEED_REF", 0x38, Access.RO, "speed reference in use, counts/speed period",
                  fmt=SPEED_REF_FORMAT),
         Register("DUTY", 0x3C, Access.RO, "duty applied to the PWM, counts", fmt=duty_format),
@@ -189,8 +183,6 @@ def axis_registers(*, current_loop, duty_format, gain_format=GAIN_FORMAT):
     return tuple(regs)
 
 
-#: Binary angle on the bus: one turn = 2**32 (deg = raw * 360 / 2**32).
-ANGLE_FORMAT = Q(ANGLE_IO_BITS - 1, 0)
 #: Offset of the first IK result registers (one word per joint).
 IK_COUNTS_OFFSET = 0x20
 IK_POSITION_OFFSET = 0x40

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from firmware_model import kinematics as kin
-from firmware_model.robot import load_robot
+from reference import kinematics as kin
+from description.robot import load_robot
 
 
 ROBOTS = ["rvm1", "scara"]

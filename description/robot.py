@@ -1,7 +1,7 @@
 """Robot description: one data file per arm feeds the plant, the IK/FK reference and the IK
 hardware constants.
 
-A description is a TOML file (``firmware_model/robots/rvm1.toml``, ``scara.toml``) holding
+A description is a TOML file (``description/robots/rvm1.toml``, ``scara.toml``) holding
 the joints (range, gear, encoder, motor, friction), the link inertias, the payload and a
 named geometry section. Values in the files are in the units engineers read from drawings
 and datasheets (deg, mm, g cm^2 where stated by the key name); the dataclasses returned by
@@ -36,7 +36,15 @@ import numpy as np
 __all__ = [
     "RobotConfigError", "Motor", "FrictionTable", "Inertial", "Joint", "GeometryValue",
     "JointFrame", "Robot", "load_robot", "robot_from_table", "ROBOTS_DIR", "KINEMATICS",
+    "AXIS_CLEARANCE", "POSE_NAMES",
 ]
+
+#: Default clearance of the tool point from the J1 axis, m (:attr:`Robot.axis_clearance`).
+AXIS_CLEARANCE = 1e-3
+
+#: Names of the pose coordinates of each kinematic structure.
+POSE_NAMES = MappingProxyType({"rvm1": ("x", "y", "z", "pitch", "roll"),
+                               "scara": ("x", "y", "z", "yaw")})
 
 #: Folder of the built-in descriptions.
 ROBOTS_DIR = Path(__file__).with_name("robots")
@@ -291,6 +299,11 @@ class Robot:
     gravity : float
         Gravitational acceleration, m/s^2 (acting along base -z).
     notes : str
+    axis_clearance : float
+        The tool point must be this far from the J1 axis, m (``axis_clearance_mm`` in the
+        file, default :data:`AXIS_CLEARANCE`): on the axis J1 is undefined, and near it J1
+        is ill-conditioned. Both the float reference and the IK gateware flag it out of
+        reach.
     """
 
     name: str
@@ -302,6 +315,7 @@ class Robot:
     total_mass: float
     gravity: float
     notes: str
+    axis_clearance: float = 1e-3
 
     @property
     def dof(self):
@@ -620,6 +634,8 @@ def robot_from_table(table):
         total_mass=top.number("total_mass_kg", positive=True),
         gravity=top.number("gravity_m_s2", nonnegative=True),
         notes=top.text("notes", default=""),
+        axis_clearance=(top.number("axis_clearance_mm", positive=True) * _MM
+                        if top.has("axis_clearance_mm") else AXIS_CLEARANCE),
     )
     budget = robot.moving_mass + robot.base_mass
     if not math.isclose(budget, robot.total_mass, rel_tol=1e-9):

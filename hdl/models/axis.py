@@ -8,7 +8,7 @@ the evaluation has finished: speed estimate, speed reference and duty.
 from dataclasses import dataclass
 
 from hdl.fixed import saturate_int
-from hdl.regmap import AXIS_MODES, SPEED_REF_FORMAT
+from description.regmap import AXIS_MODES, SPEED_REF_FORMAT
 
 from .loops import PIModel
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from amaranth.hdl import UnusedElaboratable
 
-from firmware_model.float_controller import FloatCascade, float_cascades
-from firmware_model.models.loops import PIModel
+from reference.float_controller import FloatCascade, float_cascades
+from hdl.models.loops import PIModel
 from firmware_model.scenarios import builtin_scenarios
 from hdl.axis import Axis
 from hdl.fixed import saturate_int

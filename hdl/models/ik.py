@@ -38,7 +38,7 @@ def encode_pose(plan, pose):
     (wrapped to one turn). Raises ``ValueError`` naming the coordinate for NaN or a length
     outside the format.
     """
-    from firmware_model.kinematics import POSE_NAMES
+    from description.robot import POSE_NAMES
     names = POSE_NAMES[plan.kinematics]
     if len(pose) != len(names):
         raise ValueError(f"a {plan.kinematics} pose has {len(names)} coordinates "

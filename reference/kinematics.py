@@ -2,7 +2,7 @@
 gateware is measured against.
 
 It is written apart from the gateware on purpose. The forward kinematics multiplies the
-homogeneous transforms of :meth:`firmware_model.robot.Robot.joint_frames` (no closed form);
+homogeneous transforms of :meth:`description.robot.Robot.joint_frames` (no closed form);
 the inverse kinematics is the textbook law-of-cosines solution with ``arccos`` (the
 gateware uses no ``arccos``: it vectors ``(C, S)`` pairs through a CORDIC). Everything is
 in SI units (m, rad) and vectorised: poses and joint vectors along the last axis, samples
@@ -22,16 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from description.robot import AXIS_CLEARANCE, POSE_NAMES
+
 
 __all__ = ["AXIS_CLEARANCE", "POSE_NAMES", "IKSolution", "forward", "inverse",
            "tool_position", "wrap"]
 
-#: The tool point must be this far from the J1 axis (m): on the axis J1 is undefined, and
-#: near it J1 is ill-conditioned. Both the reference and the gateware flag it out of reach.
-AXIS_CLEARANCE = 1e-3
-
-#: Names of the pose coordinates of each kinematic structure.
-POSE_NAMES = {"rvm1": ("x", "y", "z", "pitch", "roll"), "scara": ("x", "y", "z", "yaw")}
 
 
 @dataclass(frozen=True)
@@ -178,7 +174,7 @@ def inverse(robot, pose, elbow=1):
             q = np.stack([q1, q2, q3, q4], axis=-1)
     revolute = np.array([j.kind == "revolute" for j in robot.joints])
     q = np.where(revolute, wrap(q), q)
-    out_of_reach = ~reachable | (radius < AXIS_CLEARANCE) | np.isnan(pose).any(axis=-1)
+    out_of_reach = ~reachable | (radius < robot.axis_clearance) | np.isnan(pose).any(axis=-1)
     with np.errstate(invalid="ignore"):
         joint_limit = ~out_of_reach[..., None] & ((q < robot.position_min)
                                                   | (q > robot.position_max))

@@ -1,0 +1,39 @@
+"""The IC's number formats: one source for the gateware, the bit-true models, the firmware,
+the register map and the reports.
+
+Positions are encoder counts after x4 decoding; speeds are counts per speed-loop period;
+duties are PWM carrier counts (their format depends on the carrier, see
+:class:`description.plan.PWMPlan`); currents are ADC counts; lengths on the IK's bus are mm.
+"""
+
+from .fixed import Q, UQ
+
+
+__all__ = [
+    "POSITION_FORMAT", "SPEED_REF_FORMAT", "SPEED_FORMAT", "CURRENT_FORMAT", "ADC_BITS",
+    "GAIN_FORMAT", "LENGTH_FORMAT", "ANGLE_IO_BITS", "ANGLE_FORMAT", "COUNTS_WIDTH",
+    "ILLEGAL_COUNT_WIDTH",
+]
+
+#: Encoder position and position command: counts after x4 decoding.
+POSITION_FORMAT = Q(31, 0)
+#: Speed reference of the speed loop: counts per speed-loop period, 8 fraction bits.
+SPEED_REF_FORMAT = Q(15, 8)
+#: Speed estimate as read on the bus: whole counts per speed-loop period.
+SPEED_FORMAT = Q(15, 0)
+#: Bits of the signed current ADC (one sample per axis).
+ADC_BITS = 12
+#: Sampled motor current (ADC counts of a signed ``ADC_BITS`` converter).
+CURRENT_FORMAT = Q(ADC_BITS - 1, 0)
+#: Every loop gain register: UQ4.12, 0 ... 15.9998.
+GAIN_FORMAT = UQ(4, 12)
+#: Target coordinates of the IK unit, mm.
+LENGTH_FORMAT = Q(15, 16)
+#: Angles at the IK unit's ports and on the bus: one turn = 2**ANGLE_IO_BITS.
+ANGLE_IO_BITS = 32
+#: Binary angle on the bus (deg = raw * 360 / 2**32).
+ANGLE_FORMAT = Q(ANGLE_IO_BITS - 1, 0)
+#: Width of the IK unit's joint targets in encoder counts.
+COUNTS_WIDTH = 32
+#: Width of the saturating illegal-transition counter of a QEP.
+ILLEGAL_COUNT_WIDTH = 16
