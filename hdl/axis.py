@@ -1,5 +1,3 @@
-# amaranth: UnusedElaboratable=no
-# (an IC or an axis is also built only to read its parameters: register map, float models)
 """One servo axis: QEP decoder -> speed estimator -> P position loop -> PI speed loop
 (-> PI current loop) -> PWM with dead band, with the axis's sticky fault register.
 
@@ -19,11 +17,13 @@ from amaranth.hdl import Module, Signal, Mux, Cat, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .fixed import Q
+from description.plan import DEFAULT_CLOCK_HZ
+
 from .loops import PI, GAIN_FORMAT
 from .pwm import PWM
 from .qep import QEP
 from description.regmap import AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT, POSITION_FORMAT, SPEED_REF_FORMAT
+from .plans import AxisPlan, plan_of, plan_property
 from .speed import SpeedEstimator
 
 
@@ -55,6 +55,9 @@ class Axis(wiring.Component):
         Elaborate the inner PI current loop; the speed loop then commands a current.
     current_limit : int
         Current reference limit in ADC counts (current loop only).
+    plan : AxisPlan or None
+        The whole configuration at once (what :class:`hdl.top.MotionIC` passes); the
+        parameters above are then not used. Every sub-block is built from its part of it.
 
     Members
     -------
@@ -90,37 +93,21 @@ class Axis(wiring.Component):
         Current-loop status (current loop only).
     """
 
-    def __init__(self, clk_freq=50e6, *, pwm_freq=18e3, dead_time=64, qep_filter=4,
+    def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, pwm_freq=18e3, dead_time=64, qep_filter=4,
                  speed_width=16, pos_scale_log2=-7, spd_scale_log2=5, cur_scale_log2=0,
-                 current_loop=False, current_limit=1800):
-        self._pwm = PWM(clk_freq, freq=pwm_freq, dead_time=dead_time)
-        self._qep = QEP(filter_len=qep_filter, width=POSITION_FORMAT.width)
-        self._speed = SpeedEstimator(pos_width=POSITION_FORMAT.width, width=speed_width)
-        if not 1 <= speed_width <= SPEED_REF_FORMAT.int_bits + 1:
-            raise ValueError(f"speed_width must be in [1, {SPEED_REF_FORMAT.int_bits + 1}], "
-                             f"not {speed_width!r}")
-        if current_loop and not (isinstance(current_limit, int)
-                                 and 1 <= current_limit <= CURRENT_FORMAT.max_raw):
-            raise ValueError(f"current_limit must be an integer in [1, {CURRENT_FORMAT.max_raw}] "
-                             f"ADC counts, not {current_limit!r}")
-        self._clk_freq = clk_freq
-        self._parameters = dict(
-            clk_freq=clk_freq, pwm_freq=pwm_freq, dead_time=dead_time, qep_filter=qep_filter,
-            speed_width=speed_width, pos_scale_log2=pos_scale_log2,
-            spd_scale_log2=spd_scale_log2, current_loop=bool(current_loop))
-        if current_loop:
-            self._parameters.update(cur_scale_log2=cur_scale_log2, current_limit=current_limit)
-        self._current_loop = bool(current_loop)
-        self._current_limit = current_limit
-        duty_max = self._pwm.duty_max
-        self._pos_loop = PI(in_format=POSITION_FORMAT, out_limit=SPEED_REF_FORMAT.max_raw,
-                            out_frac_bits=SPEED_REF_FORMAT.frac_bits,
-                            scale_log2=pos_scale_log2, integral=False)
-        self._spd_loop = PI(in_format=SPEED_REF_FORMAT,
-                            out_limit=current_limit if current_loop else duty_max,
-                            scale_log2=spd_scale_log2)
-        self._cur_loop = (PI(in_format=CURRENT_FORMAT, out_limit=duty_max,
-                             scale_log2=cur_scale_log2) if current_loop else None)
+                 current_loop=False, current_limit=1800, plan=None):
+        self._plan = plan = plan_of(
+            AxisPlan, plan, clk_freq, pwm_freq=pwm_freq, dead_time=dead_time,
+            qep_filter=qep_filter, speed_width=speed_width, pos_scale_log2=pos_scale_log2,
+            spd_scale_log2=spd_scale_log2, cur_scale_log2=cur_scale_log2,
+            current_loop=current_loop, current_limit=current_limit)
+        speed_width, current_loop = plan.speed_width, plan.current_loop
+        self._pwm = PWM(plan=plan.pwm)
+        self._qep = QEP(plan=plan.qep)
+        self._speed = SpeedEstimator(plan=plan.speed_estimator)
+        self._pos_loop = PI(plan=plan.pos_loop)
+        self._spd_loop = PI(plan=plan.spd_loop)
+        self._cur_loop = PI(plan=plan.cur_loop) if current_loop else None
         nf = len(AXIS_FAULTS)
         ports = {
             "a": In(1), "b": In(1), "z": In(1),
@@ -164,9 +151,13 @@ class Axis(wiring.Component):
         return self._speed
 
     @property
-    def parameters(self):
-        """The construction parameters (Verilog headers, reports)."""
-        return dict(self._parameters)
+    def plan(self):
+        """The :class:`~description.plan.AxisPlan` this axis is built from."""
+        return self._plan
+
+    parameters = plan_property("parameters")
+    current_loop = plan_property("current_loop")
+    duty_format = plan_property("duty_format")
 
     @property
     def pos_loop(self):
@@ -179,15 +170,6 @@ class Axis(wiring.Component):
     @property
     def cur_loop(self):
         return self._cur_loop
-
-    @property
-    def current_loop(self):
-        return self._current_loop
-
-    @property
-    def duty_format(self):
-        """Format of duty commands: wide enough to see (and clip) values past duty_max."""
-        return Q(self._pwm.duty_shape.width - 1, 0)
 
     def elaborate(self, platform):
         m = Module()
@@ -249,7 +231,7 @@ class Axis(wiring.Component):
         events = Signal(len(AXIS_FAULTS))
         duty_loop = spd_loop.out
         cur_events = [0, 0]
-        if self._current_loop:
+        if self._plan.current_loop:
             m.submodules.cur_loop = cur_loop = self._cur_loop
             cur_sample = Signal(CURRENT_FORMAT.shape)
             take = Signal()

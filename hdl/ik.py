@@ -67,7 +67,7 @@ from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
 from .fixed import Q
 
 
-__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK"]
+__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK", "ik_signature"]
 
 #: Internal angle precision (BAM bits) of the IK unit. Near the RV-M1's stretched arm the
 #: elbow's error grows as 1/sin(elbow) times the wrist point's rounding, which the tool
@@ -425,6 +425,31 @@ class IKPlan:
             a * b * np.abs(np.sin(elbow_angle)))
 
 
+def ik_signature(plan):
+    """The ports of an IK unit built from ``plan`` (an :class:`IKPlan`), as a signature: the
+    IC's shell for a split co-simulation flips it without building the unit."""
+    p = plan
+    ports = {
+        "start": In(1),
+        "x": In(LENGTH_FORMAT.shape),
+        "y": In(LENGTH_FORMAT.shape),
+        "z": In(LENGTH_FORMAT.shape),
+        "elbow": In(1),
+        "busy": Out(1),
+        "done": Out(1),
+        "counts": Out(data.ArrayLayout(signed(COUNTS_WIDTH), p.dof)),
+        "position": Out(data.ArrayLayout(signed(32), p.dof)),
+        "out_of_reach": Out(1),
+        "joint_limit": Out(p.dof),
+    }
+    if p.kinematics == "rvm1":
+        ports["pitch"] = In(signed(ANGLE_IO_BITS))
+        ports["roll"] = In(signed(ANGLE_IO_BITS))
+    else:
+        ports["yaw"] = In(signed(ANGLE_IO_BITS))
+    return wiring.Signature(ports)
+
+
 class IK(wiring.Component):
     """Inverse kinematics unit with a start/busy/done handshake.
 
@@ -467,26 +492,7 @@ class IK(wiring.Component):
         self._plan = IKPlan(robot, angle_bits=angle_bits,
                             iterations_per_cycle=iterations_per_cycle,
                             sqrt_steps_per_cycle=sqrt_steps_per_cycle)
-        p = self._plan
-        ports = {
-            "start": In(1),
-            "x": In(LENGTH_FORMAT.shape),
-            "y": In(LENGTH_FORMAT.shape),
-            "z": In(LENGTH_FORMAT.shape),
-            "elbow": In(1),
-            "busy": Out(1),
-            "done": Out(1),
-            "counts": Out(data.ArrayLayout(signed(COUNTS_WIDTH), p.dof)),
-            "position": Out(data.ArrayLayout(signed(32), p.dof)),
-            "out_of_reach": Out(1),
-            "joint_limit": Out(p.dof),
-        }
-        if p.kinematics == "rvm1":
-            ports["pitch"] = In(signed(ANGLE_IO_BITS))
-            ports["roll"] = In(signed(ANGLE_IO_BITS))
-        else:
-            ports["yaw"] = In(signed(ANGLE_IO_BITS))
-        super().__init__(ports)
+        super().__init__(ik_signature(self._plan))
 
     @property
     def plan(self):

@@ -30,7 +30,8 @@ from amaranth.lib.wiring import In, Out
 
 from description.formats import GAIN_FORMAT
 
-from .fixed import QFormat, Rounding, hdl_shift_round
+from .fixed import Rounding, hdl_shift_round
+from .plans import LoopPlan, plan_of, plan_property
 
 
 __all__ = ["PI", "GAIN_FORMAT"]
@@ -55,6 +56,8 @@ class PI(wiring.Component):
         Unsigned format of ``kp`` and ``ki``.
     integral : bool
         Elaborate the integral path (PI) or not (P).
+    plan : LoopPlan or None
+        The whole configuration at once; the parameters above are then not used.
 
     Members
     -------
@@ -76,93 +79,43 @@ class PI(wiring.Component):
         Pulse with ``valid`` when the integrator was clamped or held.
     """
 
-    def __init__(self, *, in_format, out_limit, out_frac_bits=0, scale_log2=0,
-                 gain_format=GAIN_FORMAT, integral=True):
-        if not isinstance(in_format, QFormat) or not in_format.signed:
-            raise ValueError(f"in_format must be a signed QFormat, not {in_format!r}")
-        if not isinstance(gain_format, QFormat) or gain_format.signed:
-            raise ValueError(f"gain_format must be an unsigned QFormat, not {gain_format!r}")
-        if not isinstance(out_limit, int) or not 1 <= out_limit < 2 ** 40:
-            raise ValueError(f"out_limit must be an integer in [1, 2**40), not {out_limit!r}")
-        shift = in_format.frac_bits + gain_format.frac_bits - out_frac_bits - scale_log2
-        if shift < 0:
-            raise ValueError(
-                f"scale_log2 must be <= {in_format.frac_bits + gain_format.frac_bits - out_frac_bits} "
-                f"for these formats (the output cannot be finer than the product), "
-                f"not {scale_log2!r}")
-        self._in_format = in_format
-        self._gain_format = gain_format
-        self._out_limit = out_limit
-        self._out_frac_bits = out_frac_bits
-        self._scale_log2 = scale_log2
-        self._shift = shift
-        self._integral = bool(integral)
+    def __init__(self, *, in_format=None, out_limit=None, out_frac_bits=0, scale_log2=0,
+                 gain_format=GAIN_FORMAT, integral=True, plan=None):
+        self._plan = plan = plan_of(LoopPlan, plan, in_format=in_format, out_limit=out_limit,
+                                    out_frac_bits=out_frac_bits, scale_log2=scale_log2,
+                                    gain_format=gain_format, integral=integral)
         ports = {
-            "setpoint": In(in_format.shape),
-            "feedback": In(in_format.shape),
+            "setpoint": In(plan.in_format.shape),
+            "feedback": In(plan.in_format.shape),
             "strobe": In(1),
-            "kp": In(gain_format.shape),
+            "kp": In(plan.gain_format.shape),
             "reset": In(1),
-            "out": Out(signed(self.out_width)),
+            "out": Out(signed(plan.out_width)),
             "valid": Out(1),
             "sat": Out(1),
             "windup": Out(1),
         }
-        if self._integral:
-            ports["ki"] = In(gain_format.shape)
+        if plan.integral:
+            ports["ki"] = In(plan.gain_format.shape)
         super().__init__(ports)
 
     @property
-    def in_format(self):
-        return self._in_format
+    def plan(self):
+        """The :class:`~description.plan.LoopPlan` this loop is built from."""
+        return self._plan
 
-    @property
-    def gain_format(self):
-        return self._gain_format
-
-    @property
-    def out_limit(self):
-        return self._out_limit
-
-    @property
-    def out_frac_bits(self):
-        return self._out_frac_bits
-
-    @property
-    def scale_log2(self):
-        return self._scale_log2
-
-    @property
-    def shift(self):
-        """Right shift from product units to output units."""
-        return self._shift
-
-    @property
-    def integral(self):
-        return self._integral
-
-    @property
-    def out_width(self):
-        """Width of ``out``: the smallest signed width holding ``+/- out_limit``."""
-        return self._out_limit.bit_length() + 1
-
-    @property
-    def error_width(self):
-        return self._in_format.width + 1
-
-    @property
-    def product_width(self):
-        return self.error_width + self._gain_format.width + 1
-
-    @property
-    def integrator_limit(self):
-        """Integrator clamp in product units."""
-        return self._out_limit << self._shift
-
-    @property
-    def latency(self):
-        """Cycles from ``strobe`` to ``valid``."""
-        return 5 if self._integral else 3
+    in_format = plan_property("in_format")
+    gain_format = plan_property("gain_format")
+    out_limit = plan_property("out_limit")
+    out_frac_bits = plan_property("out_frac_bits")
+    scale_log2 = plan_property("scale_log2")
+    shift = plan_property("shift")
+    integral = plan_property("integral")
+    out_width = plan_property("out_width")
+    error_width = plan_property("error_width")
+    product_width = plan_property("product_width")
+    integrator_limit = plan_property("integrator_limit")
+    latency = plan_property("latency")
 
     def elaborate(self, platform):
         m = Module()
@@ -182,16 +135,16 @@ class PI(wiring.Component):
         inc = Signal(signed(pw))
         s2 = Signal()
         m.d.sync += [prop.eq(err * self.kp), s2.eq(s1 & ~self.reset)]
-        if self._integral:
+        if self._plan.integral:
             m.d.sync += inc.eq(err * self.ki)
 
         def clip_out(u):
-            y = hdl_shift_round(u, self._shift, Rounding.NEAREST)
-            hi, lo = y > self._out_limit, y < -self._out_limit
-            return Mux(hi, self._out_limit, Mux(lo, -self._out_limit, y)), hi, lo
+            y = hdl_shift_round(u, self._plan.shift, Rounding.NEAREST)
+            hi, lo = y > self._plan.out_limit, y < -self._plan.out_limit
+            return Mux(hi, self._plan.out_limit, Mux(lo, -self._plan.out_limit, y)), hi, lo
 
         s_out = Signal()
-        if self._integral:
+        if self._plan.integral:
             acc = Signal(signed(aw))
             ilim = self.integrator_limit
             # Stage 3: the clamped integration candidate.
@@ -214,9 +167,9 @@ class PI(wiring.Component):
             # integration would push it further. The saturation test compares the unrounded
             # sum with the thresholds of round(u / 2**shift) > +/-out_limit, so no rounding
             # adder sits on this path.
-            half = (1 << self._shift) >> 1
-            over = ((self._out_limit + 1) << self._shift) - half
-            under = -(self._out_limit << self._shift) - half
+            half = (1 << self._plan.shift) >> 1
+            over = ((self._plan.out_limit + 1) << self._plan.shift) - half
+            under = -(self._plan.out_limit << self._plan.shift) - half
             trial_out = Signal(signed(max(pw, aw) + 1))
             hold = Signal()
             m.d.comb += [
@@ -248,7 +201,7 @@ class PI(wiring.Component):
 
         m.d.comb += self.valid.eq(s_out)
         # sat/windup are pulses that accompany valid.
-        with m.If(~(s4 if self._integral else s2)):
+        with m.If(~(s4 if self._plan.integral else s2)):
             m.d.sync += [self.sat.eq(0), self.windup.eq(0)]
         with m.If(self.reset):
             m.d.sync += [self.out.eq(0), self.sat.eq(0), self.windup.eq(0)]

@@ -65,12 +65,14 @@ Timing
 """
 
 import enum
-import math
-from numbers import Real
 
 from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
+
+from description.plan import DEFAULT_CLOCK_HZ
+
+from .plans import PWMPlan, plan_of, plan_property
 
 
 __all__ = ["Gate", "PWM"]
@@ -83,14 +85,6 @@ class Gate(enum.IntEnum):
     A_LO = 1   #: leg A, low side
     B_HI = 2   #: leg B, high side
     B_LO = 3   #: leg B, low side
-
-
-def _check_frequency(name, value):
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) \
-            or value <= 0:
-        raise ValueError(f"{name} must be a positive finite frequency in Hz, in (0, inf), "
-                         f"not {value!r}")
-    return float(value)
 
 
 class PWM(wiring.Component):
@@ -108,6 +102,8 @@ class PWM(wiring.Component):
         period has at least two counts. The carrier runs at :attr:`freq_actual`.
     dead_time : int
         Dead band in clock cycles, in ``[1, half_period - 1]``. 64 cycles = 1.28 us at 50 MHz.
+    plan : PWMPlan or None
+        The whole configuration at once; the parameters above are then not used.
 
     Members
     -------
@@ -136,23 +132,8 @@ class PWM(wiring.Component):
         the parameter and the range.
     """
 
-    def __init__(self, clk_freq=50e6, *, freq=18e3, dead_time=64):
-        self._clk_freq = _check_frequency("clk_freq", clk_freq)
-        freq_max = self._clk_freq / 4
-        if (isinstance(freq, bool) or not isinstance(freq, Real) or not math.isfinite(freq)
-                or not 0 < freq <= freq_max):
-            raise ValueError(f"freq must be in (0, {freq_max!r}] Hz (at most clk_freq / 4, two "
-                             f"counts per half period), not {freq!r}")
-        self._freq = float(freq)
-        self._half_period = round(self._clk_freq / (2 * self._freq))
-
-        if (isinstance(dead_time, bool) or not isinstance(dead_time, int)
-                or not 1 <= dead_time <= self._half_period - 1):
-            raise ValueError(f"dead_time must be an integer number of cycles in "
-                             f"[1, {self._half_period - 1}] (below half_period = "
-                             f"{self._half_period} at freq = {self._freq!r} Hz), "
-                             f"not {dead_time!r}")
-        self._dead_time = dead_time
+    def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, freq=18e3, dead_time=64, plan=None):
+        self._plan = plan_of(PWMPlan, plan, clk_freq, freq=freq, dead_time=dead_time)
 
         # Amaranth 0.5 takes the signature either from class annotations or from this
         # argument, never both; two ports depend on the half period, so all are listed here.
@@ -167,39 +148,18 @@ class PWM(wiring.Component):
         })
 
     @property
-    def clk_freq(self):
-        """System clock in Hz."""
-        return self._clk_freq
+    def plan(self):
+        """The :class:`~description.plan.PWMPlan` this block is built from."""
+        return self._plan
 
-    @property
-    def freq(self):
-        """Requested carrier frequency in Hz (see :attr:`freq_actual`)."""
-        return self._freq
-
-    @property
-    def half_period(self):
-        """Carrier peak ``P`` in counts: ``round(clk_freq / (2*freq))``."""
-        return self._half_period
-
-    @property
-    def period(self):
-        """Carrier period in clock cycles, ``2*P``."""
-        return 2 * self._half_period
-
-    @property
-    def freq_actual(self):
-        """Carrier frequency in Hz that the block produces, ``clk_freq / period``."""
-        return self._clk_freq / self.period
-
-    @property
-    def dead_time(self):
-        """Dead band in clock cycles."""
-        return self._dead_time
-
-    @property
-    def duty_max(self):
-        """Largest duty magnitude, ``P``: full on-time."""
-        return self._half_period
+    clk_freq = plan_property("clk_freq")
+    freq = plan_property("freq")
+    half_period = plan_property("half_period")
+    period = plan_property("period")
+    freq_actual = plan_property("freq_actual")
+    dead_time = plan_property("dead_time")
+    duty_max = plan_property("duty_max")
+    latency = plan_property("latency")
 
     @property
     def duty_shape(self):
@@ -208,23 +168,12 @@ class PWM(wiring.Component):
         The guard bit lets a command up to about twice full scale, of either sign, reach the
         saturation logic and raise ``duty_clip`` instead of being wrapped upstream.
         """
-        return signed(self._half_period.bit_length() + 2)
+        return signed(self._plan.duty_width)
 
     @property
     def carrier_shape(self):
         """Shape of ``carrier``, 0 .. P."""
-        return unsigned(self._half_period.bit_length())
-
-    @property
-    def latency(self):
-        """Worst-case cycles from a ``duty`` change to the ``sync`` of the period it governs.
-
-        A value present on ``duty`` from cycle ``n`` on is sampled on the next edge into the
-        carrier bottom; the period it governs starts between 1 (value set in the last cycle
-        of a period) and ``period`` (value set in a ``sync`` cycle, just after a sample)
-        cycles later. Within that period its pulse is centred on the peak, as for any duty.
-        """
-        return self.period
+        return unsigned(self._plan.carrier_width)
 
     @property
     def a_hi(self):
@@ -248,7 +197,7 @@ class PWM(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        P = self._half_period
+        P = self._plan.half_period
 
         # Carrier: `down` is set for the half period P, P-1, ..., 1 (peak included) and clear
         # for 0, 1, ..., P-1, so each direction lasts exactly P cycles.
@@ -307,11 +256,11 @@ class PWM(wiring.Component):
         # leg exclude each other, so the gate of one switch can only rise once the other's
         # has been low for dead_time cycles, and a shorter pulse is swallowed.
         for switch in Gate:
-            held = Signal(range(self._dead_time + 1), name=f"held_{switch.name.lower()}")
+            held = Signal(range(self._plan.dead_time + 1), name=f"held_{switch.name.lower()}")
             with m.If(~command[switch]):
                 m.d.sync += held.eq(0)
-            with m.Elif(held != self._dead_time):
+            with m.Elif(held != self._plan.dead_time):
                 m.d.sync += held.eq(held + 1)
-            m.d.sync += self.gates[switch].eq(command[switch] & (held == self._dead_time))
+            m.d.sync += self.gates[switch].eq(command[switch] & (held == self._plan.dead_time))
 
         return m

@@ -21,29 +21,14 @@ from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
 
 from description.formats import ILLEGAL_COUNT_WIDTH
+from description.plan import SYNC_STAGES, check_filter_len
 
-from .fixed import Q
+from .plans import QEPPlan, plan_of, plan_property
 
 
 __all__ = ["GlitchFilter", "QEP"]
 
 
-#: Number of flip-flops in each pin synchroniser.
-SYNC_STAGES = 2
-
-#: Accepted range of ``filter_len`` (the counter is at most 8 bits wide).
-FILTER_LEN_RANGE = range(1, 256)
-
-#: Accepted range of the position width.
-WIDTH_RANGE = range(2, 65)
-
-
-
-def _check_filter_len(filter_len):
-    if not isinstance(filter_len, int) or filter_len not in FILTER_LEN_RANGE:
-        raise ValueError(f"filter_len must be an integer number of samples in "
-                         f"[{FILTER_LEN_RANGE.start}, {FILTER_LEN_RANGE.stop - 1}], "
-                         f"not {filter_len!r}")
 
 
 class GlitchFilter(wiring.Component):
@@ -76,7 +61,7 @@ class GlitchFilter(wiring.Component):
     o: Out(1)
 
     def __init__(self, *, length):
-        _check_filter_len(length)
+        check_filter_len(length)
         self._length = length
         super().__init__()
 
@@ -155,13 +140,9 @@ class QEP(wiring.Component):
         If ``filter_len`` or ``width`` is out of range.
     """
 
-    def __init__(self, *, filter_len=4, width=32):
-        _check_filter_len(filter_len)
-        if not isinstance(width, int) or width not in WIDTH_RANGE:
-            raise ValueError(f"width must be an integer number of bits in "
-                             f"[{WIDTH_RANGE.start}, {WIDTH_RANGE.stop - 1}], not {width!r}")
-        self._filter_len = filter_len
-        self._width = width
+    def __init__(self, *, filter_len=4, width=32, plan=None):
+        self._plan = plan = plan_of(QEPPlan, plan, filter_len=filter_len, width=width)
+        width = plan.width
         # Amaranth 0.5 takes either annotations or a signature, so with width-dependent
         # ports every port is listed here.
         super().__init__({
@@ -182,34 +163,15 @@ class QEP(wiring.Component):
         })
 
     @property
-    def filter_len(self):
-        """Consecutive identical samples needed to accept a pin change."""
-        return self._filter_len
+    def plan(self):
+        """The :class:`~description.plan.QEPPlan` this block is built from."""
+        return self._plan
 
-    @property
-    def width(self):
-        """Width of the position counter in bits."""
-        return self._width
-
-    @property
-    def position_format(self):
-        """:class:`~hdl.fixed.QFormat` of ``position``: whole counts, ``width`` bits signed."""
-        return Q(self._width - 1, 0)
-
-    @property
-    def latency(self):
-        """Cycles from a raw pin change to the ``position`` (and pulse) change.
-
-        ``SYNC_STAGES`` synchroniser flops, ``filter_len`` filter samples (the last one
-        registered in the filter) and one decode register. A pin set before clock edge 0
-        is visible on ``position`` after edge ``latency - 1``, i.e. after ``latency`` ticks.
-        """
-        return SYNC_STAGES + self._filter_len + 1
-
-    @property
-    def illegal_count_max(self):
-        """Value at which ``illegal_count`` saturates."""
-        return (1 << ILLEGAL_COUNT_WIDTH) - 1
+    filter_len = plan_property("filter_len")
+    width = plan_property("width")
+    position_format = plan_property("position_format")
+    latency = plan_property("latency")
+    illegal_count_max = plan_property("illegal_count_max")
 
     def elaborate(self, platform):
         m = Module()
@@ -222,7 +184,7 @@ class QEP(wiring.Component):
             sync = Signal(name=f"{name}_sync")
             m.submodules[f"{name}_cdc"] = FFSynchronizer(
                 getattr(self, name), sync, stages=SYNC_STAGES, reset_less=False)
-            m.submodules[f"{name}_filter"] = filt = GlitchFilter(length=self._filter_len)
+            m.submodules[f"{name}_filter"] = filt = GlitchFilter(length=self._plan.filter_len)
             m.d.comb += filt.i.eq(sync)
             filtered[name] = filt.o
 

@@ -16,14 +16,13 @@ from amaranth.hdl import Module, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .fixed import Q, hdl_saturate
+from .fixed import hdl_saturate
+from .plans import SpeedPlan, plan_of, plan_property
 
 
 __all__ = ["SpeedEstimator"]
 
 
-#: Accepted range of the position width (that of :class:`hdl.qep.QEP`).
-POS_WIDTH_RANGE = range(2, 65)
 
 
 class SpeedEstimator(wiring.Component):
@@ -59,49 +58,31 @@ class SpeedEstimator(wiring.Component):
         If ``pos_width`` or ``width`` is out of range.
     """
 
-    def __init__(self, *, pos_width=32, width=16):
-        if not isinstance(pos_width, int) or pos_width not in POS_WIDTH_RANGE:
-            raise ValueError(f"pos_width must be an integer number of bits in "
-                             f"[{POS_WIDTH_RANGE.start}, {POS_WIDTH_RANGE.stop - 1}], "
-                             f"not {pos_width!r}")
-        if not isinstance(width, int) or not 2 <= width <= pos_width + 1:
-            raise ValueError(f"width must be an integer number of bits in "
-                             f"[2, {pos_width + 1}] (pos_width + 1), not {width!r}")
-        self._pos_width = pos_width
-        self._width = width
+    def __init__(self, *, pos_width=32, width=16, plan=None):
+        self._plan = plan = plan_of(SpeedPlan, plan, pos_width=pos_width, width=width)
         super().__init__({
-            "position": In(signed(pos_width)),
+            "position": In(signed(plan.pos_width)),
             "strobe": In(1),
-            "speed": Out(signed(width)),
+            "speed": Out(signed(plan.width)),
             "valid": Out(1),
             "overflow": Out(1),
         })
 
     @property
-    def pos_width(self):
-        """Width of the position input in bits."""
-        return self._pos_width
+    def plan(self):
+        """The :class:`~description.plan.SpeedPlan` this block is built from."""
+        return self._plan
 
-    @property
-    def width(self):
-        """Width of the speed output in bits."""
-        return self._width
-
-    @property
-    def speed_format(self):
-        """:class:`~hdl.fixed.QFormat` of ``speed``: whole counts per speed period."""
-        return Q(self._width - 1, 0)
-
-    @property
-    def latency(self):
-        """Cycles from the strobe to the new ``speed`` and its ``valid`` pulse."""
-        return 1
+    pos_width = plan_property("pos_width")
+    width = plan_property("width")
+    speed_format = plan_property("speed_format")
+    latency = plan_property("latency")
 
     def elaborate(self, platform):
         m = Module()
-        previous = Signal(signed(self._pos_width))
+        previous = Signal(signed(self._plan.pos_width))
         # pos_width + 1 bits: the exact difference of any two positions.
-        difference = Signal(signed(self._pos_width + 1))
+        difference = Signal(signed(self._plan.pos_width + 1))
         m.d.comb += difference.eq(self.position - previous)
         speed, overflow = hdl_saturate(difference, self.speed_format)
 

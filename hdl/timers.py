@@ -15,22 +15,19 @@ Counting cycles from reset as cycle 0 (the cycle before the first clock edge),
 and ``pos_tick`` in those with ``k % pos_period == pos_period - 1 - pos_lead``.
 """
 
-import math
-import numbers
-
 from amaranth.hdl import Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import Out
+
+from description.plan import DEFAULT_CLOCK_HZ
+
+from .plans import TimerPlan, plan_of, plan_property
 
 
 __all__ = ["LoopTimer"]
 
 
-#: Accepted range of ``speed_log2``.
-SPEED_LOG2_RANGE = range(4, 33)
 
-#: Accepted range of ``pos_ratio``.
-POS_RATIO_RANGE = range(1, 1025)
 
 
 class LoopTimer(wiring.Component):
@@ -66,67 +63,25 @@ class LoopTimer(wiring.Component):
     speed_tick: Out(1)
     pos_tick: Out(1)
 
-    def __init__(self, clk_freq=50e6, *, speed_log2=15, pos_ratio=2, pos_lead=8):
-        if (not isinstance(clk_freq, numbers.Real) or isinstance(clk_freq, bool)
-                or not math.isfinite(clk_freq) or clk_freq <= 0):
-            raise ValueError(f"clk_freq must be a finite frequency in Hz > 0, not {clk_freq!r}")
-        if not isinstance(speed_log2, int) or speed_log2 not in SPEED_LOG2_RANGE:
-            raise ValueError(f"speed_log2 must be an integer in "
-                             f"[{SPEED_LOG2_RANGE.start}, {SPEED_LOG2_RANGE.stop - 1}], "
-                             f"not {speed_log2!r}")
-        if not isinstance(pos_ratio, int) or pos_ratio not in POS_RATIO_RANGE:
-            raise ValueError(f"pos_ratio must be an integer number of speed ticks in "
-                             f"[{POS_RATIO_RANGE.start}, {POS_RATIO_RANGE.stop - 1}], "
-                             f"not {pos_ratio!r}")
-        speed_period = 1 << speed_log2
-        if not isinstance(pos_lead, int) or not 0 <= pos_lead < speed_period:
-            raise ValueError(f"pos_lead must be an integer number of cycles in "
-                             f"[0, {speed_period - 1}] (one speed period), not {pos_lead!r}")
-        self._clk_freq = float(clk_freq)
-        self._speed_log2 = speed_log2
-        self._pos_ratio = pos_ratio
-        self._pos_lead = pos_lead
+    def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, speed_log2=15, pos_ratio=2, pos_lead=8,
+                 plan=None):
+        self._plan = plan_of(TimerPlan, plan, clk_freq, speed_log2=speed_log2,
+                             pos_ratio=pos_ratio, pos_lead=pos_lead)
         super().__init__()
 
     @property
-    def clk_freq(self):
-        """System clock frequency in Hz."""
-        return self._clk_freq
+    def plan(self):
+        """The :class:`~description.plan.TimerPlan` this block is built from."""
+        return self._plan
 
-    @property
-    def speed_log2(self):
-        """log2 of :attr:`speed_period`."""
-        return self._speed_log2
-
-    @property
-    def pos_ratio(self):
-        """Speed ticks per position tick."""
-        return self._pos_ratio
-
-    @property
-    def pos_lead(self):
-        """Cycles from a ``pos_tick`` to the speed tick it feeds."""
-        return self._pos_lead
-
-    @property
-    def speed_period(self):
-        """Cycles between speed ticks."""
-        return 1 << self._speed_log2
-
-    @property
-    def pos_period(self):
-        """Cycles between position ticks."""
-        return self.speed_period * self._pos_ratio
-
-    @property
-    def speed_hz(self):
-        """Speed-loop rate in Hz."""
-        return self._clk_freq / self.speed_period
-
-    @property
-    def pos_hz(self):
-        """Position-loop rate in Hz."""
-        return self._clk_freq / self.pos_period
+    clk_freq = plan_property("clk_freq")
+    speed_log2 = plan_property("speed_log2")
+    pos_ratio = plan_property("pos_ratio")
+    pos_lead = plan_property("pos_lead")
+    speed_period = plan_property("speed_period")
+    pos_period = plan_property("pos_period")
+    speed_hz = plan_property("speed_hz")
+    pos_hz = plan_property("pos_hz")
 
     def elaborate(self, platform):
         m = Module()
@@ -137,7 +92,7 @@ class LoopTimer(wiring.Component):
         with m.Else():
             m.d.sync += phase.eq(phase + 1)
         m.d.comb += [
-            self.speed_tick.eq(phase[:self._speed_log2] == self.speed_period - 1),
-            self.pos_tick.eq(phase == self.pos_period - 1 - self._pos_lead),
+            self.speed_tick.eq(phase[:self._plan.speed_log2] == self.speed_period - 1),
+            self.pos_tick.eq(phase == self.pos_period - 1 - self._plan.pos_lead),
         ]
         return m

@@ -1,0 +1,621 @@
+"""Plans: the frozen, validated configuration of the IC and of each of its blocks.
+
+A plan holds what a block is built from (clock, rates, widths, formats) and what follows from
+it (periods, limits, shifts, latencies) as read-only properties. The gateware
+(:mod:`hdl`) takes a plan and builds exactly that; the bit-true models, the float cascade,
+the firmware model, the reports, the Verilog headers and the command line read the same plan
+and never a half-built Elaboratable. Nothing here imports Amaranth.
+
+The plans nest as the IC does::
+
+    ICPlan
+      timer: TimerPlan              one loop timer for every axis
+      axis: AxisPlan                every axis is built from the same plan
+        pwm: PWMPlan
+        qep: QEPPlan
+        speed_estimator: SpeedPlan
+        pos_loop, spd_loop, cur_loop: LoopPlan
+      regmap: RegisterMap
+
+Validation errors are ``ValueError`` naming the parameter and its allowed range, worded as
+the blocks have always worded them.
+"""
+
+import math
+import numbers
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+from .fixed import Q, QFormat
+from .formats import (ADC_BITS, CURRENT_FORMAT, GAIN_FORMAT, ILLEGAL_COUNT_WIDTH,
+                      POSITION_FORMAT, SPEED_REF_FORMAT)
+from .regmap import RegisterMap, ik_registers
+
+
+__all__ = [
+    "DEFAULT_CLOCK_HZ", "MAX_AXES", "SYNC_STAGES",
+    "PWMPlan", "LoopPlan", "QEPPlan", "SpeedPlan", "TimerPlan", "AxisPlan", "ICPlan",
+]
+
+#: System clock of seed 003's IC, Hz: every rate of the seed divides it exactly.
+DEFAULT_CLOCK_HZ = 50e6
+
+#: Most axes one IC carries (the register map's axis blocks).
+MAX_AXES = 8
+
+#: Number of flip-flops in each encoder pin synchroniser.
+SYNC_STAGES = 2
+
+
+def _is_int(value):
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _frozen_set(obj, **values):
+    for name, value in values.items():
+        object.__setattr__(obj, name, value)
+
+
+# --- PWM ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PWMPlan:
+    """Triangle-carrier PWM with dead band (:class:`hdl.pwm.PWM`).
+
+    Parameters
+    ----------
+    clk_freq : float
+        System clock in Hz, in (0, inf).
+    freq : float
+        Requested carrier frequency in Hz, in ``(0, clk_freq / 4]``; the carrier runs at
+        :attr:`freq_actual`.
+    dead_time : int
+        Dead band in clock cycles, in ``[1, half_period - 1]``.
+    """
+
+    clk_freq: float = DEFAULT_CLOCK_HZ
+    freq: float = 18e3
+    dead_time: int = 64
+
+    def __post_init__(self):
+        clk_freq = self.clk_freq
+        if isinstance(clk_freq, bool) or not isinstance(clk_freq, numbers.Real) \
+                or not math.isfinite(clk_freq) or clk_freq <= 0:
+            raise ValueError(f"clk_freq must be a positive finite frequency in Hz, in (0, inf), "
+                             f"not {clk_freq!r}")
+        clk_freq = float(clk_freq)
+        freq, freq_max = self.freq, clk_freq / 4
+        if (isinstance(freq, bool) or not isinstance(freq, numbers.Real)
+                or not math.isfinite(freq) or not 0 < freq <= freq_max):
+            raise ValueError(f"freq must be in (0, {freq_max!r}] Hz (at most clk_freq / 4, two "
+                             f"counts per half period), not {freq!r}")
+        freq = float(freq)
+        half_period = round(clk_freq / (2 * freq))
+        dead_time = self.dead_time
+        if not _is_int(dead_time) or not 1 <= dead_time <= half_period - 1:
+            raise ValueError(f"dead_time must be an integer number of cycles in "
+                             f"[1, {half_period - 1}] (below half_period = "
+                             f"{half_period} at freq = {freq!r} Hz), "
+                             f"not {dead_time!r}")
+        _frozen_set(self, clk_freq=clk_freq, freq=freq)
+
+    @property
+    def half_period(self):
+        """Carrier peak ``P`` in counts: ``round(clk_freq / (2*freq))``."""
+        return round(self.clk_freq / (2 * self.freq))
+
+    @property
+    def period(self):
+        """Carrier period in clock cycles, ``2*P``."""
+        return 2 * self.half_period
+
+    @property
+    def freq_actual(self):
+        """Carrier frequency in Hz that the block produces, ``clk_freq / period``."""
+        return self.clk_freq / self.period
+
+    @property
+    def duty_max(self):
+        """Largest duty magnitude, ``P``: full on-time."""
+        return self.half_period
+
+    @property
+    def duty_width(self):
+        """Width of the signed duty input: ``+/-P`` plus one guard bit, so a command up to
+        about twice full scale reaches the saturation logic and raises ``duty_clip``."""
+        return self.half_period.bit_length() + 2
+
+    @property
+    def duty_format(self):
+        """:class:`QFormat` of the duty input (whole carrier counts)."""
+        return Q(self.duty_width - 1, 0)
+
+    @property
+    def carrier_width(self):
+        """Width of the unsigned carrier, 0 .. P."""
+        return self.half_period.bit_length()
+
+    @property
+    def latency(self):
+        """Worst-case cycles from a duty change to the start of the period it governs."""
+        return self.period
+
+    @property
+    def parameters(self):
+        return {"clk_freq": self.clk_freq, "freq": self.freq, "dead_time": self.dead_time}
+
+
+# --- loops ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LoopPlan:
+    """One fixed-point PI (or P) loop (:class:`hdl.loops.PI`); the arithmetic is in the
+    docstring of :mod:`hdl.loops`.
+
+    Parameters
+    ----------
+    in_format : QFormat
+        Format of setpoint and feedback (signed).
+    out_limit : int
+        Symmetric output limit in raw output units.
+    out_frac_bits : int
+        Fraction bits of the output.
+    scale_log2 : int
+        Fixed gain scaling: a gain register holding ``K`` acts as ``K * 2**scale_log2``
+        output units per input unit.
+    gain_format : QFormat
+        Unsigned format of the gains.
+    integral : bool
+        PI (True) or P (False).
+    """
+
+    in_format: QFormat
+    out_limit: int
+    out_frac_bits: int = 0
+    scale_log2: int = 0
+    gain_format: QFormat = GAIN_FORMAT
+    integral: bool = True
+
+    def __post_init__(self):
+        in_format, gain_format, out_limit = self.in_format, self.gain_format, self.out_limit
+        if not isinstance(in_format, QFormat) or not in_format.signed:
+            raise ValueError(f"in_format must be a signed QFormat, not {in_format!r}")
+        if not isinstance(gain_format, QFormat) or gain_format.signed:
+            raise ValueError(f"gain_format must be an unsigned QFormat, not {gain_format!r}")
+        if not isinstance(out_limit, int) or not 1 <= out_limit < 2 ** 40:
+            raise ValueError(f"out_limit must be an integer in [1, 2**40), not {out_limit!r}")
+        finest = in_format.frac_bits + gain_format.frac_bits - self.out_frac_bits
+        if finest - self.scale_log2 < 0:
+            raise ValueError(
+                f"scale_log2 must be <= {finest} "
+                f"for these formats (the output cannot be finer than the product), "
+                f"not {self.scale_log2!r}")
+        _frozen_set(self, integral=bool(self.integral))
+
+    @property
+    def shift(self):
+        """Right shift from product units to output units."""
+        return (self.in_format.frac_bits + self.gain_format.frac_bits - self.out_frac_bits
+                - self.scale_log2)
+
+    @property
+    def out_width(self):
+        """Width of the output: the smallest signed width holding ``+/- out_limit``."""
+        return self.out_limit.bit_length() + 1
+
+    @property
+    def error_width(self):
+        return self.in_format.width + 1
+
+    @property
+    def product_width(self):
+        return self.error_width + self.gain_format.width + 1
+
+    @property
+    def integrator_limit(self):
+        """Integrator clamp in product units."""
+        return self.out_limit << self.shift
+
+    @property
+    def latency(self):
+        """Cycles from ``strobe`` to ``valid``: error, products, (integration candidate,
+        anti-windup decision,) output register -- the pipeline :class:`hdl.loops.PI`
+        builds."""
+        return 5 if self.integral else 3
+
+    @property
+    def parameters(self):
+        return {"in_format": str(self.in_format), "out_limit": self.out_limit,
+                "out_frac_bits": self.out_frac_bits, "scale_log2": self.scale_log2,
+                "gain_format": str(self.gain_format), "integral": self.integral}
+
+
+# --- QEP and speed --------------------------------------------------------------------------
+
+#: Accepted range of the QEP's ``filter_len`` (the counter is at most 8 bits wide).
+FILTER_LEN_RANGE = range(1, 256)
+#: Accepted range of a position width.
+WIDTH_RANGE = range(2, 65)
+
+
+def check_filter_len(filter_len):
+    """The glitch filter's length check, shared by :class:`QEPPlan` and the filter block."""
+    if not isinstance(filter_len, int) or filter_len not in FILTER_LEN_RANGE:
+        raise ValueError(f"filter_len must be an integer number of samples in "
+                         f"[{FILTER_LEN_RANGE.start}, {FILTER_LEN_RANGE.stop - 1}], "
+                         f"not {filter_len!r}")
+
+
+@dataclass(frozen=True)
+class QEPPlan:
+    """Quadrature encoder interface (:class:`hdl.qep.QEP`).
+
+    Parameters
+    ----------
+    filter_len : int
+        Consecutive identical synchronised samples needed to accept a pin change, [1, 255].
+    width : int
+        Width of the signed position counter, [2, 64].
+    """
+
+    filter_len: int = 4
+    width: int = POSITION_FORMAT.width
+
+    def __post_init__(self):
+        check_filter_len(self.filter_len)
+        if not isinstance(self.width, int) or self.width not in WIDTH_RANGE:
+            raise ValueError(f"width must be an integer number of bits in "
+                             f"[{WIDTH_RANGE.start}, {WIDTH_RANGE.stop - 1}], not {self.width!r}")
+
+    @property
+    def position_format(self):
+        """:class:`QFormat` of the position: whole counts, ``width`` bits signed."""
+        return Q(self.width - 1, 0)
+
+    @property
+    def latency(self):
+        """Cycles from a raw pin change to the position change: ``SYNC_STAGES`` synchroniser
+        flops, ``filter_len`` filter samples and one decode register."""
+        return SYNC_STAGES + self.filter_len + 1
+
+    @property
+    def illegal_count_max(self):
+        """Value at which the illegal-transition counter saturates."""
+        return (1 << ILLEGAL_COUNT_WIDTH) - 1
+
+    @property
+    def parameters(self):
+        return {"filter_len": self.filter_len, "width": self.width}
+
+
+@dataclass(frozen=True)
+class SpeedPlan:
+    """Count difference between speed-loop strobes (:class:`hdl.speed.SpeedEstimator`).
+
+    Parameters
+    ----------
+    pos_width : int
+        Width of the signed position input, [2, 64].
+    width : int
+        Width of the signed speed output, [2, ``pos_width + 1``].
+    """
+
+    pos_width: int = POSITION_FORMAT.width
+    width: int = 16
+
+    def __post_init__(self):
+        if not isinstance(self.pos_width, int) or self.pos_width not in WIDTH_RANGE:
+            raise ValueError(f"pos_width must be an integer number of bits in "
+                             f"[{WIDTH_RANGE.start}, {WIDTH_RANGE.stop - 1}], "
+                             f"not {self.pos_width!r}")
+        if not isinstance(self.width, int) or not 2 <= self.width <= self.pos_width + 1:
+            raise ValueError(f"width must be an integer number of bits in "
+                             f"[2, {self.pos_width + 1}] (pos_width + 1), not {self.width!r}")
+
+    @property
+    def speed_format(self):
+        """:class:`QFormat` of the speed: whole counts per speed period."""
+        return Q(self.width - 1, 0)
+
+    @property
+    def latency(self):
+        """Cycles from the strobe to ``valid`` (one difference register)."""
+        return 1
+
+    @property
+    def parameters(self):
+        return {"pos_width": self.pos_width, "width": self.width}
+
+
+# --- loop timer -----------------------------------------------------------------------------
+
+#: Accepted range of ``speed_log2``.
+SPEED_LOG2_RANGE = range(4, 33)
+#: Accepted range of ``pos_ratio``.
+POS_RATIO_RANGE = range(1, 1025)
+
+
+@dataclass(frozen=True)
+class TimerPlan:
+    """Speed- and position-loop strobes from one counter (:class:`hdl.timers.LoopTimer`).
+
+    Parameters
+    ----------
+    clk_freq : float
+        System clock in Hz, > 0.
+    speed_log2 : int
+        The speed loop runs every ``2**speed_log2`` cycles, [4, 32].
+    pos_ratio : int
+        Speed ticks per position tick, [1, 1024].
+    pos_lead : int
+        Cycles by which the position tick precedes the speed tick it feeds,
+        [0, ``2**speed_log2 - 1``].
+    """
+
+    clk_freq: float = DEFAULT_CLOCK_HZ
+    speed_log2: int = 15
+    pos_ratio: int = 2
+    pos_lead: int = 8
+
+    def __post_init__(self):
+        clk_freq = self.clk_freq
+        if (not isinstance(clk_freq, numbers.Real) or isinstance(clk_freq, bool)
+                or not math.isfinite(clk_freq) or clk_freq <= 0):
+            raise ValueError(f"clk_freq must be a finite frequency in Hz > 0, not {clk_freq!r}")
+        if not isinstance(self.speed_log2, int) or self.speed_log2 not in SPEED_LOG2_RANGE:
+            raise ValueError(f"speed_log2 must be an integer in "
+                             f"[{SPEED_LOG2_RANGE.start}, {SPEED_LOG2_RANGE.stop - 1}], "
+                             f"not {self.speed_log2!r}")
+        if not isinstance(self.pos_ratio, int) or self.pos_ratio not in POS_RATIO_RANGE:
+            raise ValueError(f"pos_ratio must be an integer number of speed ticks in "
+                             f"[{POS_RATIO_RANGE.start}, {POS_RATIO_RANGE.stop - 1}], "
+                             f"not {self.pos_ratio!r}")
+        speed_period = 1 << self.speed_log2
+        if not isinstance(self.pos_lead, int) or not 0 <= self.pos_lead < speed_period:
+            raise ValueError(f"pos_lead must be an integer number of cycles in "
+                             f"[0, {speed_period - 1}] (one speed period), not {self.pos_lead!r}")
+        _frozen_set(self, clk_freq=float(clk_freq))
+
+    @property
+    def speed_period(self):
+        """Cycles between speed ticks."""
+        return 1 << self.speed_log2
+
+    @property
+    def pos_period(self):
+        """Cycles between position ticks."""
+        return self.speed_period * self.pos_ratio
+
+    @property
+    def speed_hz(self):
+        """Speed-loop rate in Hz."""
+        return self.clk_freq / self.speed_period
+
+    @property
+    def pos_hz(self):
+        """Position-loop rate in Hz."""
+        return self.clk_freq / self.pos_period
+
+    @property
+    def parameters(self):
+        return {"clk_freq": self.clk_freq, "speed_log2": self.speed_log2,
+                "pos_ratio": self.pos_ratio}
+
+
+# --- axis -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class AxisPlan:
+    """One servo axis (:class:`hdl.axis.Axis`): QEP, speed estimator, P position loop, PI
+    speed loop, optional PI current loop, PWM.
+
+    Parameters
+    ----------
+    clk_freq : float
+        System clock in Hz.
+    pwm_freq : float
+        PWM carrier frequency in Hz.
+    dead_time : int
+        Inverter dead band in clock cycles.
+    qep_filter : int
+        Encoder glitch-filter length in cycles.
+    speed_width : int
+        Width of the speed estimate (counts per speed period).
+    pos_scale_log2, spd_scale_log2, cur_scale_log2 : int
+        Fixed gain scaling of the position, speed and current loops.
+    current_loop : bool
+        Give the axis the inner PI current loop; the speed loop then commands a current.
+    current_limit : int
+        Current reference limit in ADC counts (current loop only).
+
+    Attributes
+    ----------
+    pwm : PWMPlan
+    qep : QEPPlan
+    speed_estimator : SpeedPlan
+    pos_loop, spd_loop : LoopPlan
+    cur_loop : LoopPlan or None
+    """
+
+    clk_freq: float = DEFAULT_CLOCK_HZ
+    pwm_freq: float = 18e3
+    dead_time: int = 64
+    qep_filter: int = 4
+    speed_width: int = 16
+    pos_scale_log2: int = -7
+    spd_scale_log2: int = 5
+    cur_scale_log2: int = 0
+    current_loop: bool = False
+    current_limit: int = 1800
+    pwm: PWMPlan = field(init=False, repr=False, compare=False)
+    qep: QEPPlan = field(init=False, repr=False, compare=False)
+    speed_estimator: SpeedPlan = field(init=False, repr=False, compare=False)
+    pos_loop: LoopPlan = field(init=False, repr=False, compare=False)
+    spd_loop: LoopPlan = field(init=False, repr=False, compare=False)
+    cur_loop: LoopPlan | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        pwm = PWMPlan(self.clk_freq, freq=self.pwm_freq, dead_time=self.dead_time)
+        qep = QEPPlan(filter_len=self.qep_filter, width=POSITION_FORMAT.width)
+        speed = SpeedPlan(pos_width=POSITION_FORMAT.width, width=self.speed_width)
+        if not 1 <= self.speed_width <= SPEED_REF_FORMAT.int_bits + 1:
+            raise ValueError(f"speed_width must be in [1, {SPEED_REF_FORMAT.int_bits + 1}], "
+                             f"not {self.speed_width!r}")
+        current_loop = bool(self.current_loop)
+        if current_loop and not (isinstance(self.current_limit, int)
+                                 and 1 <= self.current_limit <= CURRENT_FORMAT.max_raw):
+            raise ValueError(f"current_limit must be an integer in [1, {CURRENT_FORMAT.max_raw}] "
+                             f"ADC counts, not {self.current_limit!r}")
+        duty_max = pwm.duty_max
+        pos_loop = LoopPlan(in_format=POSITION_FORMAT, out_limit=SPEED_REF_FORMAT.max_raw,
+                            out_frac_bits=SPEED_REF_FORMAT.frac_bits,
+                            scale_log2=self.pos_scale_log2, integral=False)
+        spd_loop = LoopPlan(in_format=SPEED_REF_FORMAT,
+                            out_limit=self.current_limit if current_loop else duty_max,
+                            scale_log2=self.spd_scale_log2)
+        cur_loop = (LoopPlan(in_format=CURRENT_FORMAT, out_limit=duty_max,
+                             scale_log2=self.cur_scale_log2) if current_loop else None)
+        _frozen_set(self, clk_freq=pwm.clk_freq, current_loop=current_loop, pwm=pwm, qep=qep,
+                    speed_estimator=speed, pos_loop=pos_loop, spd_loop=spd_loop,
+                    cur_loop=cur_loop)
+
+    @property
+    def duty_format(self):
+        """Format of the duty command and readout (the PWM's duty input)."""
+        return self.pwm.duty_format
+
+    @property
+    def adc_bits(self):
+        """Width of one current sample (current loop)."""
+        return ADC_BITS
+
+    @property
+    def parameters(self):
+        """The construction parameters (Verilog headers, reports)."""
+        params = dict(clk_freq=self.clk_freq, pwm_freq=self.pwm_freq, dead_time=self.dead_time,
+                      qep_filter=self.qep_filter, speed_width=self.speed_width,
+                      pos_scale_log2=self.pos_scale_log2, spd_scale_log2=self.spd_scale_log2,
+                      current_loop=self.current_loop)
+        if self.current_loop:
+            params.update(cur_scale_log2=self.cur_scale_log2, current_limit=self.current_limit)
+        return params
+
+
+# --- the IC ---------------------------------------------------------------------------------
+
+_AXIS_FIELDS = ("pwm_freq", "dead_time", "qep_filter", "speed_width", "pos_scale_log2",
+                "spd_scale_log2", "cur_scale_log2", "current_limit")
+
+
+@dataclass(frozen=True)
+class ICPlan:
+    """The whole IC: N identical axes, one loop timer, the register bus and, with a robot,
+    the IK unit. Build it with :meth:`build`.
+
+    Attributes
+    ----------
+    n_axes : int
+    clk_freq : float
+        System clock, Hz.
+    current_loop : bool
+    robot : description.robot.Robot or None
+        The robot whose IK unit the IC carries; None for the servo axes alone.
+    timer : TimerPlan
+    axis : AxisPlan
+        The plan of every axis.
+    ik_options : Mapping
+        Precision and unrolling parameters of the IK unit (:class:`hdl.ik.IKPlan`).
+    axis_options : Mapping
+        The axis parameters given to :meth:`build` (the rest are the defaults), as the
+        Verilog header records them.
+    regmap : RegisterMap
+        The address space of this configuration.
+    """
+
+    n_axes: int
+    clk_freq: float
+    current_loop: bool
+    robot: object
+    timer: TimerPlan
+    axis: AxisPlan
+    ik_options: MappingProxyType
+    axis_options: MappingProxyType
+    regmap: RegisterMap = field(repr=False, compare=False)
+
+    @classmethod
+    def build(cls, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
+              speed_log2=15, pos_ratio=2, ik_kwargs=None, **axis_kwargs):
+        """Validate a configuration and derive every block's plan.
+
+        Parameters
+        ----------
+        n_axes : int or None
+            Number of axes, 1 to 8; with a ``robot``, its joint count. Without either, 5.
+        robot : description.robot.Robot or str or None
+            The robot whose IK unit the IC carries (a name loads the built-in description).
+        clk_freq : float
+            System clock in Hz (50 MHz in seed 003).
+        current_loop : bool
+            Give every axis the inner PI current loop (seed 000's cascade).
+        speed_log2, pos_ratio : int
+            Loop timing, see :class:`TimerPlan`.
+        ik_kwargs : dict or None
+            Precision and unrolling parameters of the IK unit.
+        axis_kwargs
+            Further :class:`AxisPlan` parameters (``pwm_freq``, ``dead_time``, ...).
+        """
+        if isinstance(robot, str):
+            from .robot import load_robot
+            robot = load_robot(robot)
+        if robot is not None:
+            if n_axes is not None and n_axes != robot.dof:
+                raise ValueError(f"n_axes must be the robot's {robot.dof} joints or None, "
+                                 f"not {n_axes!r}")
+            n_axes = robot.dof
+        elif n_axes is None:
+            n_axes = 5
+        if not _is_int(n_axes) or not 1 <= n_axes <= MAX_AXES:
+            raise ValueError(f"n_axes must be an integer in [1, {MAX_AXES}], not {n_axes!r}")
+        if not clk_freq > 0:
+            raise ValueError(f"clk_freq must be > 0 Hz, not {clk_freq!r}")
+        unknown = sorted(set(axis_kwargs) - set(_AXIS_FIELDS))
+        if unknown:
+            raise TypeError(f"unknown axis parameter {unknown[0]!r}; the axis takes "
+                            f"{', '.join(_AXIS_FIELDS)}")
+        axis = AxisPlan(clk_freq, current_loop=current_loop, **axis_kwargs)
+        timer = TimerPlan(clk_freq, speed_log2=speed_log2, pos_ratio=pos_ratio)
+        # The position loop's new speed reference must be out before the speed loop samples
+        # it, one cycle after the speed tick.
+        if timer.pos_lead < axis.pos_loop.latency:
+            raise ValueError(f"the loop timer's pos_lead ({timer.pos_lead} cycles) must be "
+                             f">= the position loop latency ({axis.pos_loop.latency})")
+        ik_regs = ()
+        if robot is not None:
+            ik_regs = ik_registers(dof=robot.dof, kinematics=robot.kinematics)
+        regmap = RegisterMap(n_axes=n_axes, current_loop=bool(current_loop),
+                             duty_format=axis.duty_format, ik_registers=ik_regs)
+        return cls(n_axes=n_axes, clk_freq=clk_freq, current_loop=bool(current_loop),
+                   robot=robot, timer=timer, axis=axis,
+                   ik_options=MappingProxyType(dict(ik_kwargs or {})),
+                   axis_options=MappingProxyType(dict(axis_kwargs)), regmap=regmap)
+
+    @property
+    def has_ik(self):
+        return self.robot is not None
+
+    @property
+    def cycle_s(self):
+        """One clock period, s."""
+        return 1.0 / self.clk_freq
+
+    def cycles(self, seconds):
+        """Whole clock cycles in ``seconds`` (rounded to the nearest)."""
+        return round(seconds * self.clk_freq)
+
+    @property
+    def parameters(self):
+        """What made this IC, for the header of generated Verilog."""
+        robot = {"robot": self.robot.name} if self.robot is not None else {}
+        return {**robot, "n_axes": self.n_axes, "clk_freq": self.clk_freq,
+                "current_loop": self.current_loop, "speed_log2": self.timer.speed_log2,
+                "pos_ratio": self.timer.pos_ratio, **self.axis_options}
