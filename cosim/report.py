@@ -1,4 +1,3 @@
-# amaranth: UnusedElaboratable=no
 """``motion-ic report``: the IC's fixed-point gateware against the float64 controller.
 
 For every scenario three things are run or planned:
@@ -18,7 +17,7 @@ import numpy as np
 
 from reference import kinematics
 from description.robot import load_robot
-from hdl.top import MotionIC
+from description.plan import ICPlan
 
 from .outputs import summarize, write_plots, write_trace
 from .run import RunOptions, float_plan, run_scenario
@@ -27,14 +26,14 @@ from .run import RunOptions, float_plan, run_scenario
 __all__ = ["compare_runs", "build_report", "controller_bound", "position_bound"]
 
 
-def controller_bound(ic):
+def controller_bound(plan):
     """What the formats allow the two controllers to differ by in one evaluation.
 
     Returns a dict: half an LSB of the speed reference (counts per speed period), of the
     duty (PWM counts) and the duty's share of the DC link (V), the position quantum (one
     encoder count, both read the same encoder).
     """
-    axis = ic.axes[0]
+    axis = plan.axis
     ref_lsb = 2.0 ** -axis.pos_loop.out_frac_bits
     return {
         "speed_ref_half_lsb": ref_lsb / 2,
@@ -134,12 +133,12 @@ def build_report(scenarios, out_dir, *, options=RunOptions(progress=False)):
     bound = None
     for scenario in scenarios:
         robot = load_robot(scenario.robot)
-        ic = MotionIC(robot=robot, current_loop=scenario.options.current_loop)
-        bound = bound or controller_bound(ic)
+        ic_plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop)
+        bound = bound or controller_bound(ic_plan)
         hdl = run_scenario(scenario, replace(options, controller="hdl"))
         flt = run_scenario(scenario, replace(options, controller="float"),
                            trajectory=hdl.trajectory)
-        float_ik_plan = float_plan(scenario, robot, ic)
+        float_ik_plan = float_plan(scenario, robot, ic_plan)
         figures_dir = out_dir / scenario.name
         figures_dir.mkdir(exist_ok=True)
         write_trace(hdl.trace, figures_dir / "traces_hdl.csv")

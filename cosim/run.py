@@ -1,4 +1,3 @@
-# amaranth: UnusedElaboratable=no
 """``motion-ic run``: one scenario in closed loop, the IC's gateware or the float controller
 against the plant, with the firmware model writing one setpoint per position-loop tick.
 
@@ -25,7 +24,7 @@ from reference.float_controller import float_cascades
 from description.robot import load_robot
 from firmware_model.scenarios import build_trajectory
 from description.regmap import AXIS_FAULTS
-from hdl.top import MotionIC
+from description.plan import ICPlan
 
 from .coupling import Coupling, CurrentSensor
 from .outputs import Trace
@@ -176,19 +175,19 @@ def run_scenario(scenario, options=RunOptions(), *, trajectory=None):
     from plant.plant import Plant
 
     robot = load_robot(scenario.robot)
-    ic = MotionIC(robot=robot, current_loop=scenario.options.current_loop)
+    plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop)
     plant = Plant(robot)
     if options.controller == "hdl":
         if trajectory is not None:
             raise ValueError("trajectory: the IC plans its own (its IK unit solves the points)")
-        return _run_hdl(scenario, options, robot, ic, plant)
-    return _run_float(scenario, options, robot, ic, plant, trajectory)
+        return _run_hdl(scenario, options, robot, plan, plant)
+    return _run_float(scenario, options, robot, plan, plant, trajectory)
 
 
-def _schedule(ic, start_cycle, settle, duration):
+def _schedule(plan, start_cycle, settle, duration):
     """Cycles of the position ticks from the first at or after ``start_cycle``, and the index
     of the first tick of the motion."""
-    timer = ic.timer
+    timer = plan.timer
     period = timer.pos_period
     first_phase = period - 1 - timer.pos_lead
     k0 = max(0, math.ceil((start_cycle + FIRMWARE_LEAD - first_phase) / period))
@@ -198,16 +197,16 @@ def _schedule(ic, start_cycle, settle, duration):
     return ticks, settle_ticks
 
 
-def _run_hdl(scenario, options, robot, ic, plant):
+def _run_hdl(scenario, options, robot, plan, plant):
     from .engines import choose_engine
 
-    engine = choose_engine(options.engine)(ic)
+    engine = choose_engine(options.engine)(plan)
     try:
         engine.reset()
-        driver = ICDriver(engine, ic.regmap)
+        driver = ICDriver(engine, plan.regmap)
         driver.identify()
         # Every point is solved (on the IC's IK unit) before anything moves.
-        trajectory = build_trajectory(scenario, rate_hz=ic.timer.pos_hz, driver=driver,
+        trajectory = build_trajectory(scenario, rate_hz=plan.timer.pos_hz, driver=driver,
                                       robot=robot)
         duration = options.duration or scenario.duration
         plant.reset(_start_pose(robot, trajectory.counts[0]))
@@ -224,14 +223,14 @@ def _run_hdl(scenario, options, robot, ic, plant):
         for n in range(robot.dof):
             driver.enable(n, "position")
 
-        ticks, settle_ticks = _schedule(ic, engine.cycle, options.settle, duration)
+        ticks, settle_ticks = _schedule(plan, engine.cycle, options.settle, duration)
         result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine.name)
         prefix = [f"axis{n}." for n in range(robot.dof)]
         fault_names = [name for name, _ in AXIS_FAULTS]
         start = time.perf_counter()
         cycle_start = engine.cycle
         end_cycle = int(ticks[-1]) + 1
-        bar = _progress(end_cycle - cycle_start, options.progress, ic.clk_freq)
+        bar = _progress(end_cycle - cycle_start, options.progress, plan.clk_freq)
         last_bar = cycle_start
         k = 0
         # The cycle from which each tick's work is done, as plain ints (checked every quantum).
@@ -241,13 +240,13 @@ def _run_hdl(scenario, options, robot, ic, plant):
                 if engine.cycle >= due[k]:
                     # The firmware's tick: read back, log, then the next setpoint.
                     state = plant.state
-                    pos = [engine.read_signed(ic.regmap.address(p + "POSITION")) for p in prefix]
-                    spd = [engine.read_signed(ic.regmap.address(p + "SPEED")) for p in prefix]
-                    duty = [engine.read_signed(ic.regmap.address(p + "DUTY")) for p in prefix]
+                    pos = [engine.read_signed(plan.regmap.address(p + "POSITION")) for p in prefix]
+                    spd = [engine.read_signed(plan.regmap.address(p + "SPEED")) for p in prefix]
+                    duty = [engine.read_signed(plan.regmap.address(p + "DUTY")) for p in prefix]
                     for n, p in enumerate(prefix):
-                        word = engine.read(ic.regmap.address(p + "FAULT"))
+                        word = engine.read(plan.regmap.address(p + "FAULT"))
                         if word:
-                            engine.write(ic.regmap.address(p + "FAULT"), word)
+                            engine.write(plan.regmap.address(p + "FAULT"), word)
                             for bit, name in enumerate(fault_names):
                                 if word >> bit & 1:
                                     result.faults[f"{robot.joints[n].name}.{name}"] += 1
@@ -256,7 +255,7 @@ def _run_hdl(scenario, options, robot, ic, plant):
                     sample = trajectory.counts[min(jprev, len(trajectory.counts) - 1)]
                     if k > 0:
                         result.trace.append(
-                            t=(k - 1 - settle_ticks) / ic.timer.pos_hz, cmd=np.rint(sample),
+                            t=(k - 1 - settle_ticks) / plan.timer.pos_hz, cmd=np.rint(sample),
                             pos=pos, speed=spd, duty=duty, q=state.q, current=state.current,
                             xyz_cmd=_cartesian(robot, trajectory,
                                                min(jprev, len(trajectory.counts) - 1)))
@@ -264,7 +263,7 @@ def _run_hdl(scenario, options, robot, ic, plant):
                     k += 1
                 coupling.step()
                 if bar is not None and engine.cycle - last_bar >= 1 << 16:
-                    bar.update(round((engine.cycle - last_bar) / ic.clk_freq, 6))
+                    bar.update(round((engine.cycle - last_bar) / plan.clk_freq, 6))
                     elapsed = time.perf_counter() - start
                     bar.set_postfix_str(f"{(engine.cycle - cycle_start) / elapsed / 1e6:.2f} "
                                         f"M cycles/s")
@@ -280,35 +279,35 @@ def _run_hdl(scenario, options, robot, ic, plant):
         engine.close()
 
 
-def float_plan(scenario, robot, ic):
+def float_plan(scenario, robot, plan):
     """The scenario planned with the float IK reference."""
     from firmware_model.planner import float_ik
 
-    return build_trajectory(scenario, rate_hz=ic.timer.pos_hz,
+    return build_trajectory(scenario, rate_hz=plan.timer.pos_hz,
                             ik=float_ik(robot, scenario.options.elbow) if
                             scenario.trajectory.kind != "step" else None, robot=robot)
 
 
-def _run_float(scenario, options, robot, ic, plant, trajectory=None):
+def _run_float(scenario, options, robot, plan, plant, trajectory=None):
     """The float64 cascade on the same plant, at the IC's tick instants, with an ideal
     averaged modulator (the PWM's dead band and diode conduction kept, nothing rounded)."""
     if trajectory is None:
-        trajectory = float_plan(scenario, robot, ic)
+        trajectory = float_plan(scenario, robot, plan)
     duration = options.duration or scenario.duration
     plant.reset(_start_pose(robot, trajectory.counts[0]))
-    cascades = float_cascades(ic, scenario.gains)
+    cascades = float_cascades(plan, scenario.gains)
     scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
     counts0 = np.floor(plant.state.theta_m * scales)
     for c, cascade in zip(counts0, cascades):
         cascade.reset(position=c)
-    pwm = ic.axes[0].pwm
+    pwm = plan.axis.pwm
     half, dead = pwm.half_period, pwm.dead_time
     dc = np.array([b.dc_link_voltage for b in plant.bridges])
-    f = ic.clk_freq
-    timer = ic.timer
+    f = plan.clk_freq
+    timer = plan.timer
     quantum = options.quantum
     dt = quantum / f
-    ticks, settle_ticks = _schedule(ic, 0, options.settle, duration)
+    ticks, settle_ticks = _schedule(plan, 0, options.settle, duration)
     speed_period = timer.speed_period
     duty = np.zeros(robot.dof)
     applied = np.zeros(robot.dof)

@@ -12,7 +12,7 @@ the gateware, and no quantization:
 * optional PI current loop at every PWM period on the sampled current: output the duty.
 
 A loop's effective gain is ``K * 2**scale_log2`` (see :class:`hdl.loops.PI`), read from the
-:class:`hdl.axis.Axis` it mirrors. By default ``K`` is first rounded to its register format,
+:class:`description.plan.AxisPlan` that the gateware axis is built from. By default ``K`` is first rounded to its register format,
 as :meth:`firmware_model.driver.ICDriver.configure_axis` writes it, so that the float and the
 fixed-point controllers differ only by their arithmetic.
 
@@ -144,9 +144,9 @@ class FloatCascade:
 
     Parameters
     ----------
-    axis : hdl.axis.Axis
-        The gateware axis mirrored (its ``pos_loop``, ``spd_loop``, ``cur_loop`` and
-        ``speed_estimator``).
+    axis : description.plan.AxisPlan
+        The plan of the gateware axis mirrored (its ``pos_loop``, ``spd_loop``, ``cur_loop``
+        and ``speed_estimator``).
     kp_pos, kp_spd, ki_spd : float
         Gain register values.
     kp_cur, ki_cur : float or None
@@ -279,12 +279,13 @@ class FloatCascade:
         return self.cur_loop.bound([speed_out] * int(current_ticks))
 
 
-def float_cascades(ic, gains, *, register_gains=True):
-    """One :class:`FloatCascade` per axis of ``ic``.
+def float_cascades(plan, gains, *, register_gains=True):
+    """One :class:`FloatCascade` per axis of the IC of ``plan``.
 
     Parameters
     ----------
-    ic : hdl.top.MotionIC
+    plan : description.plan.ICPlan
+        The IC's plan: ``n_axes`` axes, each built from ``plan.axis``.
     gains : sequence of firmware_model.scenarios.AxisGains
         One per axis (objects with ``kp_pos``, ``kp_spd``, ``ki_spd``, ``kp_cur``,
         ``ki_cur``).
@@ -301,8 +302,8 @@ def float_cascades(ic, gains, *, register_gains=True):
         Not one gain set per axis, or a gain the cascade rejects.
     """
     gains = tuple(gains)
-    if len(gains) != ic.n_axes:
-        raise ValueError(f"gains must hold one set per axis ({ic.n_axes}), got {len(gains)}")
-    return tuple(FloatCascade(axis, g.kp_pos, g.kp_spd, g.ki_spd, g.kp_cur, g.ki_cur,
+    if len(gains) != plan.n_axes:
+        raise ValueError(f"gains must hold one set per axis ({plan.n_axes}), got {len(gains)}")
+    return tuple(FloatCascade(plan.axis, g.kp_pos, g.kp_spd, g.ki_spd, g.kp_cur, g.ki_cur,
                               register_gains=register_gains)
-                 for axis, g in zip(ic.axes, gains))
+                 for g in gains)

@@ -17,6 +17,7 @@ import numpy as np
 from amaranth.hdl import Module
 from amaranth.sim import Simulator
 
+from hdl.top import MotionIC
 from hdl.verilog import sync_domain
 
 from .base import LEG_STATES, LEGS, PIN_BITS, RESET_CYCLES, Engine
@@ -47,6 +48,9 @@ class AmaranthEngine(Engine):
 
     def __init__(self, ic, *, vcd=None, cache_dir=None):
         super().__init__(ic, vcd=vcd, cache_dir=cache_dir)
+        if self._ic is None:
+            self._ic = MotionIC(plan=self._plan)
+        ic = self._ic
         m = Module()
         m.domains.sync = self._domain = sync_domain()
         m.submodules.ic = ic

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from description.plan import ICPlan
 from hdl.top import MotionIC
 
 __all__ = ["Engine", "EngineError", "EngineUnavailable", "EDGE_DTYPE", "LEG_STATES",
@@ -123,8 +124,9 @@ class Engine(abc.ABC):
 
     Parameters
     ----------
-    ic : hdl.top.MotionIC
-        The IC to simulate. It is elaborated anew, so one instance may feed several engines.
+    ic : description.plan.ICPlan or hdl.top.MotionIC
+        The IC to simulate: its plan, from which the engine builds the gateware it runs, or
+        the gateware itself (elaborated anew, so one instance may feed several engines).
     vcd : str or os.PathLike or bool or None
         A path: write the waveforms of the whole simulation, from construction to
         :meth:`close`, to that file. True: be able to write windows with :meth:`vcd`
@@ -136,7 +138,7 @@ class Engine(abc.ABC):
     Raises
     ------
     TypeError
-        If ``ic`` is not a MotionIC.
+        If ``ic`` is neither an ICPlan nor a MotionIC.
     EngineUnavailable
         If the engine's tools are missing.
     """
@@ -145,34 +147,44 @@ class Engine(abc.ABC):
     name = None
 
     def __init__(self, ic, *, vcd=None, cache_dir=None):
-        if not isinstance(ic, MotionIC):
-            raise TypeError(f"ic must be a hdl.top.MotionIC, not {ic!r}")
+        if isinstance(ic, ICPlan):
+            self._plan, self._ic = ic, None
+        elif isinstance(ic, MotionIC):
+            self._plan, self._ic = ic.plan, ic
+        else:
+            raise TypeError(f"ic must be a description.plan.ICPlan or a hdl.top.MotionIC, "
+                            f"not {ic!r}")
         if not (vcd is None or isinstance(vcd, (bool, str, os.PathLike))):
             raise TypeError(f"vcd must be a path, a bool or None, not {vcd!r}")
-        self._ic = ic
         self._cache_dir = Path(cache_dir) if cache_dir is not None else cache_root()
         self._window = None
         self._closed = False
 
     # --- facts -------------------------------------------------------------------------
     @property
+    def plan(self):
+        """The :class:`description.plan.ICPlan` of the simulated IC."""
+        return self._plan
+
+    @property
     def ic(self):
-        """The simulated :class:`hdl.top.MotionIC`."""
+        """The :class:`hdl.top.MotionIC` given, or the one the engine built from the plan
+        (None for an engine that simulates the IC in parts)."""
         return self._ic
 
     @property
     def n_axes(self):
-        return self._ic.n_axes
+        return self._plan.n_axes
 
     @property
     def clk_freq(self):
         """System clock in Hz."""
-        return self._ic.clk_freq
+        return self._plan.clk_freq
 
     @property
     def regmap(self):
         """The IC's :class:`description.regmap.RegisterMap` (byte addresses)."""
-        return self._ic.regmap
+        return self._plan.regmap
 
     @property
     @abc.abstractmethod
@@ -274,7 +286,7 @@ class Engine(abc.ABC):
             If the IC has no current loop.
         """
         self._check_open()
-        if not self._ic.current_loop:
+        if not self._plan.current_loop:
             raise EngineError("set_currents: this IC was built without the current loop "
                               "(MotionIC(current_loop=True))")
         values = np.asarray(adc_counts)

@@ -31,8 +31,9 @@ class AxisModel:
 
     Parameters
     ----------
-    axis : hdl.axis.Axis
-        The gateware whose parameters the model takes (loop shifts and limits, widths).
+    axis : description.plan.AxisPlan or hdl.axis.Axis
+        The axis's plan (or the gateware built from it), whose loop shifts, limits and widths
+        the model takes.
     """
 
     def __init__(self, axis):

@@ -43,7 +43,8 @@ class PIModel:
 
     @classmethod
     def like(cls, pi):
-        """A model with the parameters of a gateware :class:`hdl.loops.PI`."""
+        """A model with the parameters of a :class:`description.plan.LoopPlan` (or of the
+        :class:`hdl.loops.PI` built from one)."""
         return cls(shift=pi.shift, out_limit=pi.out_limit, integral=pi.integral)
 
     @property

@@ -127,7 +127,8 @@ class PWMModel:
 
     @classmethod
     def like(cls, pwm):
-        """A model with the configuration of a :class:`hdl.pwm.PWM` instance."""
+        """A model with the configuration of a :class:`description.plan.PWMPlan` (or of the
+        :class:`hdl.pwm.PWM` built from one)."""
         return cls(half_period=pwm.half_period, dead_time=pwm.dead_time)
 
     @property

@@ -17,7 +17,7 @@ from hdl.axis import Axis
 from hdl.fixed import saturate_int
 from hdl.loops import GAIN_FORMAT
 from hdl.timers import LoopTimer
-from hdl.top import MotionIC
+from description.plan import ICPlan
 
 
 @pytest.fixture(autouse=True)
@@ -181,11 +181,11 @@ def test_gain_errors_name_the_loop():
 
 
 def test_one_cascade_per_axis_from_scenario_gains():
-    ic = MotionIC(robot="rvm1")
+    plan = ICPlan.build(robot="rvm1")
     gains = builtin_scenarios()["step"].gains
-    cascades = float_cascades(ic, gains)
-    for axis, cascade, g in zip(ic.axes, cascades, gains):
+    cascades = float_cascades(plan, gains)
+    for axis, cascade, g in zip([plan.axis] * plan.n_axes, cascades, gains):
         ki = GAIN_FORMAT.from_raw(GAIN_FORMAT.quantize("ki", g.ki_spd))
         assert cascade.spd_loop.ki == ki * 2.0 ** axis.spd_loop.scale_log2
     with pytest.raises(ValueError, match=r"gains must hold one set per axis \(5\), got 1"):
-        float_cascades(ic, gains[:1])
+        float_cascades(plan, gains[:1])
