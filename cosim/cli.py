@@ -14,6 +14,7 @@ __all__ = ["main", "build_parser"]
 
 
 ROBOTS = ("rvm1", "scara")
+REGS_FORMATS = ("md", "json", "c")
 
 
 class CLIError(Exception):
@@ -35,6 +36,27 @@ def cmd_verilog(args):
     else:
         for path in written:
             print(path)
+
+
+def _build_regmap(args):
+    """The register map of the build that ``args`` name (robot, current loop)."""
+    from hdl.top import MotionIC
+
+    return MotionIC(robot=args.robot, current_loop=args.current_loop).regmap
+
+
+def cmd_regs(args):
+    from description.regexport import to_c_header, to_json, to_markdown
+
+    regmap = _build_regmap(args)
+    command = " ".join(["motion-ic", "regs", "--robot", args.robot, "--format", args.format]
+                       + (["--current-loop"] if args.current_loop else []))
+    if args.format == "md":
+        print(to_markdown(regmap))
+    elif args.format == "json":
+        print(json.dumps(to_json(regmap, build={"robot": args.robot})))
+    else:
+        print(to_c_header(regmap, command=command), end="")
 
 
 def cmd_ik(args):
@@ -240,6 +262,15 @@ def build_parser():
                    help="give every axis the inner PI current loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_verilog)
+
+    p = sub.add_parser("regs", help="print the register map of a build: Markdown, JSON or C")
+    p.add_argument("--robot", choices=ROBOTS, default="rvm1",
+                   help="robot whose IC's map to print (default: rvm1)")
+    p.add_argument("--current-loop", action="store_true",
+                   help="the map of an IC whose axes have the inner PI current loop")
+    p.add_argument("--format", choices=REGS_FORMATS, required=True,
+                   help="md: the README's table; json: one JSON object; c: a C99 header")
+    p.set_defaults(func=cmd_regs)
 
     p = sub.add_parser("ik", help="solve one pose with the IK gateware or the float reference")
     p.add_argument("--robot", choices=ROBOTS, default="rvm1")
