@@ -205,29 +205,17 @@ def cmd_bench(args):
 
 
 def _synth_blocks(names):
-    """The blocks ``motion-ic synth`` can size: the IC's own ones and the IK's."""
+    """The blocks ``motion-ic synth`` sizes (all of them without ``names``)."""
     from cosim.synth import DEFAULT_BLOCKS
-    from hdl.top import MotionIC
 
-    def part(getter):
-        return lambda: getter(MotionIC(robot="rvm1"))
-
-    catalogue = dict(DEFAULT_BLOCKS)
-    catalogue.update({
-        "motion_ic": lambda: MotionIC(robot="rvm1"),
-        "axis": part(lambda ic: ic.axes[0]),
-        "qep": part(lambda ic: ic.axes[0].qep),
-        "pwm": part(lambda ic: ic.axes[0].pwm),
-        "pi_position": part(lambda ic: ic.axes[0].pos_loop),
-        "pi_speed": part(lambda ic: ic.axes[0].spd_loop),
-    })
+    available = dict(DEFAULT_BLOCKS)
     if names is None:
-        return list(catalogue.items())
-    unknown = [n for n in names if n not in catalogue]
+        return list(DEFAULT_BLOCKS)
+    unknown = [n for n in names if n not in available]
     if unknown:
         raise CLIError(f"--blocks: unknown block {unknown[0]!r}; choose from "
-                       f"{', '.join(catalogue)}")
-    return [(n, catalogue[n]) for n in names]
+                       f"{', '.join(available)}")
+    return [(n, available[n]) for n in names]
 
 
 def cmd_synth(args):

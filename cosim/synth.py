@@ -32,6 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from hdl.catalogue import block_names, factories
 from hdl.verilog import to_verilog
 
 
@@ -52,63 +53,10 @@ class SynthError(RuntimeError):
     """A tool is missing or failed; the message says which and how to install it."""
 
 
-class _Factory:
-    """A named, lazily importing block constructor; its repr is the call it makes."""
-
-    def __init__(self, text, build):
-        self._text, self._build = text, build
-
-    def __call__(self):
-        return self._build()
-
-    def __repr__(self):
-        return self._text
-
-
-def _cordic():
-    from hdl.cordic import Cordic
-    from hdl.ik import IKPlan
-    from description.robot import load_robot
-    p = IKPlan(load_robot("rvm1")).cordic
-    return Cordic(xy_width=p.xy_width, angle_bits=p.angle_bits, min_magnitude=p.min_magnitude,
-                  iterations_per_cycle=p.iterations_per_cycle, compensate_gain=False,
-                  z_in_frac_bits=p.z_in_frac_bits, rotate_magnitude=p.rotate_magnitude)
-
-
-def _ik(name):
-    def build():
-        from hdl.ik import IK
-        return IK(name)
-    return _Factory(f"hdl.ik.IK({name!r})", build)
-
-
-def _top():
-    from hdl.top import MotionIC
-    return MotionIC(robot="rvm1")
-
-
-def _top_available():
-    try:
-        from hdl.top import MotionIC      # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-#: (name, factory) of every block synthesised by default; the whole IC when it exists.
-DEFAULT_BLOCKS = [
-    ("cordic", _Factory("hdl.cordic.Cordic as configured inside hdl.ik.IK('rvm1')",
-                        _cordic)),
-    ("ik_rvm1", _ik("rvm1")),
-    ("ik_scara", _ik("scara")),
-]
-
-
-def _default_blocks():
-    blocks = list(DEFAULT_BLOCKS)
-    if _top_available():
-        blocks.append(("motion_ic", _Factory("hdl.top.MotionIC(robot='rvm1')", _top)))
-    return blocks
+#: (name, factory) of every block synthesised by default: the blocks of
+#: :data:`hdl.catalogue.CATALOGUE` marked for synthesis, from an RV-M1 IC without the
+#: current loop (the CORDIC, both IK units, the whole IC and its axis parts).
+DEFAULT_BLOCKS = factories(block_names("synth"), robot="rvm1")
 
 
 def _yosys():
@@ -194,8 +142,7 @@ def synth(target="intel", pnr=False, blocks=None, *, workdir=None):
         Place and route every block on an ECP5 (:data:`ECP5_DEVICE`) and report Fmax.
     blocks : list of (str, callable), optional
         ``(name, factory)`` pairs; a factory returns a fresh Amaranth elaboratable.
-        Default: the CORDIC, both IK units and, when ``hdl.top.MotionIC`` exists, the
-        whole IC.
+        Default: :data:`DEFAULT_BLOCKS`.
     workdir : path, optional
         Where Verilog, logs and netlists go (default: a temporary folder, kept).
 
@@ -215,7 +162,7 @@ def synth(target="intel", pnr=False, blocks=None, *, workdir=None):
     """
     if target not in TARGETS:
         raise ValueError(f"target must be one of {', '.join(TARGETS)}, not {target!r}")
-    blocks = _default_blocks() if blocks is None else list(blocks)
+    blocks = list(DEFAULT_BLOCKS if blocks is None else blocks)
     for item in blocks:
         if not (isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str)
                 and callable(item[1])):

@@ -18,6 +18,8 @@ from pathlib import Path
 from amaranth.back import verilog
 from amaranth.hdl import ClockDomain
 
+from .catalogue import Build, block_names, made
+
 
 __all__ = ["Design", "blocks", "write_all", "convert_with_header", "to_verilog", "sync_domain"]
 
@@ -68,38 +70,11 @@ def design_hash(text):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _describe(value):
-    return str(value) if hasattr(value, "frac_bits") else value
-
-
 def blocks(ic):
-    """The IC and each of its blocks, as instantiated inside ``ic`` (a MotionIC)."""
-    axis = ic.axes[0]
-    designs = [
-        Design("motion_ic", ic, ic.parameters),
-        Design("axis", axis, axis.parameters),
-        Design("qep", axis.qep, {"filter_len": axis.qep.filter_len, "width": axis.qep.width}),
-        Design("pwm", axis.pwm, {"clk_freq": axis.pwm.clk_freq, "freq": axis.pwm.freq,
-                                 "dead_time": axis.pwm.dead_time}),
-        Design("speed_estimator", axis.speed_estimator,
-               {"pos_width": axis.speed_estimator.pos_width,
-                "width": axis.speed_estimator.width}),
-        Design("loop_timer", ic.timer, {"clk_freq": ic.clk_freq,
-                                        "speed_log2": ic.timer.speed_log2,
-                                        "pos_ratio": ic.timer.pos_ratio}),
-    ]
-    loops = [("pi_position", axis.pos_loop), ("pi_speed", axis.spd_loop)]
-    if axis.cur_loop is not None:
-        loops.append(("pi_current", axis.cur_loop))
-    for name, pi in loops:
-        designs.append(Design(name, pi, {key: _describe(getattr(pi, key)) for key in (
-            "in_format", "out_limit", "out_frac_bits", "scale_log2", "gain_format", "integral")}))
-    if ic.ik is not None:
-        plan = ic.ik.plan
-        designs.append(Design("ik", ic.ik, {"robot": ic.robot.name,
-                                            "angle_bits": plan.angle_bits,
-                                            "latency": ic.ik.latency}))
-    return designs
+    """The IC and each of its blocks, as instantiated inside ``ic`` (a MotionIC): the files
+    ``motion-ic verilog`` writes, in the order of :data:`hdl.catalogue.CATALOGUE`."""
+    return [Design(name, elaboratable, parameters) for name, elaboratable, parameters
+            in made(Build.of(ic), block_names("verilog"))]
 
 
 def write_all(out_dir, designs, *, command=None):

@@ -1,0 +1,53 @@
+# amaranth: UnusedElaboratable=no
+"""The one block catalogue: what ``motion-ic verilog`` writes and ``motion-ic synth`` sizes."""
+
+import pytest
+
+from hdl.catalogue import CATALOGUE, Build, block_names, factories, made
+from hdl.top import MotionIC
+from hdl.verilog import blocks
+
+#: The files ``motion-ic verilog`` writes for every build.
+ALWAYS = ["motion_ic", "axis", "qep", "pwm", "speed_estimator", "loop_timer",
+          "pi_position", "pi_speed"]
+
+
+@pytest.mark.parametrize("kwargs,extra", [
+    (dict(robot="rvm1"), ["ik"]),
+    (dict(robot="scara", current_loop=True), ["pi_current", "ik"]),
+    (dict(n_axes=2), []),
+])
+def test_verilog_blocks_are_the_ics_own(kwargs, extra):
+    ic = MotionIC(**kwargs)
+    designs = blocks(ic)
+    assert [d.name for d in designs] == ALWAYS + extra
+    by_name = {d.name: d.elaboratable for d in designs}
+    assert by_name["motion_ic"] is ic and by_name["axis"] is ic.axes[0]
+    assert by_name["qep"] is ic.axes[0].qep and by_name["loop_timer"] is ic.timer
+    if "ik" in extra:
+        assert by_name["ik"] is ic.ik
+
+
+def test_synth_blocks_are_built_fresh_from_their_build():
+    names = block_names("synth")
+    assert names == ["cordic", "ik_rvm1", "ik_scara", "motion_ic", "axis", "qep", "pwm",
+                     "pi_position", "pi_speed"]
+    pairs = dict(factories(names, robot="rvm1"))
+    assert pairs["qep"]() is not pairs["qep"]()
+    assert pairs["ik_scara"]().plan.kinematics == "scara"
+    assert repr(pairs["ik_scara"]) == "hdl.top.MotionIC(robot='scara'): the IK unit"
+    assert repr(pairs["pwm"]) == "hdl.top.MotionIC(robot='rvm1'): H-bridge PWM of axis 0"
+
+
+def test_a_block_the_build_lacks_is_left_out():
+    assert made(Build("rvm1"), ["pi_current"]) == []
+    (_, factory), = factories(["pi_current"], robot="rvm1")
+    with pytest.raises(ValueError, match=r"^hdl\.top\.MotionIC\(robot='rvm1'\) has no block "
+                                         r"'pi_current'$"):
+        factory()
+
+
+def test_every_block_is_taken_by_a_tool():
+    assert all(block.verilog or block.synth for block in CATALOGUE.values())
+    with pytest.raises(ValueError, match=r"^tool must be 'verilog' or 'synth', not 'yosys'$"):
+        block_names("yosys")
