@@ -14,6 +14,7 @@ __all__ = ["main", "build_parser"]
 
 
 ROBOTS = ("rvm1", "scara")
+REGS_FORMATS = ("md", "json", "c")
 
 
 class CLIError(Exception):
@@ -35,6 +36,27 @@ def cmd_verilog(args):
     else:
         for path in written:
             print(path)
+
+
+def _build_regmap(args):
+    """The register map of the build that ``args`` name (robot, current loop)."""
+    from hdl.top import MotionIC
+
+    return MotionIC(robot=args.robot, current_loop=args.current_loop).regmap
+
+
+def cmd_regs(args):
+    from description.regexport import to_c_header, to_json, to_markdown
+
+    regmap = _build_regmap(args)
+    command = " ".join(["motion-ic", "regs", "--robot", args.robot, "--format", args.format]
+                       + (["--current-loop"] if args.current_loop else []))
+    if args.format == "md":
+        print(to_markdown(regmap))
+    elif args.format == "json":
+        print(json.dumps(to_json(regmap, build={"robot": args.robot})))
+    else:
+        print(to_c_header(regmap, command=command), end="")
 
 
 def cmd_ik(args):
@@ -183,29 +205,17 @@ def cmd_bench(args):
 
 
 def _synth_blocks(names):
-    """The blocks ``motion-ic synth`` can size: the IC's own ones and the IK's."""
+    """The blocks ``motion-ic synth`` sizes (all of them without ``names``)."""
     from cosim.synth import DEFAULT_BLOCKS
-    from hdl.top import MotionIC
 
-    def part(getter):
-        return lambda: getter(MotionIC(robot="rvm1"))
-
-    catalogue = dict(DEFAULT_BLOCKS)
-    catalogue.update({
-        "motion_ic": lambda: MotionIC(robot="rvm1"),
-        "axis": part(lambda ic: ic.axes[0]),
-        "qep": part(lambda ic: ic.axes[0].qep),
-        "pwm": part(lambda ic: ic.axes[0].pwm),
-        "pi_position": part(lambda ic: ic.axes[0].pos_loop),
-        "pi_speed": part(lambda ic: ic.axes[0].spd_loop),
-    })
+    available = dict(DEFAULT_BLOCKS)
     if names is None:
-        return list(catalogue.items())
-    unknown = [n for n in names if n not in catalogue]
+        return list(DEFAULT_BLOCKS)
+    unknown = [n for n in names if n not in available]
     if unknown:
         raise CLIError(f"--blocks: unknown block {unknown[0]!r}; choose from "
-                       f"{', '.join(catalogue)}")
-    return [(n, catalogue[n]) for n in names]
+                       f"{', '.join(available)}")
+    return [(n, available[n]) for n in names]
 
 
 def cmd_synth(args):
@@ -240,6 +250,15 @@ def build_parser():
                    help="give every axis the inner PI current loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_verilog)
+
+    p = sub.add_parser("regs", help="print the register map of a build: Markdown, JSON or C")
+    p.add_argument("--robot", choices=ROBOTS, default="rvm1",
+                   help="robot whose IC's map to print (default: rvm1)")
+    p.add_argument("--current-loop", action="store_true",
+                   help="the map of an IC whose axes have the inner PI current loop")
+    p.add_argument("--format", choices=REGS_FORMATS, required=True,
+                   help="md: the README's table; json: one JSON object; c: a C99 header")
+    p.set_defaults(func=cmd_regs)
 
     p = sub.add_parser("ik", help="solve one pose with the IK gateware or the float reference")
     p.add_argument("--robot", choices=ROBOTS, default="rvm1")
