@@ -1,4 +1,3 @@
-# amaranth: UnusedElaboratable=no
 """The ``motion-ic`` command line.
 
 Every subcommand that reports figures takes ``--json`` and then prints exactly one JSON object
@@ -22,14 +21,14 @@ class CLIError(Exception):
 
 
 def cmd_verilog(args):
-    from hdl.top import MotionIC
+    from description.plan import ICPlan
     from hdl.verilog import blocks, write_all
 
-    ic = MotionIC(robot=args.robot, current_loop=args.current_loop)
-    n_axes = ic.n_axes
+    plan = ICPlan.build(robot=args.robot, current_loop=args.current_loop)
+    n_axes = plan.n_axes
     command = " ".join(["motion-ic", "verilog", "--robot", args.robot, "-o", str(args.output)]
                        + (["--current-loop"] if args.current_loop else []))
-    written = write_all(args.output, blocks(ic), command=command)
+    written = write_all(args.output, blocks(plan), command=command)
     if args.json:
         print(json.dumps({"robot": args.robot, "n_axes": n_axes,
                           "files": [str(path) for path in written]}))
@@ -40,9 +39,9 @@ def cmd_verilog(args):
 
 def _build_regmap(args):
     """The register map of the build that ``args`` name (robot, current loop)."""
-    from hdl.top import MotionIC
+    from description.plan import ICPlan
 
-    return MotionIC(robot=args.robot, current_loop=args.current_loop).regmap
+    return ICPlan.build(robot=args.robot, current_loop=args.current_loop).regmap
 
 
 def cmd_regs(args):
@@ -72,7 +71,8 @@ def cmd_ik(args):
     for joint in result["joints"]:
         print(f"{joint['name']:<8} {joint['value']:>10.5f} {joint['unit']:<3} {joint['counts']:>10}")
     if "latency_cycles" in result:
-        print(f"latency: {result['latency_cycles']} cycles = {result['latency_ns']:.0f} ns at 50 MHz")
+        print(f"latency: {result['latency_cycles']} cycles = {result['latency_ns']:.0f} ns at "
+              f"{result['clock_hz'] / 1e6:g} MHz")
 
 
 def _scenario(name):
@@ -99,7 +99,7 @@ def run_summary(result):
         "controller": result.options.controller,
         "engine": result.engine,
         "quantum_cycles": result.options.quantum,
-        "simulated_s": round(result.cycles / 50e6, 6),
+        "simulated_s": round(result.cycles / result.clk_freq, 6),
         "cycles": result.cycles,
         "wall_s": round(result.wall_s, 3),
         "cycles_per_s": round(result.cycles_per_s),
@@ -123,13 +123,14 @@ def cmd_run(args):
 
     from cosim.outputs import write_plots, write_trace
     from cosim.run import RunOptions, run_scenario
+    from description.plan import DEFAULT_CLOCK_HZ
 
     scenario = _scenario(args.scenario)
     if args.robot is not None and args.robot != scenario.robot:
         raise CLIError(f"--robot {args.robot}: scenario {scenario.name} is written for "
                        f"{scenario.robot}")
     options = RunOptions(engine=args.engine, controller=args.controller,
-                         quantum=round(args.quantum_us * 50), settle=args.settle,
+                         quantum=round(args.quantum_us * 1e-6 * DEFAULT_CLOCK_HZ), settle=args.settle,
                          duration=args.duration, progress=not args.no_progress)
     if args.current_loop:
         scenario = replace(scenario, options=replace(scenario.options, current_loop=True))

@@ -11,15 +11,17 @@ import math
 
 import numpy as np
 
-from reference import kinematics as kin
+from description.plan import DEFAULT_CLOCK_HZ
 from description.robot import load_robot
+from reference import kinematics as kin
 
 
 __all__ = ["IKInputError", "CLOCK_HZ", "solve", "decode_position", "random_poses",
            "quantised_pose", "accuracy", "accuracy_summary"]
 
-#: System clock of the IC (seed 003's 840 ns IK = 42 cycles of it).
-CLOCK_HZ = 50e6
+#: System clock of the IC, Hz, at which the latency in ns is given (seed 003's 840 ns IK =
+#: 42 cycles of 50 MHz).
+CLOCK_HZ = DEFAULT_CLOCK_HZ
 
 
 class IKInputError(ValueError):
@@ -193,6 +195,7 @@ def solve(robot_name, pose, engine="hdl", elbow=1, *, strict=True):
         counts, oor, limits = res["counts"], res["out_of_reach"], res["joint_limit"]
         out["latency_cycles"] = res["cycles"]
         out["latency_ns"] = res["cycles"] / CLOCK_HZ * 1e9
+        out["clock_hz"] = CLOCK_HZ
 
     if strict and oor:
         raise IKInputError(_reach_message(robot, pose_si))

@@ -24,7 +24,7 @@ from reference.float_controller import float_cascades
 from description.robot import load_robot
 from firmware_model.scenarios import build_trajectory
 from description.regmap import AXIS_FAULTS
-from description.plan import ICPlan
+from description.plan import DEFAULT_CLOCK_HZ, ICPlan
 
 from .coupling import Coupling, CurrentSensor
 from .outputs import Trace
@@ -36,8 +36,8 @@ __all__ = ["RunOptions", "RunResult", "run_scenario", "float_plan", "FIRMWARE_LE
 
 #: Cycles before a position tick by which the firmware has written the tick's setpoint.
 FIRMWARE_LEAD = 256
-#: Co-simulation quantum, cycles (10 us at 50 MHz).
-DEFAULT_QUANTUM = 500
+#: Co-simulation quantum, cycles (10 us at the default clock).
+DEFAULT_QUANTUM = round(10e-6 * DEFAULT_CLOCK_HZ)
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,8 @@ class RunResult:
     cycles : int
         Clock cycles simulated (settling included).
     engine : str
+    clk_freq : float
+        The IC's system clock, Hz (from its plan).
     """
 
     scenario: object
@@ -112,6 +114,7 @@ class RunResult:
     cycles: int = 0
     engine: str = ""
     counts: list | None = None
+    clk_freq: float = DEFAULT_CLOCK_HZ
 
     @property
     def cycles_per_s(self):
@@ -224,7 +227,8 @@ def _run_hdl(scenario, options, robot, plan, plant):
             driver.enable(n, "position")
 
         ticks, settle_ticks = _schedule(plan, engine.cycle, options.settle, duration)
-        result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine.name)
+        result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine.name,
+                           clk_freq=plan.clk_freq)
         prefix = [f"axis{n}." for n in range(robot.dof)]
         fault_names = [name for name, _ in AXIS_FAULTS]
         start = time.perf_counter()
@@ -311,7 +315,8 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
     speed_period = timer.speed_period
     duty = np.zeros(robot.dof)
     applied = np.zeros(robot.dof)
-    result = RunResult(scenario, options, trajectory, Trace(robot), engine="float")
+    result = RunResult(scenario, options, trajectory, Trace(robot), engine="float",
+                       clk_freq=plan.clk_freq)
     current_loop = scenario.options.current_loop
     full_scale = options.current_full_scale
     start = time.perf_counter()

@@ -1,21 +1,33 @@
-# amaranth: UnusedElaboratable=no
-# (a block is also built only to size it, or is absent from the build it was asked of)
 """The IC's blocks by name: the one list that ``motion-ic verilog`` (the files it writes),
 ``motion-ic synth`` (the blocks it sizes) and the CLI's block names read.
 
 A :class:`Block` builds its elaboratable, with the parameters that name it in a Verilog
-header, for one :class:`Build` of the IC (robot and current loop). The blocks of an IC are
-taken from inside that IC, so a block's Verilog is the block as the IC instantiates it.
+header, for one :class:`Build` of the IC (robot and current loop). Every block is built
+from its part of the build's :class:`~description.plan.ICPlan`, the part the IC builds its
+own instance from, so a block's Verilog is the block as the IC instantiates it, and nothing
+is built that is not then converted.
 """
 
 from dataclasses import dataclass
+
+from description.plan import ICPlan
+
+from .axis import Axis
+from .cordic import Cordic
+from .ik import IK, IKPlan
+from .loops import PI
+from .pwm import PWM
+from .qep import QEP
+from .speed import SpeedEstimator
+from .timers import LoopTimer
+from .top import MotionIC
 
 
 __all__ = ["Build", "Block", "CATALOGUE", "block_names", "made", "factories"]
 
 
 class Build:
-    """One configuration of the IC; its :class:`hdl.top.MotionIC` is built on first use.
+    """One configuration of the IC; its plan is made on first use.
 
     Parameters
     ----------
@@ -28,23 +40,26 @@ class Build:
     def __init__(self, robot="rvm1", *, current_loop=False):
         self.robot = robot
         self.current_loop = bool(current_loop)
-        self._ic = None
+        self._plan = None
 
     @classmethod
-    def of(cls, ic):
-        """The build of an existing IC, whose blocks are then the ones inside it."""
-        build = cls(ic.robot.name if ic.robot is not None else None,
-                    current_loop=ic.current_loop)
-        build._ic = ic
+    def of(cls, plan):
+        """The build of an existing :class:`~description.plan.ICPlan` (or of the plan of an
+        IC)."""
+        plan = getattr(plan, "plan", plan)
+        if not isinstance(plan, ICPlan):
+            raise TypeError(f"plan must be an ICPlan or a MotionIC, not {plan!r}")
+        build = cls(plan.robot.name if plan.robot is not None else None,
+                    current_loop=plan.current_loop)
+        build._plan = plan
         return build
 
     @property
-    def ic(self):
-        """The :class:`hdl.top.MotionIC` of this build (built once)."""
-        if self._ic is None:
-            from .top import MotionIC
-            self._ic = MotionIC(robot=self.robot, current_loop=self.current_loop)
-        return self._ic
+    def plan(self):
+        """The :class:`~description.plan.ICPlan` of this build (built once)."""
+        if self._plan is None:
+            self._plan = ICPlan.build(robot=self.robot, current_loop=self.current_loop)
+        return self._plan
 
     def __repr__(self):
         loop = ", current_loop=True" if self.current_loop else ""
@@ -87,33 +102,35 @@ class Block:
         return Build(self.robot, current_loop=build.current_loop)
 
 
-def _describe(value):
-    return str(value) if hasattr(value, "frac_bits") else value
-
-
 def _pi(pick):
     def make(build):
-        pi = pick(build.ic.axes[0])
-        if pi is None:
+        loop = pick(build.plan.axis)
+        if loop is None:
             return None
-        return pi, {key: _describe(getattr(pi, key)) for key in (
-            "in_format", "out_limit", "out_frac_bits", "scale_log2", "gain_format", "integral")}
+        return PI(plan=loop), loop.parameters
     return make
 
 
+def _ik_plan(build):
+    plan = build.plan
+    return IKPlan(plan.robot, **plan.ik_options) if plan.has_ik else None
+
+
 def _ik(build):
-    ik = build.ic.ik
-    if ik is None:
+    ik_plan = _ik_plan(build)
+    if ik_plan is None:
         return None
-    return ik, {"robot": build.ic.robot.name, "angle_bits": ik.plan.angle_bits,
-                "latency": ik.latency}
+    plan = build.plan
+    return IK(plan.robot, **plan.ik_options), {"robot": plan.robot.name,
+                                                "angle_bits": ik_plan.angle_bits,
+                                                "latency": ik_plan.latency}
 
 
 def _cordic(build):
-    from .cordic import Cordic
-    if build.ic.ik is None:
+    ik_plan = _ik_plan(build)
+    if ik_plan is None:
         return None
-    p = build.ic.ik.plan.cordic
+    p = ik_plan.cordic
     parameters = dict(xy_width=p.xy_width, angle_bits=p.angle_bits,
                       min_magnitude=p.min_magnitude,
                       iterations_per_cycle=p.iterations_per_cycle, compensate_gain=False,
@@ -121,10 +138,11 @@ def _cordic(build):
     return Cordic(**parameters), parameters
 
 
-def _axis_part(attr, parameters):
+def _from_plan(cls, pick):
+    """A block ``cls`` built from the plan ``pick(build.plan)``."""
     def make(build):
-        block = getattr(build.ic.axes[0], attr)
-        return block, parameters(block)
+        part = pick(build.plan)
+        return cls(plan=part), part.parameters
     return make
 
 
@@ -135,25 +153,18 @@ CATALOGUE = {block.name: block for block in (
     Block("ik_rvm1", "the IK unit", _ik, synth=True, robot="rvm1"),
     Block("ik_scara", "the IK unit", _ik, synth=True, robot="scara"),
     Block("motion_ic", "the whole IC",
-          lambda build: (build.ic, build.ic.parameters), verilog=True, synth=True),
-    Block("axis", "axis 0", lambda build: (build.ic.axes[0], build.ic.axes[0].parameters),
+          _from_plan(MotionIC, lambda plan: plan), verilog=True, synth=True),
+    Block("axis", "axis 0", _from_plan(Axis, lambda plan: plan.axis),
           verilog=True, synth=True),
     Block("qep", "quadrature decoder of axis 0",
-          _axis_part("qep", lambda qep: {"filter_len": qep.filter_len, "width": qep.width}),
-          verilog=True, synth=True),
+          _from_plan(QEP, lambda plan: plan.axis.qep), verilog=True, synth=True),
     Block("pwm", "H-bridge PWM of axis 0",
-          _axis_part("pwm", lambda pwm: {"clk_freq": pwm.clk_freq, "freq": pwm.freq,
-                                         "dead_time": pwm.dead_time}),
-          verilog=True, synth=True),
+          _from_plan(PWM, lambda plan: plan.axis.pwm), verilog=True, synth=True),
     Block("speed_estimator", "speed estimator of axis 0",
-          _axis_part("speed_estimator", lambda est: {"pos_width": est.pos_width,
-                                                     "width": est.width}),
+          _from_plan(SpeedEstimator, lambda plan: plan.axis.speed_estimator),
           verilog=True),
     Block("loop_timer", "the loop timer",
-          lambda build: (build.ic.timer, {"clk_freq": build.ic.clk_freq,
-                                          "speed_log2": build.ic.timer.speed_log2,
-                                          "pos_ratio": build.ic.timer.pos_ratio}),
-          verilog=True),
+          _from_plan(LoopTimer, lambda plan: plan.timer), verilog=True),
     Block("pi_position", "position loop of axis 0", _pi(lambda axis: axis.pos_loop),
           verilog=True, synth=True),
     Block("pi_speed", "speed loop of axis 0", _pi(lambda axis: axis.spd_loop),

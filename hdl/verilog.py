@@ -70,11 +70,12 @@ def design_hash(text):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def blocks(ic):
-    """The IC and each of its blocks, as instantiated inside ``ic`` (a MotionIC): the files
-    ``motion-ic verilog`` writes, in the order of :data:`hdl.catalogue.CATALOGUE`."""
+def blocks(plan):
+    """The IC of ``plan`` (a :class:`~description.plan.ICPlan`, or an IC's) and each of its
+    blocks, built from the plan as the IC instantiates them: the files ``motion-ic
+    verilog`` writes, in the order of :data:`hdl.catalogue.CATALOGUE`."""
     return [Design(name, elaboratable, parameters) for name, elaboratable, parameters
-            in made(Build.of(ic), block_names("verilog"))]
+            in made(Build.of(plan), block_names("verilog"))]
 
 
 def write_all(out_dir, designs, *, command=None):

@@ -5,7 +5,7 @@ import subprocess
 import pytest
 
 from cosim import toolchain
-from hdl.top import MotionIC
+from description.plan import ICPlan
 from hdl.verilog import blocks, write_all
 
 
@@ -15,7 +15,7 @@ pytestmark = pytest.mark.cocotb
 @pytest.fixture(scope="module")
 def ic_verilog(tmp_path_factory):
     out = tmp_path_factory.mktemp("verilog")
-    write_all(out, blocks(MotionIC(5)), command="pytest tests/cocotb/test_compile.py")
+    write_all(out, blocks(ICPlan.build(5)), command="pytest tests/cocotb/test_compile.py")
     return out
 
 

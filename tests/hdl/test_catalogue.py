@@ -1,10 +1,9 @@
-# amaranth: UnusedElaboratable=no
 """The one block catalogue: what ``motion-ic verilog`` writes and ``motion-ic synth`` sizes."""
 
 import pytest
 
 from hdl.catalogue import CATALOGUE, Build, block_names, factories, made
-from hdl.top import MotionIC
+from description.plan import ICPlan
 from hdl.verilog import blocks
 
 #: The files ``motion-ic verilog`` writes for every build.
@@ -17,15 +16,15 @@ ALWAYS = ["motion_ic", "axis", "qep", "pwm", "speed_estimator", "loop_timer",
     (dict(robot="scara", current_loop=True), ["pi_current", "ik"]),
     (dict(n_axes=2), []),
 ])
-def test_verilog_blocks_are_the_ics_own(kwargs, extra):
-    ic = MotionIC(**kwargs)
-    designs = blocks(ic)
+def test_verilog_blocks_are_built_from_the_ics_plan(kwargs, extra):
+    plan = ICPlan.build(**kwargs)
+    designs = blocks(plan)
     assert [d.name for d in designs] == ALWAYS + extra
     by_name = {d.name: d.elaboratable for d in designs}
-    assert by_name["motion_ic"] is ic and by_name["axis"] is ic.axes[0]
-    assert by_name["qep"] is ic.axes[0].qep and by_name["loop_timer"] is ic.timer
+    assert by_name["motion_ic"].plan is plan and by_name["axis"].plan is plan.axis
+    assert by_name["qep"].plan is plan.axis.qep and by_name["loop_timer"].plan is plan.timer
     if "ik" in extra:
-        assert by_name["ik"] is ic.ik
+        assert by_name["ik"].plan.robot is plan.robot
 
 
 def test_synth_blocks_are_built_fresh_from_their_build():
