@@ -19,6 +19,7 @@ address in ``BAD_ADDR``; reads of unmapped addresses return 0.
 
 import enum
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from .fixed import Q, QFormat
 from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, GAIN_FORMAT, LENGTH_FORMAT, POSITION_FORMAT,
@@ -26,7 +27,7 @@ from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, GAIN_FORMAT, LENGTH_FORMAT, 
 
 
 __all__ = [
-    "Access", "Register", "RegisterMap", "AXIS_FAULTS", "GLOBAL_FAULTS", "AXIS_MODES",
+    "Access", "Register", "Field", "RegisterMap", "AXIS_FAULT_FIELDS", "GLOBAL_FAULT_FIELDS", "AXIS_FAULTS", "GLOBAL_FAULTS", "AXIS_MODES",
     "IC_ID", "GLOBAL_BASE", "IK_BASE", "AXIS_BASE", "AXIS_STRIDE",
     "POSITION_FORMAT", "SPEED_REF_FORMAT", "CURRENT_FORMAT", "ANGLE_FORMAT", "LENGTH_FORMAT",
     "ik_registers",
@@ -89,7 +90,11 @@ class Register:
         Number format of the value, for numeric registers (sign-extended on read).
     width : int
         Bits used, for bit-field registers.
-    fields : tuple of (name, lsb, width, doc)
+    fields : tuple of Field
+        Bit fields, for bit-field registers (given as ``(name, lsb, width, doc)`` tuples or
+        :class:`Field`; stored as :class:`Field`). The gateware builds its typed layouts
+        from them (:func:`hdl.registers.layout`), so the bits it decodes are the ones
+        documented here.
     doc : str
     """
 
@@ -102,13 +107,52 @@ class Register:
     fields: tuple = ()
     reset: int = 0
 
+    def __post_init__(self):
+        fields = tuple(Field(*f) for f in self.fields)
+        names = [f.name for f in fields]
+        if len(set(names)) != len(names):
+            raise ValueError(f"{self.name}: field names must be unique, not {names}")
+        for f in fields:
+            if f.lsb < 0 or f.width < 1 or f.lsb + f.width > self.width:
+                raise ValueError(f"{self.name}.{f.name}: bits [{f.lsb + f.width - 1}:{f.lsb}] "
+                                 f"outside the register's {self.width} bits")
+        object.__setattr__(self, "fields", fields)
+
     @property
     def bits(self):
         return self.fmt.width if self.fmt is not None else self.width
 
+    def field(self, name):
+        """The :class:`Field` called ``name``."""
+        for f in self.fields:
+            if f.name == name:
+                return f
+        raise KeyError(f"{self.name} has no field {name!r}; it has "
+                       f"{', '.join(f.name for f in self.fields) or 'none'}")
+
+
+class Field(NamedTuple):
+    """One bit field of a register: bits ``[lsb + width - 1 : lsb]``."""
+
+    name: str
+    lsb: int
+    width: int
+    doc: str
+
+    @property
+    def mask(self):
+        """The field's bits in the register word."""
+        return ((1 << self.width) - 1) << self.lsb
+
 
 def _flag_fields(flags):
-    return tuple((name, bit, 1, doc) for bit, (name, doc) in enumerate(flags))
+    return tuple(Field(name, bit, 1, doc) for bit, (name, doc) in enumerate(flags))
+
+
+#: The bit fields of an axis's FAULT register (and, all but ``tripped``, of TRIP_MASK).
+AXIS_FAULT_FIELDS = _flag_fields(AXIS_FAULTS)
+#: The bit fields of the global FAULT register.
+GLOBAL_FAULT_FIELDS = _flag_fields(GLOBAL_FAULTS)
 
 
 GLOBAL_REGISTERS = (
@@ -121,7 +165,7 @@ GLOBAL_REGISTERS = (
     Register("CLK_HZ", 0x08, Access.RO, "system clock frequency in Hz"),
     Register("TICKS", 0x0C, Access.RO, "position-loop ticks since reset (wraps: a free-running counter)"),
     Register("FAULT", 0x10, Access.W1C, "sticky global faults", width=len(GLOBAL_FAULTS),
-             fields=_flag_fields(GLOBAL_FAULTS)),
+             fields=GLOBAL_FAULT_FIELDS),
     Register("BAD_ADDR", 0x14, Access.RO, "byte address of the last unmapped or read-only access"),
 )
 
@@ -152,9 +196,9 @@ def axis_registers(*, current_loop, duty_format, gain_format=GAIN_FORMAT):
         ]
     regs += [
         Register("TRIP_MASK", 0x24, Access.RW, "faults that disable the axis",
-                 width=len(AXIS_FAULTS) - 1, fields=_flag_fields(AXIS_FAULTS[:-1])),
+                 width=len(AXIS_FAULTS) - 1, fields=AXIS_FAULT_FIELDS[:-1]),
         Register("FAULT", 0x28, Access.W1C, "sticky axis faults", width=len(AXIS_FAULTS),
-                 fields=_flag_fields(AXIS_FAULTS)),
+                 fields=AXIS_FAULT_FIELDS),
         Register("STATUS", 0x2C, Access.RO, "axis status", width=4, fields=(
             ("running", 0, 1, "enabled and not tripped"),
             ("dir", 1, 1, "direction of the last encoder count (1 = up)"),

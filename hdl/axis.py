@@ -22,8 +22,10 @@ from description.plan import DEFAULT_CLOCK_HZ
 from .loops import PI, GAIN_FORMAT
 from .pwm import PWM
 from .qep import QEP
-from description.regmap import AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT, POSITION_FORMAT, SPEED_REF_FORMAT
+from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
+                                POSITION_FORMAT, SPEED_REF_FORMAT)
 from .plans import AxisPlan, plan_of, plan_property
+from .registers import layout
 from .speed import SpeedEstimator
 
 
@@ -228,9 +230,8 @@ class Axis(wiring.Component):
             spd_loop.reset.eq(loops_reset | in_duty),
         ]
 
-        events = Signal(len(AXIS_FAULTS))
+        events = Signal(layout(AXIS_FAULT_FIELDS))
         duty_loop = spd_loop.out
-        cur_events = [0, 0]
         if self._plan.current_loop:
             m.submodules.cur_loop = cur_loop = self._cur_loop
             cur_sample = Signal(CURRENT_FORMAT.shape)
@@ -245,7 +246,8 @@ class Axis(wiring.Component):
                 self.cur_sample.eq(cur_sample), self.cur_ref.eq(spd_loop.out),
             ]
             duty_loop = cur_loop.out
-            cur_events = [cur_loop.valid & cur_loop.sat, cur_loop.valid & cur_loop.windup]
+            m.d.comb += [events.cur_sat.eq(cur_loop.valid & cur_loop.sat),
+                         events.cur_windup.eq(cur_loop.valid & cur_loop.windup)]
 
         duty = Signal(self.duty_format.shape)
         m.d.comb += [
@@ -255,20 +257,19 @@ class Axis(wiring.Component):
         ]
 
         # Sticky faults: set wins over a clear in the same cycle, so no event is lost.
-        m.d.comb += events.eq(Cat(
-            pos_loop.valid & pos_loop.sat,
-            spd_loop.valid & spd_loop.sat,
-            spd_loop.valid & spd_loop.windup,
-            *cur_events,
-            pwm.duty_clip & running,
-            qep.illegal,
-            qep.overflow,
-            speed.overflow,
-            self.cfg_error,
-            0,
-        ))
+        # (``tripped`` is no event: it is set below from the trip mask.)
+        m.d.comb += [
+            events.pos_sat.eq(pos_loop.valid & pos_loop.sat),
+            events.spd_sat.eq(spd_loop.valid & spd_loop.sat),
+            events.spd_windup.eq(spd_loop.valid & spd_loop.windup),
+            events.duty_clip.eq(pwm.duty_clip & running),
+            events.qep_illegal.eq(qep.illegal),
+            events.qep_overflow.eq(qep.overflow),
+            events.spd_overflow.eq(speed.overflow),
+            events.cfg.eq(self.cfg_error),
+        ]
         kept = Signal(len(AXIS_FAULTS))
-        m.d.comb += kept.eq((fault & ~self.fault_clear) | events)
+        m.d.comb += kept.eq((fault & ~self.fault_clear) | events.as_value())
         trip_now = (kept[:-1] & self.trip_mask).any()
         m.d.sync += fault.eq(kept | (trip_now << FAULT_BIT["tripped"]))
         # The axis stays tripped until its fault bits are cleared (re-arm).

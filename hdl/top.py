@@ -13,7 +13,8 @@ from description.plan import DEFAULT_CLOCK_HZ, MAX_AXES
 from .axis import Axis
 from .bus import RegisterBank, avalon_signature
 from .ik import IK, IKPlan, ik_signature
-from description.regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, RegisterMap, ik_registers
+from .registers import layout
+from description.regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULT_FIELDS, GLOBAL_FAULTS, IC_ID
 from .plans import ICPlan, plan_property
 from .timers import LoopTimer
 
@@ -57,15 +58,17 @@ class _ICLogic:
         # Global registers.
         g_fault = Signal(len(GLOBAL_FAULTS))
         g_clear = Signal(len(GLOBAL_FAULTS))
+        g_events = Signal(layout(GLOBAL_FAULT_FIELDS))
         g_unmapped, g_readonly, g_cfg = Signal(), Signal(), Signal()
         bad_addr = Signal(32)
         ticks = Signal(32)
         with m.If(timer.pos_tick):
             m.d.sync += ticks.eq(ticks + 1)
-        config = Cat(Const(self._plan.n_axes, 8), Const(int(self._plan.current_loop), 1),
-                     Const(int(self._plan.has_ik), 1))
+        config = layout(self._regmap.register("global.CONFIG")).const({
+            "n_axes": self._plan.n_axes, "current_loop": int(self._plan.current_loop),
+            "has_ik": int(self._plan.has_ik)})
         bank.read("global.ID", Const(IC_ID, 32))
-        bank.read("global.CONFIG", config)
+        bank.read("global.CONFIG", config.as_value())
         bank.read("global.CLK_HZ", Const(int(round(self._plan.clk_freq)), 32))
         bank.read("global.TICKS", ticks)
         bank.read("global.FAULT", g_fault)
@@ -75,7 +78,9 @@ class _ICLogic:
             m.d.comb += g_clear.eq(data[:len(g_fault)])
         bank.action("global.FAULT", clear_global)
         ik_error = Signal()
-        m.d.sync += g_fault.eq((g_fault & ~g_clear) | Cat(g_unmapped, g_readonly, g_cfg | ik_error))
+        m.d.comb += [g_events.bus_unmapped.eq(g_unmapped), g_events.bus_readonly.eq(g_readonly),
+                     g_events.cfg.eq(g_cfg | ik_error)]
+        m.d.sync += g_fault.eq((g_fault & ~g_clear) | g_events.as_value())
 
         any_fault = g_fault.any()
         pos_cmds = []
@@ -106,18 +111,22 @@ class _ICLogic:
             m.d.comb += axis.current.eq(io.current[w * n:w * (n + 1)])
 
         # CTRL: stored fields plus the index_clear strobe; mode 3 saturates to duty.
-        ctrl = Signal(5, name=f"axis{n}_ctrl")
+        ctrl_reg = self._regmap.register(p + "CTRL")
+        written = layout(ctrl_reg)
+        ctrl = Signal(layout(ctrl_reg, without=["index_clear"]), name=f"axis{n}_ctrl")
         mode_max = max(AXIS_MODES.values())
 
         def write_ctrl(m, data):
-            mode = data[2:4]
-            too_big = mode > mode_max
-            m.d.sync += ctrl.eq(Cat(data[0:2], Mux(too_big, mode_max, mode), data[4]))
-            m.d.comb += [axis.index_clear.eq(data[5]), cfg.eq(too_big | data[6:].any())]
+            w = written(data[:written.size])
+            too_big = w.mode > mode_max
+            m.d.sync += [ctrl.enable.eq(w.enable), ctrl.brake.eq(w.brake),
+                         ctrl.mode.eq(Mux(too_big, mode_max, w.mode)), ctrl.hold.eq(w.hold)]
+            m.d.comb += [axis.index_clear.eq(w.index_clear),
+                         cfg.eq(too_big | data[written.size:].any())]
         bank.action(p + "CTRL", write_ctrl)
-        bank.read(p + "CTRL", ctrl)
-        m.d.comb += [axis.enable.eq(ctrl[0]), axis.brake.eq(ctrl[1]), axis.mode.eq(ctrl[2:4]),
-                     axis.hold.eq(ctrl[4])]
+        bank.read(p + "CTRL", ctrl.as_value())
+        m.d.comb += [axis.enable.eq(ctrl.enable), axis.brake.eq(ctrl.brake),
+                     axis.mode.eq(ctrl.mode), axis.hold.eq(ctrl.hold)]
 
         stored = {"POS_CMD": axis.pos_cmd, "SPD_CMD": axis.spd_cmd, "DUTY_CMD": axis.duty_cmd,
                   "KP_POS": axis.kp_pos, "KP_SPD": axis.kp_spd, "KI_SPD": axis.ki_spd,
@@ -140,7 +149,10 @@ class _ICLogic:
             m.d.comb += [axis.load.eq(1), axis.load_value.eq(data.as_signed())]
         bank.action(p + "POS_LOAD", load_position)
 
-        bank.read(p + "STATUS", Cat(axis.running, axis.dir, axis.index_seen, axis.brake))
+        status = Signal(layout(self._regmap.register(p + "STATUS")), name=f"axis{n}_status")
+        m.d.comb += [status.running.eq(axis.running), status.dir.eq(axis.dir),
+                     status.index_seen.eq(axis.index_seen), status.braking.eq(axis.brake)]
+        bank.read(p + "STATUS", status.as_value())
         for name, value in {"POSITION": axis.position, "SPEED": axis.speed,
                             "SPEED_REF": axis.speed_ref, "DUTY": axis.duty,
                             "INDEX_POS": axis.index_pos,
@@ -153,18 +165,23 @@ class _ICLogic:
 
     def _wire_ik(self, m, ik, bank, cfg, busy_error, pos_cmds):
         dof = self._plan.robot.dof
-        ctrl = Signal(2, name="ik_ctrl")          # [0] elbow, [1] apply
+        ctrl_reg = self._regmap.register("ik.CTRL")
+        written = layout(ctrl_reg)
+        kept = layout(ctrl_reg, without=["start"])      # start is a strobe: reads 0
+        ctrl = Signal(kept, name="ik_ctrl")
         valid = Signal()
         apply_pending = Signal()
         cycles = Signal(32)
         start = Signal()
-        request = Signal(2)      # elbow and apply of the write that starts a solution
+        request = Signal(kept)   # elbow and apply of the write that starts a solution
 
         def write_ctrl(m, data):
-            m.d.sync += ctrl.eq(data[1:3])
-            m.d.comb += [start.eq(data[0]), request.eq(data[1:3]), cfg.eq(data[3:].any())]
+            w = written(data[:written.size])
+            m.d.sync += [ctrl.elbow.eq(w.elbow), ctrl.apply.eq(w.apply)]
+            m.d.comb += [start.eq(w.start), request.elbow.eq(w.elbow),
+                         request.apply.eq(w.apply), cfg.eq(data[written.size:].any())]
         bank.action("ik.CTRL", write_ctrl)
-        bank.read("ik.CTRL", Cat(Const(0, 1), ctrl))
+        bank.read("ik.CTRL", ctrl.as_value())
 
         inputs = ["X", "Y", "Z"] + (["PITCH", "ROLL"] if hasattr(ik, "pitch") else ["YAW"])
         for name in inputs:
@@ -173,12 +190,12 @@ class _ICLogic:
             m.d.comb += port.eq(reg)
             bank.store("ik." + name, reg, cfg)
         # The IK samples elbow with start, in the cycle of the write: take it from the data.
-        m.d.comb += [ik.start.eq(start & ~ik.busy), ik.elbow.eq(request[0])]
+        m.d.comb += [ik.start.eq(start & ~ik.busy), ik.elbow.eq(request.elbow)]
 
         # A start while busy is not dropped silently: it is a configuration error.
         m.d.comb += busy_error.eq(start & ik.busy)
         with m.If(start & ~ik.busy):
-            m.d.sync += [valid.eq(0), cycles.eq(0), apply_pending.eq(request[1])]
+            m.d.sync += [valid.eq(0), cycles.eq(0), apply_pending.eq(request.apply)]
         with m.Elif(ik.busy):
             m.d.sync += cycles.eq(cycles + 1)
         with m.If(ik.done):
@@ -186,7 +203,10 @@ class _ICLogic:
             flagged = ik.out_of_reach | ik.joint_limit.any()
             with m.If(apply_pending & ~flagged):
                 m.d.sync += [cmd.eq(ik.counts[i]) for i, cmd in enumerate(pos_cmds)]
-        bank.read("ik.STATUS", Cat(ik.busy, valid, ik.out_of_reach, ik.joint_limit))
+        status = Signal(layout(self._regmap.register("ik.STATUS")), name="ik_status")
+        m.d.comb += [status.busy.eq(ik.busy), status.valid.eq(valid),
+                     status.out_of_reach.eq(ik.out_of_reach), status.joint_limit.eq(ik.joint_limit)]
+        bank.read("ik.STATUS", status.as_value())
         bank.read("ik.CYCLES", cycles)
         for i in range(dof):
             bank.read(f"ik.COUNTS{i}", ik.counts[i])
