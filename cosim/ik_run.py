@@ -100,10 +100,43 @@ def _limit_message(robot, q, mask):
     return "; ".join(parts)
 
 
-def _run_gateware(robot_name, raw, elbow_bit):
+async def _wait_done(ctx, done, bound, what):
+    """Tick until ``done`` is high, at most ``bound`` cycles after the start edge.
+
+    Call it right after the clock edge that sampled ``start``; that edge is cycle 1.
+
+    Returns
+    -------
+    int
+        The cycle (counted from that edge) in which ``done`` was seen high.
+
+    Raises
+    ------
+    TimeoutError
+        ``done`` was still low in cycle ``bound``; the message names ``what`` and the bound.
+    """
+    cycles = 1
+    while not ctx.get(done):
+        if cycles >= bound:
+            raise TimeoutError(f"{what}: done still low {bound} cycles after start")
+        await ctx.tick()
+        cycles += 1
+    return cycles
+
+
+def _run_gateware(robot_name, raw, elbow_bit, *, bound=None):
+    """Run one request through :class:`hdl.ik.IK` in Amaranth's simulator.
+
+    ``bound`` is the most cycles waited for ``done`` (default: the plan's latency, the
+    cycle in which the unit raises it).
+    """
     from amaranth.sim import Simulator
     from hdl.ik import IK
-    dut = IK(_robot(robot_name))
+    robot = _robot(robot_name)
+    dut = IK(robot)
+    if bound is None:
+        bound = dut.plan.latency
+    what = f"IK unit of {robot.name} (plan latency {dut.plan.latency} cycles)"
     result = {}
 
     async def bench(ctx):
@@ -115,10 +148,7 @@ def _run_gateware(robot_name, raw, elbow_bit):
         ctx.set(dut.start, 1)
         await ctx.tick()
         ctx.set(dut.start, 0)
-        cycles = 1
-        while not ctx.get(dut.done):
-            await ctx.tick()
-            cycles += 1
+        cycles = await _wait_done(ctx, dut.done, bound, what)
         result.update(
             cycles=cycles,
             counts=[ctx.get(dut.counts[i]) for i in range(dut.plan.dof)],
@@ -165,6 +195,8 @@ def solve(robot_name, pose, engine="hdl", elbow=1, *, strict=True):
     IKInputError
         NaN or infinite coordinate, a length outside the input format, an unreachable
         pose or a joint outside its range (with ``strict``).
+    TimeoutError
+        The gateware did not raise ``done`` within its plan's latency (a gateware bug).
     """
     if engine not in ("hdl", "float"):
         raise IKInputError(f"engine must be 'hdl' or 'float', not {engine!r}")

@@ -47,6 +47,8 @@ def run_gateware(dut, requests):
             cycles = 1
             while not ctx.get(dut.done):
                 assert ctx.get(dut.busy)
+                assert cycles < dut.latency, \
+                    f"IK done still low {dut.latency} cycles (its latency) after start, {raw}"
                 await ctx.tick()
                 cycles += 1
             results.append((
@@ -182,6 +184,20 @@ def test_flags_in_hardware():
     assert got[0][3] == got[1][3] == (False,) * plan.dof
     assert got[2][3] == (True, False, False, False, False)
     assert got[3][3][2]
+
+
+def test_gateware_run_gives_up_at_its_bound():
+    """``motion-ic ik`` waits for ``done`` no longer than the plan's latency; a unit that
+    has not finished by the bound is an error naming what was awaited and the bound."""
+    from cosim.ik_run import _run_gateware
+    plan = IKPlan(load_robot("rvm1"))
+    raw = encode_pose(plan, [220.0, 200.0, 300.0, -20.0, 15.0])
+    assert _run_gateware("rvm1", raw, 0)["cycles"] == plan.latency
+    bound = plan.latency - 1
+    with pytest.raises(TimeoutError, match=rf"^IK unit of rvm1 \(plan latency {plan.latency} "
+                                           rf"cycles\): done still low {bound} cycles after "
+                                           rf"start$"):
+        _run_gateware("rvm1", raw, 0, bound=bound)
 
 
 def test_hdl_and_float_engines_agree():
