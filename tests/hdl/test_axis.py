@@ -163,8 +163,14 @@ def test_current_loop_cascade_bit_exact():
                 assert ctx.get(axis.cur_ref) == cur_ref
             current = max(-2048, min(2047, cur_ref + rng.randint(-600, 600)))
             ctx.set(axis.current, current)
-            while not ctx.get(axis.pwm.sync):
+            # sync marks the first cycle of every carrier period.
+            for _ in range(axis.pwm.period):
+                if ctx.get(axis.pwm.sync):
+                    break
                 await ctx.tick()
+            else:
+                raise AssertionError(f"PWM sync not seen in one carrier period "
+                                     f"({axis.pwm.period} cycles), period {period}")
             await ctx.tick().repeat(1 + 1 + axis.cur_loop.latency)
             want = cur.step(cur_ref, current, kp_c, ki_c)
             assert ctx.get(axis.cur_sample) == current

@@ -115,9 +115,15 @@ def run_cordic(dut, ops):
     """Issue ``ops`` back to back, one per cycle; return the results in order."""
     results = []
 
+    # The last operation's result comes dut.latency cycles after it went in.
+    bound = len(ops) + dut.latency
+
     async def bench(ctx):
         pending = list(ops)
+        cycles = 0
         while len(results) < len(ops):
+            assert cycles < bound, (f"CORDIC out_valid: {len(results)} of {len(ops)} results "
+                                    f"in {bound} cycles (operations + latency)")
             if pending:
                 mode, x, y, z = pending.pop(0)
                 ctx.set(dut.in_valid, 1)
@@ -130,6 +136,7 @@ def run_cordic(dut, ops):
             if ctx.get(dut.out_valid):
                 results.append((ctx.get(dut.out_x), ctx.get(dut.out_y), ctx.get(dut.out_z)))
             await ctx.tick()
+            cycles += 1
 
     sim = Simulator(dut)
     sim.add_clock(1e-6)
@@ -252,6 +259,8 @@ def test_sqrt_equals_isqrt(width, per_cycle):
             ctx.set(dut.start, 0)
             cycles = 1
             while not ctx.get(dut.done):
+                assert cycles < dut.latency, \
+                    f"Sqrt done still low {dut.latency} cycles (its latency) after start, {v}"
                 await ctx.tick()
                 cycles += 1
             assert cycles == dut.latency

@@ -31,15 +31,17 @@ def run(ic, bench):
     sim.run()
 
 
-async def request(bus, addr, raw, *, elbow=0, apply=False):
+async def request(bus, addr, raw, *, latency, elbow=0, apply=False):
     for name, value in zip(("X", "Y", "Z", "PITCH", "ROLL"), raw):
         await bus.write(addr(f"ik.{name}"), value)
     await bus.write(addr("ik.CTRL"), 1 | elbow << 1 | int(apply) << 2)
-    for _ in range(100):
+    # A read takes two cycles, so ``latency`` reads outlast the unit and the bus's delays.
+    for _ in range(latency):
         status = await bus.read(addr("ik.STATUS"))
         if status & 2:
             return status
-    raise AssertionError("IK never became valid")
+    raise AssertionError(f"ik.STATUS valid still low after {latency} reads, one per cycle "
+                         f"of the IK latency")
 
 
 def test_ik_request_through_bus(rvm1_ic):
@@ -58,7 +60,8 @@ def test_ik_request_through_bus(rvm1_ic):
             await bus.write(addr(f"axis{n}.POS_CMD"), 0)
         # The elbow bit of the starting write is the one used, whatever CTRL held before.
         await bus.write(addr("ik.CTRL"), 1 << 1)
-        status = status_fields(await request(bus, addr, raw, elbow=0, apply=True), dof)
+        status = status_fields(await request(bus, addr, raw, latency=plan.latency, elbow=0,
+                                             apply=True), dof)
         assert status == dict(busy=0, valid=1, out_of_reach=0, joint_limit=0)
         assert await bus.read(addr("ik.CYCLES")) == ic.ik.latency
         counts = [await bus.read(addr(f"ik.COUNTS{i}"), signed=True) for i in range(dof)]
@@ -69,7 +72,8 @@ def test_ik_request_through_bus(rvm1_ic):
 
         # Out of reach: the flag is raised and the position commands are left alone.
         far = encode_pose(plan, (2000.0, 0.0, 200.0, 0.0, 0.0))
-        status = status_fields(await request(bus, addr, far, apply=True), dof)
+        status = status_fields(await request(bus, addr, far, latency=plan.latency,
+                                             apply=True), dof)
         assert status["out_of_reach"] and status["valid"]
         assert [await bus.read(addr(f"axis{i}.POS_CMD"), signed=True)
                 for i in range(dof)] == counts

@@ -43,6 +43,8 @@ async def ik_matches_model(dut):
             await ReadOnly()
             if int(dut.done.value):
                 break
+            assert cycles < spec["latency"], \
+                f"done still low {spec['latency']} cycles (the IK latency) after start, {case}"
             await RisingEdge(dut.clk)
             cycles += 1
         assert cycles == spec["latency"], (case, cycles)
