@@ -7,6 +7,7 @@ on stdout. Errors go to stderr with a non-zero exit status and a message naming 
 
 import argparse
 import json
+import re
 import sys
 
 
@@ -18,6 +19,26 @@ ROBOTS = ("rvm1", "scara")
 
 class CLIError(Exception):
     """A user error: printed on stderr without a traceback, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser that reads every negative number as a value, not an option.
+
+    argparse takes a token for a negative number only in the forms ``-1`` and ``-1.5``, so
+    ``--pose 300 0 300 -1e-3 0`` stopped ``--pose`` at ``-1e-3`` and ``-inf`` was an
+    unknown option. Any number as Python's ``repr`` prints a float (``-1e-05``,
+    ``-1.5e+300``, ``-inf``, ``-nan``) is a value here; whether it is an acceptable one is
+    for the command to say. Subparsers are made of this class too, so every subcommand
+    reads numbers the same way. argparse matches option prefixes before numbers, so a
+    short option ``-i`` or ``-n`` would take ``-inf`` or ``-nan`` as itself: add none.
+    """
+
+    _NEGATIVE_NUMBER = re.compile(
+        r"^-(?:(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?|inf(?:inity)?|nan)$", re.IGNORECASE)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = self._NEGATIVE_NUMBER
 
 
 def cmd_verilog(args):
@@ -225,7 +246,7 @@ def cmd_synth(args):
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="motion-ic",
         description="Fixed-point FPGA motion-control IC for robot arms: Verilog, simulation "
                     "and accuracy reports.")

@@ -30,3 +30,17 @@ def test_ik_bad_pose_is_a_clear_error(args, message):
     assert result.returncode == 2
     assert message in result.stderr
     assert result.stdout == ""
+
+
+def test_ik_pose_takes_a_negative_number_in_exponent_form():
+    result = run("ik", "--robot", "rvm1", "--pose", "300", "0", "300", "-1e-3", "0", "--json")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["pose"]["pitch"] == -1e-3
+
+
+def test_ik_infinite_coordinate_is_rejected_by_the_input_check():
+    result = run("ik", "--robot", "rvm1", "--pose", "300", "0", "300", "-inf", "0", "--json")
+    assert result.returncode == 2
+    assert "motion-ic ik: error: pitch must be a finite number, not -inf" in result.stderr
+    assert "unrecognized arguments" not in result.stderr
+    assert result.stdout == ""
