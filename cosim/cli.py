@@ -265,7 +265,8 @@ def build_parser():
     p = sub.add_parser("ik", help="solve one pose with the IK gateware or the float reference")
     p.add_argument("--robot", choices=ROBOTS, default="rvm1")
     p.add_argument("--pose", type=float, nargs="+", required=True, metavar="V",
-                   help="rvm1: X Y Z [PITCH ROLL] (mm, deg); scara: X Y Z YAW")
+                   help="rvm1: X Y Z [PITCH ROLL]; scara: X Y Z [YAW] (mm, deg; the angles "
+                        "left out are 0)")
     p.add_argument("--engine", choices=("hdl", "float"), default="hdl",
                    help="hdl: the gateware in simulation (default); float: the reference")
     p.add_argument("--elbow", type=int, choices=(1, -1), default=1,

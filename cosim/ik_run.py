@@ -53,11 +53,13 @@ def decode_position(plan, raw):
 def _full_pose(robot, pose):
     names = kin.POSE_NAMES[robot.kinematics]
     pose = [float(v) for v in pose]
-    if robot.kinematics == "rvm1" and len(pose) == 3:
-        pose += [0.0, 0.0]
+    if len(pose) == 3:
+        # The tool angles left out are 0, as in a scenario's poses.
+        pose += [0.0] * (len(names) - 3)
     if len(pose) != len(names):
-        raise IKInputError(f"a {robot.name} pose is {' '.join(names).upper()} "
-                           f"({len(names)} numbers), got {len(pose)}")
+        raise IKInputError(f"a {robot.name} pose is {' '.join(names[:3]).upper()} or "
+                           f"{' '.join(names).upper()} (3 or {len(names)} numbers), "
+                           f"got {len(pose)}")
     for name, v in zip(names, pose):
         if not math.isfinite(v):
             raise IKInputError(f"{name} must be a finite number, not {v!r}")
@@ -172,8 +174,8 @@ def solve(robot_name, pose, engine="hdl", elbow=1, *, strict=True):
     robot_name : str
         ``"rvm1"`` or ``"scara"`` (or a robot .toml path).
     pose : sequence of float
-        RV-M1: ``x, y, z[, pitch, roll]`` (mm, deg; pitch and roll default to 0);
-        SCARA: ``x, y, z, yaw``.
+        RV-M1: ``x, y, z[, pitch, roll]``, SCARA: ``x, y, z[, yaw]`` (mm, deg); the angles
+        left out are 0.
     engine : {"hdl", "float"}
         ``"hdl"`` runs :class:`hdl.ik.IK` in Amaranth's simulator and measures the cycles
         from ``start`` to ``done``; ``"float"`` is :func:`reference.kinematics.inverse`.
@@ -193,8 +195,9 @@ def solve(robot_name, pose, engine="hdl", elbow=1, *, strict=True):
     Raises
     ------
     IKInputError
-        NaN or infinite coordinate, a length outside the input format, an unreachable
-        pose or a joint outside its range (with ``strict``).
+        A pose of neither 3 numbers nor the robot's full pose, a NaN or infinite
+        coordinate, a length outside the input format, an unreachable pose or a joint
+        outside its range (with ``strict``).
     TimeoutError
         The gateware did not raise ``done`` within its plan's latency (a gateware bug).
     """

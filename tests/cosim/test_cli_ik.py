@@ -24,6 +24,10 @@ def test_ik_json_reports_joints_counts_and_latency():
 @pytest.mark.parametrize("args, message", [
     (("--robot", "rvm1", "--pose", "2000", "0", "0"), "out of reach"),
     (("--robot", "scara", "--pose", "300", "100", "50", "nan"), "yaw must be a finite number"),
+    (("--robot", "rvm1", "--pose", "300", "0", "300", "-20"),
+     "error: a rvm1 pose is X Y Z or X Y Z PITCH ROLL (3 or 5 numbers), got 4\n"),
+    (("--robot", "scara", "--pose", "300", "100"),
+     "error: a scara pose is X Y Z or X Y Z YAW (3 or 4 numbers), got 2\n"),
 ])
 def test_ik_bad_pose_is_a_clear_error(args, message):
     result = run("ik", *args, "--json")
@@ -44,3 +48,14 @@ def test_ik_infinite_coordinate_is_rejected_by_the_input_check():
     assert "motion-ic ik: error: pitch must be a finite number, not -inf" in result.stderr
     assert "unrecognized arguments" not in result.stderr
     assert result.stdout == ""
+
+
+@pytest.mark.parametrize("robot, pose, angles", [
+    ("rvm1", ("300", "0", "300"), {"pitch": 0.0, "roll": 0.0}),
+    ("scara", ("400", "100", "450"), {"yaw": 0.0}),
+])
+def test_ik_pose_angles_left_out_are_zero(robot, pose, angles):
+    result = run("ik", "--robot", robot, "--pose", *pose, "--engine", "float", "--json")
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)["pose"]
+    assert report == {"x": float(pose[0]), "y": float(pose[1]), "z": float(pose[2]), **angles}
