@@ -231,11 +231,12 @@ def test_synth_rejects_bad_arguments():
 @pytest.mark.slow
 def test_ik_places_and_routes_at_the_system_clock(tmp_path):
     """The RV-M1 IK unit on an ECP5 after nextpnr: Fmax at or above the 50 MHz clock."""
-    from cosim.synth import DEFAULT_BLOCKS, SynthError, synth
+    from cosim.synth import DEFAULT_BLOCKS, SynthToolMissing, synth
     blocks = [b for b in DEFAULT_BLOCKS if b[0] == "ik_rvm1"]
     try:
         result = synth("ecp5", pnr=True, blocks=blocks, workdir=tmp_path)
-    except SynthError as exc:
+    except SynthToolMissing as exc:
+        # Only a tool that is not installed skips; one that fails fails the test.
         pytest.skip(str(exc))
     entry = result["blocks"]["ik_rvm1"]
     assert entry["fmax_mhz"] >= CLOCK_HZ / 1e6, entry["critical_path"]
