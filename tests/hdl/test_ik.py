@@ -47,6 +47,8 @@ def run_gateware(dut, requests):
             cycles = 1
             while not ctx.get(dut.done):
                 assert ctx.get(dut.busy)
+                assert cycles < dut.latency, \
+                    f"IK done still low {dut.latency} cycles (its latency) after start, {raw}"
                 await ctx.tick()
                 cycles += 1
             results.append((
@@ -184,6 +186,20 @@ def test_flags_in_hardware():
     assert got[3][3][2]
 
 
+def test_gateware_run_gives_up_at_its_bound():
+    """``motion-ic ik`` waits for ``done`` no longer than the plan's latency; a unit that
+    has not finished by the bound is an error naming what was awaited and the bound."""
+    from cosim.ik_run import _run_gateware
+    plan = IKPlan(load_robot("rvm1"))
+    raw = encode_pose(plan, [220.0, 200.0, 300.0, -20.0, 15.0])
+    assert _run_gateware("rvm1", raw, 0)["cycles"] == plan.latency
+    bound = plan.latency - 1
+    with pytest.raises(TimeoutError, match=rf"^IK unit of rvm1 \(plan latency {plan.latency} "
+                                           rf"cycles\): done still low {bound} cycles after "
+                                           rf"start$"):
+        _run_gateware("rvm1", raw, 0, bound=bound)
+
+
 def test_hdl_and_float_engines_agree():
     pose = [220.0, 200.0, 300.0, -20.0, 15.0]
     hdl = solve("rvm1", pose, engine="hdl")
@@ -215,11 +231,12 @@ def test_synth_rejects_bad_arguments():
 @pytest.mark.slow
 def test_ik_places_and_routes_at_the_system_clock(tmp_path):
     """The RV-M1 IK unit on an ECP5 after nextpnr: Fmax at or above the 50 MHz clock."""
-    from cosim.synth import DEFAULT_BLOCKS, SynthError, synth
+    from cosim.synth import DEFAULT_BLOCKS, SynthToolMissing, synth
     blocks = [b for b in DEFAULT_BLOCKS if b[0] == "ik_rvm1"]
     try:
         result = synth("ecp5", pnr=True, blocks=blocks, workdir=tmp_path)
-    except SynthError as exc:
+    except SynthToolMissing as exc:
+        # Only a tool that is not installed skips; one that fails fails the test.
         pytest.skip(str(exc))
     entry = result["blocks"]["ik_rvm1"]
     assert entry["fmax_mhz"] >= CLOCK_HZ / 1e6, entry["critical_path"]
