@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from description.plan import DEFAULT_CLOCK_HZ
-from description.robot import load_robot
+from description.robot import POSE_NAMES, load_robot
 from reference import kinematics as kin
 
 
@@ -144,8 +144,7 @@ def _run_gateware(robot_name, raw, elbow_bit, *, bound=None):
     result = {}
 
     async def bench(ctx):
-        names = ["x", "y", "z"] + (["pitch", "roll"] if dut.plan.kinematics == "rvm1"
-                                   else ["yaw"])
+        names = POSE_NAMES[dut.plan.kinematics]
         for name, value in zip(names, raw):
             ctx.set(getattr(dut, name), value)
         ctx.set(dut.elbow, elbow_bit)

@@ -12,7 +12,7 @@ from .fixed import Q, UQ
 __all__ = [
     "POSITION_FORMAT", "SPEED_REF_FORMAT", "SPEED_FORMAT", "CURRENT_FORMAT", "ADC_BITS",
     "GAIN_FORMAT", "LENGTH_FORMAT", "ANGLE_IO_BITS", "ANGLE_FORMAT", "COUNTS_WIDTH",
-    "ILLEGAL_COUNT_WIDTH",
+    "ILLEGAL_COUNT_WIDTH", "GATE_ORDER", "LEG_STATES",
 ]
 
 #: Encoder position and position command: counts after x4 decoding.
@@ -37,3 +37,10 @@ ANGLE_FORMAT = Q(ANGLE_IO_BITS - 1, 0)
 COUNTS_WIDTH = 32
 #: Width of the saturating illegal-transition counter of a QEP.
 ILLEGAL_COUNT_WIDTH = 16
+
+#: The four gates of one axis's H bridge, in bit order of the IC's ``gates`` (four bits per
+#: axis): leg A high and low side, leg B high and low side.
+GATE_ORDER = ("a_hi", "a_lo", "b_hi", "b_lo")
+#: Switch state of one leg, indexed by ``hi + 2 * lo`` of its two gate bits (the harness
+#: counts the cycles of each).
+LEG_STATES = ("off", "high", "low", "shoot_through")

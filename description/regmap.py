@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from .fixed import Q, QFormat
+from .robot import POSE_NAMES
 from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, GAIN_FORMAT, LENGTH_FORMAT, POSITION_FORMAT,
                       SPEED_FORMAT, SPEED_REF_FORMAT)
 
@@ -250,11 +251,9 @@ def ik_registers(*, dof, kinematics):
         Register("Y", 0x0C, Access.RW, "target y, mm", fmt=LENGTH_FORMAT),
         Register("Z", 0x10, Access.RW, "target z, mm", fmt=LENGTH_FORMAT),
     ]
-    if kinematics == "rvm1":
-        regs += [Register("PITCH", 0x14, Access.RW, "tool pitch, binary angle", fmt=ANGLE_FORMAT),
-                 Register("ROLL", 0x18, Access.RW, "tool roll, binary angle", fmt=ANGLE_FORMAT)]
-    else:
-        regs += [Register("YAW", 0x14, Access.RW, "tool yaw, binary angle", fmt=ANGLE_FORMAT)]
+    for k, name in enumerate(POSE_NAMES[kinematics][3:]):
+        regs.append(Register(name.upper(), 0x14 + 4 * k, Access.RW, f"tool {name}, binary angle",
+                             fmt=ANGLE_FORMAT))
     regs.append(Register("CYCLES", 0x1C, Access.RO, "clock cycles from the last start to valid"))
     for i in range(dof):
         regs.append(Register(f"COUNTS{i}", IK_COUNTS_OFFSET + 4 * i, Access.RO,

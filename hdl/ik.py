@@ -61,7 +61,7 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from description.formats import ANGLE_IO_BITS, COUNTS_WIDTH, LENGTH_FORMAT
-from description.robot import load_robot
+from description.robot import POSE_NAMES, load_robot
 
 from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
 from .fixed import Q
@@ -442,11 +442,9 @@ def ik_signature(plan):
         "out_of_reach": Out(1),
         "joint_limit": Out(p.dof),
     }
-    if p.kinematics == "rvm1":
-        ports["pitch"] = In(signed(ANGLE_IO_BITS))
-        ports["roll"] = In(signed(ANGLE_IO_BITS))
-    else:
-        ports["yaw"] = In(signed(ANGLE_IO_BITS))
+    # The tool angles of the pose, after x, y, z.
+    for name in POSE_NAMES[p.kinematics][3:]:
+        ports[name] = In(signed(ANGLE_IO_BITS))
     return wiring.Signature(ports)
 
 

@@ -70,6 +70,7 @@ from amaranth.hdl import Module, Mux, Signal, signed, unsigned
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from description.formats import GATE_ORDER
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .plans import PWMPlan, plan_of, plan_property
@@ -78,13 +79,12 @@ from .plans import PWMPlan, plan_of, plan_property
 __all__ = ["Gate", "PWM"]
 
 
-class Gate(enum.IntEnum):
-    """Bit positions of the switches in :attr:`PWM.gates`."""
-
-    A_HI = 0   #: leg A, high side
-    A_LO = 1   #: leg A, low side
-    B_HI = 2   #: leg B, high side
-    B_LO = 3   #: leg B, low side
+#: Bit positions of the switches in :attr:`PWM.gates`, in the order of
+#: :data:`description.formats.GATE_ORDER`: ``A_HI`` leg A high side, ``A_LO`` leg A low side,
+#: ``B_HI``, ``B_LO`` the same for leg B.
+Gate = enum.IntEnum("Gate", [(name.upper(), bit) for bit, name in enumerate(GATE_ORDER)],
+                    module=__name__)
+Gate.__doc__ = "Bit positions of the switches in :attr:`PWM.gates`."
 
 
 class PWM(wiring.Component):

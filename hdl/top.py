@@ -9,6 +9,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from description.plan import DEFAULT_CLOCK_HZ, MAX_AXES
+from description.robot import POSE_NAMES
 
 from .axis import Axis
 from .bus import RegisterBank, avalon_signature
@@ -183,7 +184,7 @@ class _ICLogic:
         bank.action("ik.CTRL", write_ctrl)
         bank.read("ik.CTRL", ctrl.as_value())
 
-        inputs = ["X", "Y", "Z"] + (["PITCH", "ROLL"] if hasattr(ik, "pitch") else ["YAW"])
+        inputs = [name.upper() for name in POSE_NAMES[self._plan.robot.kinematics]]
         for name in inputs:
             port = getattr(ik, name.lower())
             reg = Signal.like(port, name=f"ik_{name.lower()}")

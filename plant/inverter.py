@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from description.formats import GATE_ORDER, LEG_STATES
+
 from .kernel import njit
 
 
@@ -36,7 +38,7 @@ __all__ = ["GATE_BITS", "LegState", "LegCounts", "BridgeCounts", "ShootThroughEr
            "bridge_voltages"]
 
 #: Bit position of each gate in a gate word.
-GATE_BITS = {"a_hi": 0, "a_lo": 1, "b_hi": 2, "b_lo": 3}
+GATE_BITS = {name: bit for bit, name in enumerate(GATE_ORDER)}
 
 
 class ShootThroughError(ValueError):
@@ -48,12 +50,13 @@ class InverterConfigError(ValueError):
 
 
 class LegState(enum.IntEnum):
-    """Switch state of one leg (``hi + 2 * lo`` of its gate bits)."""
+    """Switch state of one leg (``hi + 2 * lo`` of its gate bits; the order of
+    :data:`description.formats.LEG_STATES`)."""
 
-    OFF = 0
-    TOP = 1
-    BOTTOM = 2
-    SHOOT_THROUGH = 3
+    OFF = LEG_STATES.index("off")
+    TOP = LEG_STATES.index("high")
+    BOTTOM = LEG_STATES.index("low")
+    SHOOT_THROUGH = LEG_STATES.index("shoot_through")
 
 
 @dataclass(frozen=True)
