@@ -74,8 +74,9 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
     from hdl.top import MotionIC
     from plant.bench import run_benchmark as plant_benchmark
 
-    from .engines.bench import configure, free_run_rate, run_benchmark as engine_benchmark
+    from .engines.bench import free_run_rate, run_benchmark as engine_benchmark
     from .engines.verilator import VerilatorEngine
+    from .engines.workload import configure
 
     ic = MotionIC(robot="rvm1")
     engines = engine_benchmark(ic, seconds=seconds, amaranth_seconds=min(seconds, 5.0))

@@ -1,15 +1,15 @@
 """Throughput of the engines on one workload, measured side by side in one process.
 
-The workload: every axis of the IC in speed mode with unit gains and a speed command, so the
-loops and all PWM bridges run, and each encoder stepping up once every ``edge_interval``
-cycles. Three figures, in clock cycles per wall-clock second:
+The workload is :mod:`cosim.engines.workload`'s: every axis in speed mode, each encoder
+stepping up once every ``edge_interval`` cycles. Three figures, in clock cycles per
+wall-clock second:
 
 ``free_run``
     The compiled model alone: one :meth:`~.base.Engine.run` call of many cycles without edges,
     so the C++ loop runs with no Python in it.
 ``quantum``
     The compiled model as the closed loop drives it: a ``run`` of one coupling quantum
-    (500 cycles, 10 us at 50 MHz) with its edge schedule, called from Python.
+    (:data:`~.workload.QUANTUM_S`) with its edge schedule, called from Python.
 ``amaranth``
     Amaranth's simulator on the same quanta, for a short window.
 
@@ -19,52 +19,16 @@ falls on both alike; the ratios are the figures to quote.
 
 import time
 
-import numpy as np
-
-from hdl.models.qep import GRAY_UP
-from hdl.loops import GAIN_FORMAT
-from description.regmap import AXIS_MODES, SPEED_REF_FORMAT
-
 from .amaranth import AmaranthEngine
-from .base import PIN_BITS, edge_schedule
 from .verilator import OPT_LEVELS, VerilatorEngine
+from .workload import EDGE_INTERVAL, configure, quantum_cycles, stepping_edges
 
 
-__all__ = ["run_benchmark", "configure", "free_run_rate", "QUANTUM_S"]
+__all__ = ["run_benchmark", "free_run_rate"]
 
 
-#: Coupling quantum of the closed loop, s.
-QUANTUM_S = 10e-6
 #: Rounds each compiled figure is split into (alternating free run and quanta).
 _ROUNDS = 3
-#: Encoder pins (a | b << 1) of the Gray phases, up direction.
-_GRAY_PINS = np.array([a << PIN_BITS["a"] | b << PIN_BITS["b"] for a, b in GRAY_UP])
-
-
-def configure(engine):
-    """Put every axis of ``engine`` in speed mode with unit gains and a speed command (the
-    workload of this module's figures)."""
-    addr, regmap = engine.regmap.address, engine.regmap
-    layout = {name: lsb for name, lsb, _, _ in regmap.register("axis0.CTRL").fields}
-    unit = GAIN_FORMAT.quantize("gain", 1.0)
-    for n in range(engine.n_axes):
-        for name in ("KP_POS", "KP_SPD", "KI_SPD"):
-            engine.write(addr(f"axis{n}.{name}"), unit)
-        engine.write(addr(f"axis{n}.SPD_CMD"), SPEED_REF_FORMAT.quantize("spd", 1.0))
-        engine.write(addr(f"axis{n}.CTRL"),
-                     1 << layout["enable"] | AXIS_MODES["speed"] << layout["mode"])
-
-
-def _schedule(n_axes, begin, quantum, edge_interval):
-    """Edges of the quantum from cycle ``begin``: axis ``n`` steps up at the cycles that are
-    ``n`` modulo ``edge_interval``, so that the axes do not all move together."""
-    at = [np.arange(begin + (n - begin) % edge_interval, begin + quantum, edge_interval)
-          for n in range(n_axes)]
-    cycles = np.concatenate(at)
-    axes = np.concatenate([np.full(len(c), n) for n, c in enumerate(at)])
-    pins = _GRAY_PINS[(cycles // edge_interval) % len(_GRAY_PINS)]
-    order = np.argsort(cycles, kind="stable")
-    return edge_schedule(cycles[order], axes[order], pins[order])
 
 
 def _quanta(engine, quantum, seconds, edge_interval):
@@ -72,7 +36,7 @@ def _quanta(engine, quantum, seconds, edge_interval):
     the ``run`` calls are timed, not the making of their schedules."""
     done, elapsed = 0, 0.0
     while elapsed < seconds:
-        edges = _schedule(engine.n_axes, engine.cycle, quantum, edge_interval)
+        edges = stepping_edges(engine.n_axes, engine.cycle, quantum, edge_interval)
         start = time.perf_counter()
         engine.run(quantum, edges)
         elapsed += time.perf_counter() - start
@@ -88,13 +52,13 @@ def _free_run(engine, cycles):
 
 def free_run_rate(engine, seconds):
     """Cycles per second of ``engine`` (a :class:`VerilatorEngine` set up by
-    :func:`configure`) free-running for about ``seconds``."""
-    cycles, elapsed = _free_run(engine, round(engine.clk_freq * QUANTUM_S) * 100)
+    :func:`~.workload.configure`) free-running for about ``seconds``."""
+    cycles, elapsed = _free_run(engine, quantum_cycles(engine.clk_freq) * 100)
     cycles, elapsed = _free_run(engine, max(1, round(cycles / elapsed * seconds)))
     return cycles / elapsed
 
 
-def run_benchmark(ic=None, seconds=3.0, *, edge_interval=1250, opt=OPT_LEVELS[0],
+def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_LEVELS[0],
                   compare_opt=False, amaranth_seconds=None):
     """Measure the engines on ``ic``.
 
@@ -105,8 +69,8 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=1250, opt=OPT_LEVELS[0]
     seconds : float
         Wall time given to each compiled figure.
     edge_interval : int
-        Cycles between encoder steps of one axis (1250: 40,000 counts/s, an RV-M1 motor
-        at 3,000 rpm with 800 counts per turn).
+        Cycles between encoder steps of one axis (default
+        :data:`~.workload.EDGE_INTERVAL`).
     opt : str
         C++ optimisation level of the compiled model (one of ``OPT_LEVELS``).
     compare_opt : bool
@@ -130,7 +94,7 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=1250, opt=OPT_LEVELS[0]
         ic = MotionIC(robot="rvm1")
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, not {seconds!r}")
-    quantum = round(ic.clk_freq * QUANTUM_S)
+    quantum = quantum_cycles(ic.clk_freq)
     start = time.perf_counter()
     fast = VerilatorEngine(ic, opt=opt)
     construct = time.perf_counter() - start

@@ -18,9 +18,9 @@ same design loads the library without compiling. A build made with ``--trace`` (
 waveforms) is a separate entry.
 
 Builds are profile-guided by default: the model is compiled with gcc's instrumentation, runs
-a fixed training workload (:func:`_train`, the benchmark's), and is compiled again with the
-profile. Only the machine code's layout and inlining change, not what it computes; the
-engine tests run on these builds.
+a fixed training workload (:func:`cosim.engines.workload.train`, the benchmarks'), and is
+compiled again with the profile. Only the machine code's layout and inlining change, not
+what it computes; the engine tests run on these builds.
 """
 
 import ctypes
@@ -41,6 +41,7 @@ from amaranth.lib.wiring import In, Out
 from cosim import toolchain
 from hdl.verilog import Design, convert_with_header
 
+from . import workload
 from .base import ADC_BITS, LEG_STATES, LEGS, READ_CYCLES, RESET_CYCLES, WRITE_CYCLES, \
     Engine, EngineError, EngineUnavailable, cache_root
 
@@ -154,10 +155,10 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, split_ik=True, cache
     opt : str
         C++ optimisation level, one of :data:`OPT_LEVELS`.
     pgo : bool
-        Profile-guided: build instrumented, run :func:`_train` on it, build again with the
-        profile (about 1.5 times the build time; the model measured 11 % faster). Needs
-        g++ >= 10 (another compiler builds without); not for a ``trace`` build, which is for
-        waveforms, not speed.
+        Profile-guided: build instrumented, run :func:`~.workload.train` on it, build again
+        with the profile (about 1.5 times the build time; the model measured 11 % faster).
+        Needs g++ >= 10 (another compiler builds without); not for a ``trace`` build, which
+        is for waveforms, not speed.
     split_ik : bool
         Build the IK unit as a model of its own (see the module docstring); False keeps the
         IC whole, as a trace build does.
@@ -186,7 +187,7 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, split_ik=True, cache
         "verilator_flags": verilator_flags, "harness_flags": harness_flags,
         "link_flags": link_flags, "verilator": _version(verilator.path),
         "verilator_package": metadata.version("verilator"), "cxx": _version(cxx.path),
-        **({"pgo": _TRAINING} if pgo else {}),
+        **({"pgo": workload.TRAINING} if pgo else {}),
     }, sort_keys=True)
     key = hashlib.sha256(key_source.encode()).hexdigest()[:16]
     root = (Path(cache_dir) if cache_dir is not None else cache_root()) / "verilator"
@@ -239,7 +240,7 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, split_ik=True, cache
             profile = work / "profile"
             print("  1/3 instrumented build", file=sys.stderr, flush=True)
             run(commands([f"-fprofile-generate={profile}", "-DMIC_PGO_TRAIN=1"]))
-            out.write(f"training run: {_TRAINING}\n")
+            out.write(f"training run: {workload.TRAINING}\n")
             out.flush()
             print("  2/3 training run", file=sys.stderr, flush=True)
             _train(ic, work / _LIBRARY)
@@ -266,33 +267,11 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], pgo=False, split_ik=True, cache
     return final / _LIBRARY
 
 
-#: The workload a profile-guided build is trained on (its description is part of the key).
-_TRAINING = ("bench workload (every axis in speed mode, encoder steps every 1250 cycles), "
-             "10 us quanta, 1.5 M cycles; 8 IK solutions; register reads every 131 quanta")
-
-
 def _train(ic, library):
     """Run the training workload on the instrumented ``library`` and write its profile."""
-    from .bench import QUANTUM_S, _schedule, configure
-
     engine = VerilatorEngine(ic, _library=library)
     try:
-        configure(engine)
-        regmap, quantum = ic.regmap, round(ic.clk_freq * QUANTUM_S)
-        reads = [regmap.address(f"axis{n}.{name}") for n in range(ic.n_axes)
-                 for name in ("POSITION", "SPEED", "DUTY", "FAULT")]
-        ik_start = 0
-        if ic.ik is not None:
-            fields = {name: lsb for name, lsb, _, _ in regmap.register("ik.CTRL").fields}
-            ik_start = 1 << fields["start"]
-        for q in range(3000):
-            engine.run(quantum, _schedule(ic.n_axes, engine.cycle, quantum, 1250))
-            if q % 131 == 0:
-                for address in reads:
-                    engine.read(address)
-            if ik_start and q % 375 == 0:
-                engine.write(regmap.address("ik.X"), (200 + q // 375) << 16)
-                engine.write(regmap.address("ik.CTRL"), ik_start)
+        workload.train(engine)
         engine._lib.mic_profile_dump()
     finally:
         engine.close()

@@ -3,7 +3,8 @@
 import pytest
 
 from cosim.engines.base import LEG_STATES, EngineUnavailable
-from cosim.engines.bench import configure, free_run_rate
+from cosim.engines.bench import free_run_rate
+from cosim.engines.workload import configure
 from hdl.top import MotionIC
 
 
