@@ -17,7 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cosim.engines.bench import run_benchmark  # noqa: E402
-from cosim.engines.verilator import OPT_LEVELS  # noqa: E402
+from cosim.engines.build import OPT_LEVELS  # noqa: E402
 
 
 def main(argv=None):

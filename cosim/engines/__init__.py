@@ -46,7 +46,8 @@ def choose_engine(name=None):
     if name == "amaranth":
         from .amaranth import AmaranthEngine
         return AmaranthEngine
-    from .verilator import VerilatorEngine, check_tools
+    from .build import check_tools
+    from .verilator import VerilatorEngine
     try:
         check_tools()
     except EngineUnavailable as error:

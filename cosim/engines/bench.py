@@ -20,7 +20,8 @@ falls on both alike; the ratios are the figures to quote.
 import time
 
 from .amaranth import AmaranthEngine
-from .verilator import OPT_LEVELS, VerilatorEngine
+from .build import OPT_LEVELS
+from .verilator import VerilatorEngine
 from .workload import EDGE_INTERVAL, configure, quantum_cycles, stepping_edges
 
 

@@ -1,0 +1,259 @@
+"""Building the Verilator engine's shared library: the IC's Verilog and the C++ harness
+(``harness.cpp``) compiled into one library, cached, optionally profile-guided.
+
+An IC with an IK unit is compiled as two models, the IC without the unit and the unit,
+which the harness joins port for port (see :mod:`cosim.engines.verilator`).
+
+Builds are cached in ``<cache>/verilator/<key>/`` (``<cache>`` from
+:func:`cosim.engines.base.cache_root`), where ``key`` hashes the Verilog text, the harness
+source, every build flag and the Verilator and compiler versions; a second engine of the
+same design loads the library without compiling. A build made with ``--trace`` (for
+waveforms) is a separate entry.
+
+A profile-guided build compiles the model with gcc's instrumentation, runs a fixed training
+workload on it (:func:`cosim.engines.workload.train`, the benchmarks'), and compiles it again
+with the profile; the workload's description is part of the key. Only the machine code's
+layout and inlining change, not what it computes.
+"""
+
+import functools
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+from amaranth.lib.wiring import In, Out
+
+from cosim import toolchain
+from hdl.verilog import Design, convert_with_header
+
+from . import workload
+from .base import ADC_BITS, EngineError, EngineUnavailable, cache_root
+
+
+__all__ = ["build", "check_tools", "OPT_LEVELS", "TOP", "TIME_PER_SECOND"]
+
+
+#: Module name of the IC in the generated Verilog (and ``V<TOP>`` in C++).
+TOP = "motion_ic"
+#: Module name of the IK unit when it is built as a model of its own.
+IK_TOP = "motion_ic_ik"
+#: Compiler optimisation levels the model may be built with (the first is the default: the
+#: faster of the two on this design, see benchmarks/bench_engines.py).
+OPT_LEVELS = ("-O3", "-Os")
+#: Fixed Verilog header command, so that the text (and the cache key) depends on the design
+#: alone.
+_COMMAND = "cosim.engines.VerilatorEngine"
+_HARNESS = Path(__file__).with_name("harness.cpp")
+_LIBRARY = "libmotion_ic.so"
+#: Verilator options of every build. The generated Verilog gives every register an initial
+#: value and holds no assertions, so fast X handling and --noassert change nothing.
+_VERILATOR_FLAGS = ("--cc", "--timescale", "1ps/1ps",
+                    "--x-assign", "fast", "--x-initial", "fast", "--noassert",
+                    *toolchain.VERILATOR_WARNINGS)
+#: VCD time units (ps, as --timescale says) per second.
+TIME_PER_SECOND = 10 ** 12
+_BUILD_JOBS = str(os.cpu_count() or 1)
+
+
+def check_tools():
+    """The Verilator and C++ compiler :class:`~cosim.toolchain.Tool`; raises
+    :class:`~.base.EngineUnavailable` naming the one that is missing."""
+    verilator, cxx = toolchain.verilator(), toolchain.cxx()
+    for tool in (verilator, cxx):
+        if not tool.found:
+            raise EngineUnavailable(f"the Verilator engine needs {tool.name}: {tool.reason}")
+    return verilator, cxx
+
+
+@functools.cache
+def _version(path):
+    result = subprocess.run([path, "--version"], capture_output=True, text=True, check=False)
+    return (result.stdout or result.stderr).strip().splitlines()[0]
+
+
+def _ik_wiring(ic):
+    """The IK unit's port names, as (inputs, outputs) of the unit."""
+    members = ic.ik.signature.members
+    inputs = [name for name, member in members.items() if member.flow == In]
+    outputs = [name for name, member in members.items() if member.flow == Out]
+    return inputs, outputs
+
+
+@functools.cache
+def _gcc_version(path):
+    """Major, minor... of a g++ at ``path``, or () for another compiler."""
+    result = subprocess.run([path, "-dumpfullversion", "-dumpversion"], capture_output=True,
+                            text=True, check=False)
+    if "clang" in _version(path).lower() or result.returncode:
+        return ()
+    try:
+        return tuple(int(part) for part in result.stdout.strip().split("."))
+    except ValueError:
+        return ()
+
+
+def _build_plan(ic, *, trace, opt, split_ik=True):
+    """Everything a build depends on: the Verilog text of each model (``{module: text}``)
+    and the commands' flags.
+
+    An IC with an IK unit is built as two models, the IC without the unit
+    (:meth:`hdl.top.MotionIC.without_ik`) and the unit, which the harness evaluates only
+    while it is not at rest (see ``harness.cpp``); a ``--trace`` build keeps the IC whole,
+    so that its waveforms hold the unit too.
+    """
+    if opt not in OPT_LEVELS:
+        raise ValueError(f"opt must be one of {OPT_LEVELS}, not {opt!r}")
+    split = split_ik and ic.ik is not None and not trace
+    sources = {TOP: convert_with_header(
+        Design(TOP, ic.without_ik() if split else ic, ic.parameters), command=_COMMAND)}
+    ik_flags = ["-DMIC_IK=0"]
+    if split:
+        sources[IK_TOP] = convert_with_header(
+            Design(IK_TOP, ic.ik, {"robot": ic.robot.name}), command=_COMMAND)
+        inputs, outputs = _ik_wiring(ic)
+        ik_flags = ["-DMIC_IK=1",
+                    "-DMIC_IK_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
+                    "-DMIC_IK_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
+    verilator_flags = [*_VERILATOR_FLAGS, *(["--trace"] if trace else []),
+                       *toolchain.VERILATOR_MAKEFLAGS,
+                       "-MAKEFLAGS", f"OPT_FAST={opt} OPT_GLOBAL={opt}",
+                       "-CFLAGS", "-fPIC"]
+    harness_flags = [opt, "-std=c++17", "-fPIC", "-shared",
+                     f"-DMIC_N_AXES={ic.n_axes}", f"-DMIC_CURRENT={int(ic.current_loop)}",
+                     f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags,
+                     f"-DMIC_TRACE={int(trace)}", f"-DVM_TRACE={int(trace)}"]
+    # The model's static libraries stay private to this library, so two designs loaded in
+    # one process never resolve each other's Verilated symbols.
+    link_flags = ["-Wl,--exclude-libs,ALL", "-pthread"]
+    return sources, verilator_flags, harness_flags, link_flags
+
+
+def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, cache_dir=None):
+    """The compiled library of ``ic``, from the cache or built now.
+
+    Parameters
+    ----------
+    ic : hdl.top.MotionIC
+    trace : bool
+        Build with ``--trace`` (waveform windows).
+    opt : str
+        C++ optimisation level, one of :data:`OPT_LEVELS`.
+    train : callable or None
+        Build profile-guided: the library is built instrumented, ``train(ic, library)``
+        runs the training workload (:data:`~.workload.TRAINING`) on it and writes its
+        profile, and the library is built again with the profile (about 1.5 times the
+        build time; the model measured 11 % faster). None builds without a profile, as do
+        a compiler other than g++ >= 10 and a ``trace`` build, which is for waveforms, not
+        speed.
+    split_ik : bool
+        Build the IK unit as a model of its own (see the module docstring); False keeps the
+        IC whole, as a trace build does.
+    cache_dir : path or None
+        Cache root (default :func:`cosim.engines.base.cache_root`).
+
+    Returns
+    -------
+    pathlib.Path
+        The shared library.
+
+    Raises
+    ------
+    EngineUnavailable
+        If Verilator or the C++ compiler is missing.
+    EngineError
+        If the build fails (the message names the log).
+    """
+    verilator, cxx = check_tools()
+    # The profile flags are gcc's: another compiler builds without a profile.
+    pgo = train is not None and not trace and _gcc_version(cxx.path) >= (10,)
+    sources, verilator_flags, harness_flags, link_flags = _build_plan(ic, trace=trace, opt=opt,
+                                                                      split_ik=split_ik)
+    key_source = json.dumps({
+        "verilog": sources, "harness": _HARNESS.read_text(),
+        "verilator_flags": verilator_flags, "harness_flags": harness_flags,
+        "link_flags": link_flags, "verilator": _version(verilator.path),
+        "verilator_package": metadata.version("verilator"), "cxx": _version(cxx.path),
+        **({"pgo": workload.TRAINING} if pgo else {}),
+    }, sort_keys=True)
+    key = hashlib.sha256(key_source.encode()).hexdigest()[:16]
+    root = (Path(cache_dir) if cache_dir is not None else cache_root()) / "verilator"
+    final = root / key
+    if (final / _LIBRARY).exists():
+        return final / _LIBRARY
+
+    # Build beside the entry and move it in whole, so that a reader never sees half a build
+    # and two processes building the same key do not interfere.
+    work = root / f"{key}.tmp{os.getpid()}"
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    log = work / "build.log"
+    what = (f"{ic.n_axes}-axis IC" + (" and its IK unit" if len(sources) > 1 else "")
+            + (" with --trace" if trace else ""))
+    print(f"building Verilator model of the {what} (one-time, cached in {final})...",
+          file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    include = Path(os.environ["VERILATOR_ROOT"]) / "include"
+    objs = [work / f"obj_{module}" for module in sources]
+    for module, text in sources.items():
+        (work / f"{module}.v").write_text(text)
+
+    def commands(extra):
+        cflags = [flag for option in extra for flag in ("-CFLAGS", option)]
+        out = [[verilator.path, "--build", "-j", _BUILD_JOBS, *verilator_flags, *cflags,
+                "--top-module", module, str(work / f"{module}.v"), "-Mdir", str(obj)]
+               for module, obj in zip(sources, objs)]
+        out.append([
+            cxx.path, *harness_flags, *extra, *(f"-I{obj}" for obj in objs), f"-I{include}",
+            f"-I{include / 'vltstd'}", str(_HARNESS),
+            *(str(obj / f"V{module}__ALL.a") for obj, module in zip(objs, sources)),
+            str(objs[0] / "libverilated.a"), *link_flags, "-o", str(work / _LIBRARY)])
+        return out
+
+    with open(log, "w") as out:
+        def run(command_list):
+            for command in command_list:
+                out.write(" ".join(command) + "\n")
+                out.flush()
+                result = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT,
+                                        check=False)
+                if result.returncode:
+                    tail = log.read_text()[-2000:]
+                    raise EngineError(f"Verilator build failed ({Path(command[0]).name} "
+                                      f"exited with {result.returncode}); log in {log}:\n"
+                                      f"{tail}")
+
+        if pgo:
+            profile = work / "profile"
+            print("  1/3 instrumented build", file=sys.stderr, flush=True)
+            run(commands([f"-fprofile-generate={profile}", "-DMIC_PGO_TRAIN=1"]))
+            out.write(f"training run: {workload.TRAINING}\n")
+            out.flush()
+            print("  2/3 training run", file=sys.stderr, flush=True)
+            train(ic, work / _LIBRARY)
+            print("  3/3 build with the profile", file=sys.stderr, flush=True)
+            for obj in objs:
+                shutil.rmtree(obj)
+            (work / _LIBRARY).unlink()
+            run(commands([f"-fprofile-use={profile}", "-fprofile-partial-training",
+                          "-Wno-missing-profile"]))
+            shutil.rmtree(profile)
+        else:
+            run(commands([]))
+    for obj in objs:
+        shutil.rmtree(obj)
+    if final.exists() and not (final / _LIBRARY).exists():
+        shutil.rmtree(final)     # left over from an interrupted clean-up
+    try:
+        work.rename(final)
+    except OSError:
+        # Another process finished the same build first: use its copy.
+        shutil.rmtree(work, ignore_errors=True)
+    print(f"Verilator model built in {time.perf_counter() - start:.1f} s", file=sys.stderr,
+          flush=True)
+    return final / _LIBRARY
