@@ -2,8 +2,8 @@
 
 import pytest
 
+from cosim.bench.engines import free_run_rate
 from cosim.engines.base import LEG_STATES, EngineUnavailable
-from cosim.engines.bench import free_run_rate
 from cosim.engines.workload import configure
 from hdl.top import MotionIC
 

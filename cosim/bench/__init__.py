@@ -9,7 +9,13 @@ Figures (clock cycles per wall-clock second, the RV-M1 IC with its IK unit):
   in rounds alternating with free runs of the compiled model
   (``free_run_beside_closed_loop``); ``closed_loop_vs_free_run`` is the ratio of the two;
 * ``cocotb_icarus``: cocotb on Icarus doing the harness's per-cycle work;
-* ``amaranth``: Amaranth's simulator through the same engine interface.
+* ``amaranth``: Amaranth's simulator through the same engine interface;
+* ``plant_us_per_step``: one step of the plant (:mod:`cosim.bench.plant`).
+
+Every benchmark lives in this package: :mod:`cosim.bench.engines` (the engines on the
+stepping workload of :mod:`cosim.engines.workload`), :mod:`cosim.bench.plant` (the plant's
+wall time), :mod:`cosim.bench.cocotb` (the workload cocotb runs); ``benchmarks/*.py`` call
+their ``main``.
 """
 
 import json
@@ -17,7 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from . import toolchain
+from cosim import toolchain
+from cosim.engines.workload import EDGE_INTERVAL
 
 
 __all__ = ["run_bench", "cocotb_rate", "closed_loop_rate", "CLOSED_LOOP_ROUNDS"]
@@ -26,7 +33,7 @@ __all__ = ["run_bench", "cocotb_rate", "closed_loop_rate", "CLOSED_LOOP_ROUNDS"]
 CLOSED_LOOP_ROUNDS = 3
 
 
-def cocotb_rate(ic, *, cycles=20000, edge_interval=1250, sim="icarus"):
+def cocotb_rate(ic, *, cycles=20000, edge_interval=EDGE_INTERVAL, sim="icarus"):
     """Cycles/s of cocotb on ``sim`` for the IC, or None with the reason when unavailable."""
     from cocotb_tools.runner import get_runner
 
@@ -47,10 +54,11 @@ def cocotb_rate(ic, *, cycles=20000, edge_interval=1250, sim="icarus"):
                      build_args=build_args, timescale=("1ns", "1ps"), always=True,
                      log_file=tmp / "build.log")
         result = tmp / "result.json"
-        runner.test(hdl_toplevel="motion_ic", test_module="cosim.cocotb_bench",
+        runner.test(hdl_toplevel="motion_ic", test_module="cosim.bench.cocotb",
                     build_dir=tmp / "build", timescale=("1ns", "1ps"),
                     results_xml=str(tmp / "results.xml"), log_file=tmp / "sim.log",
                     extra_env={"BENCH_CYCLES": str(cycles),
+                               "BENCH_CLOCK_PS": str(round(1e12 / ic.clk_freq)),
                                "BENCH_EDGE_INTERVAL": str(edge_interval),
                                "BENCH_RESULT": str(result)})
         figures = json.loads(result.read_text())
@@ -61,7 +69,7 @@ def closed_loop_rate(*, window_s=0.05, engine="verilator"):
     """Cycles/s of the whole co-simulation on the first ``window_s`` of ``ptp``."""
     from firmware_model.scenarios import builtin_scenarios
 
-    from .run import RunOptions, run_scenario
+    from cosim.run import RunOptions, run_scenario
 
     result = run_scenario(builtin_scenarios()["ptp"],
                           RunOptions(engine=engine, settle=0.0, duration=window_s,
@@ -71,12 +79,15 @@ def closed_loop_rate(*, window_s=0.05, engine="verilator"):
 
 def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
     """All figures and their ratios (see the module docstring)."""
+    # cocotb imports cosim.bench.cocotb inside the simulator, which imports this package
+    # first: the engines and the plant (Pinocchio, numba) are loaded only here, where the
+    # figures are taken.
+    from cosim.engines.verilator import VerilatorEngine
+    from cosim.engines.workload import configure
     from hdl.top import MotionIC
-    from plant.bench import run_benchmark as plant_benchmark
 
-    from .engines.bench import free_run_rate, run_benchmark as engine_benchmark
-    from .engines.verilator import VerilatorEngine
-    from .engines.workload import configure
+    from .engines import free_run_rate, run_benchmark as engine_benchmark
+    from .plant import run_benchmark as plant_benchmark
 
     ic = MotionIC(robot="rvm1")
     engines = engine_benchmark(ic, seconds=seconds, amaranth_seconds=min(seconds, 5.0))

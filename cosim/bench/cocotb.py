@@ -1,9 +1,10 @@
-"""cocotb workload for ``motion-ic bench``: the IC on Icarus (or Verilator) doing per cycle what
-the compiled harness does in C++ (count every leg's switch state, step the encoders), so that
-its cycles per second can be set beside the compiled model's on the same design.
+"""cocotb workload for ``motion-ic bench``: the IC on Icarus (or Verilator) doing per cycle
+what the compiled harness does in C++ (count every leg's switch state, step the encoders),
+so that its cycles per second can be set beside the compiled model's on the same design.
 
 Run by :func:`cosim.bench.cocotb_rate` through ``cocotb_tools.runner``; the environment gives
-``BENCH_CYCLES``, ``BENCH_EDGE_INTERVAL`` and ``BENCH_RESULT`` (a JSON file to write).
+``BENCH_CYCLES``, ``BENCH_CLOCK_PS`` (the IC's clock period), ``BENCH_EDGE_INTERVAL`` and
+``BENCH_RESULT`` (a JSON file to write).
 """
 
 import json
@@ -14,17 +15,16 @@ import cocotb
 from cocotb.clock import Clock
 from cocotb.triggers import FallingEdge, RisingEdge
 
-
-CLOCK_NS = 20
-GRAY = ((0, 0), (1, 0), (1, 1), (0, 1))
+from hdl.models.qep import GRAY_UP
 
 
 @cocotb.test()
 async def free_run_with_harness_work(dut):
     cycles = int(os.environ["BENCH_CYCLES"])
     interval = int(os.environ["BENCH_EDGE_INTERVAL"])
+    period_ps = int(os.environ["BENCH_CLOCK_PS"])
     n_axes = len(dut.enc_a)
-    Clock(dut.clk, CLOCK_NS, unit="ns").start(start_high=False)
+    Clock(dut.clk, period_ps, unit="ps").start(start_high=False)
     dut.rst.value = 1
     for name in ("bus__read", "bus__write", "bus__address", "bus__writedata",
                  "enc_a", "enc_b", "enc_z"):
@@ -38,8 +38,8 @@ async def free_run_with_harness_work(dut):
     start = time.perf_counter()
     for cycle in range(cycles):
         if cycle % interval == 0:
-            phase = (phase + 1) % 4
-            a, b = GRAY[phase]
+            phase = (phase + 1) % len(GRAY_UP)
+            a, b = GRAY_UP[phase]
             dut.enc_a.value = (1 << n_axes) - 1 if a else 0
             dut.enc_b.value = (1 << n_axes) - 1 if b else 0
         await RisingEdge(dut.clk)

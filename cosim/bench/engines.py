@@ -5,27 +5,35 @@ stepping up once every ``edge_interval`` cycles. Three figures, in clock cycles 
 wall-clock second:
 
 ``free_run``
-    The compiled model alone: one :meth:`~.base.Engine.run` call of many cycles without edges,
-    so the C++ loop runs with no Python in it.
+    The compiled model alone: one :meth:`~cosim.engines.base.Engine.run` call of many cycles
+    without edges, so the C++ loop runs with no Python in it.
 ``quantum``
     The compiled model as the closed loop drives it: a ``run`` of one coupling quantum
-    (:data:`~.workload.QUANTUM_S`) with its edge schedule, called from Python.
+    (:data:`~cosim.engines.workload.QUANTUM_S`) with its edge schedule, called from Python.
 ``amaranth``
     Amaranth's simulator on the same quanta, for a short window.
 
 The compiled figures are taken in alternating rounds, so machine load shared by other jobs
-falls on both alike; the ratios are the figures to quote.
+falls on both alike; the ratios are the figures to quote. ``motion-ic bench`` takes them
+from :func:`run_benchmark`; :func:`main` is the command line of
+``benchmarks/bench_engines.py``::
+
+    python benchmarks/bench_engines.py [--json] [--robot rvm1|scara|none] [--seconds S]
+                                       [--opt O3|Os] [--compare-opt]
 """
 
+import argparse
+import json
 import time
 
-from .amaranth import AmaranthEngine
-from .build import OPT_LEVELS
-from .verilator import VerilatorEngine
-from .workload import EDGE_INTERVAL, configure, quantum_cycles, stepping_edges
+from cosim.engines.amaranth import AmaranthEngine
+from cosim.engines.build import OPT_LEVELS
+from cosim.engines.verilator import VerilatorEngine
+from cosim.engines.workload import EDGE_INTERVAL, configure, quantum_cycles, stepping_edges
+from hdl.top import MotionIC
 
 
-__all__ = ["run_benchmark", "free_run_rate"]
+__all__ = ["run_benchmark", "free_run_rate", "main"]
 
 
 #: Rounds each compiled figure is split into (alternating free run and quanta).
@@ -53,7 +61,7 @@ def _free_run(engine, cycles):
 
 def free_run_rate(engine, seconds):
     """Cycles per second of ``engine`` (a :class:`VerilatorEngine` set up by
-    :func:`~.workload.configure`) free-running for about ``seconds``."""
+    :func:`~cosim.engines.workload.configure`) free-running for about ``seconds``."""
     cycles, elapsed = _free_run(engine, quantum_cycles(engine.clk_freq) * 100)
     cycles, elapsed = _free_run(engine, max(1, round(cycles / elapsed * seconds)))
     return cycles / elapsed
@@ -71,7 +79,7 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         Wall time given to each compiled figure.
     edge_interval : int
         Cycles between encoder steps of one axis (default
-        :data:`~.workload.EDGE_INTERVAL`).
+        :data:`~cosim.engines.workload.EDGE_INTERVAL`).
     opt : str
         C++ optimisation level of the compiled model (one of ``OPT_LEVELS``).
     compare_opt : bool
@@ -91,7 +99,6 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         ``compare_opt``, ``free_run_cycles_per_s_by_opt``.
     """
     if ic is None:
-        from hdl.top import MotionIC
         ic = MotionIC(robot="rvm1")
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, not {seconds!r}")
@@ -142,3 +149,39 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
     if compare_opt:
         result["free_run_cycles_per_s_by_opt"] = {level: round(r) for level, r in rates.items()}
     return result
+
+
+def main(argv=None):
+    """``benchmarks/bench_engines.py``: :func:`run_benchmark` from the command line.
+
+    With ``--json`` one JSON object is printed on stdout and nothing else (a first build's
+    progress goes to stderr); otherwise a short table.
+    """
+    parser = argparse.ArgumentParser(
+        description="Engine speed benchmark: cycles per second of the compiled Verilator "
+                    "model (free-running, and driven from Python every quantum with encoder "
+                    "edges) and of Amaranth's simulator.")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--robot", default="rvm1", choices=("rvm1", "scara", "none"),
+                        help="robot whose IC is measured (default rvm1: 5 axes and IK; "
+                             "none: 5 axes without an IK unit)")
+    parser.add_argument("--seconds", type=float, default=3.0,
+                        help="wall time per figure (default 3)")
+    levels = [level.lstrip("-") for level in OPT_LEVELS]
+    parser.add_argument("--opt", default=levels[0], choices=levels,
+                        help=f"C++ optimisation of the model (default {levels[0]})")
+    parser.add_argument("--compare-opt", action="store_true",
+                        help="also build and free-run the model at the other levels")
+    args = parser.parse_args(argv)
+    if not args.seconds > 0:
+        parser.error(f"--seconds must be > 0, not {args.seconds}")
+    ic = MotionIC(5) if args.robot == "none" else MotionIC(robot=args.robot)
+    result = run_benchmark(ic, seconds=args.seconds,
+                           opt="-" + args.opt, compare_opt=args.compare_opt)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        width = max(map(len, result))
+        for key, value in result.items():
+            print(f"{key:<{width}}  {value}")
+    return 0

@@ -1,12 +1,19 @@
-"""Wall-time cost of the plant, for ``benchmarks/bench_plant.py`` and ``motion-ic bench``.
+"""Wall-time cost of the plant, one co-simulation quantum at a time.
 
 The figure of merit is one :meth:`plant.plant.Plant.step` of the full 5-axis RV-M1 (motors,
-friction, arm dynamics, RK4 with four articulated-body evaluations) at the 10 us quantum;
-the target is 20 us of wall time, so that the plant is not the co-simulation's bottleneck.
-The best of several repeats is reported (the least disturbed by other load on the
-machine) together with the median.
+friction, arm dynamics, RK4 with four articulated-body evaluations) at the closed loop's
+quantum (:data:`cosim.engines.workload.QUANTUM_S`); the target is 20 us of wall time, so
+that the plant is not the co-simulation's bottleneck. The best of several repeats is
+reported (the least disturbed by other load on the machine) together with the median.
+
+``motion-ic bench`` takes the step's figure from :func:`run_benchmark`; :func:`main` is the
+command line of ``benchmarks/bench_plant.py``::
+
+    python benchmarks/bench_plant.py [--json] [--robot rvm1] [--steps N] [--repeats R]
 """
 
+import argparse
+import json
 import os
 import platform
 import statistics
@@ -15,19 +22,18 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from cosim.engines.workload import QUANTUM_S
+from cosim.run import DEFAULT_QUANTUM
 from description.robot import load_robot
-from . import kernel
-from .inverter import BridgeCounts, LegCounts, state_count_array
-from .plant import Plant
+from plant import kernel
+from plant.inverter import BridgeCounts, LegCounts, state_count_array
+from plant.plant import Plant
 
 
-__all__ = ["TARGET_US_PER_STEP", "QUANTUM_S", "run_benchmark"]
+__all__ = ["TARGET_US_PER_STEP", "run_benchmark", "main"]
 
 #: Issue target for one full RV-M1 plant step, us.
 TARGET_US_PER_STEP = 20.0
-#: Co-simulation quantum the step is timed at, s.
-QUANTUM_S = 10e-6
-_CLOCK_HZ = 50e6
 
 
 def _time_per_call(call, calls, repeats):
@@ -42,10 +48,12 @@ def _time_per_call(call, calls, repeats):
 
 
 def _counts(dof):
-    cycles = round(QUANTUM_S * _CLOCK_HZ)
-    top = cycles // 2
-    return state_count_array(
-        [BridgeCounts(LegCounts(top, cycles - top, 0), LegCounts(0, cycles, 0))] * dof)
+    """Switch-state counts of one closed-loop quantum as the harness hands them over: leg A
+    on its top switch for half of the quantum and its bottom one for the rest, leg B on its
+    bottom switch throughout."""
+    top = DEFAULT_QUANTUM // 2
+    return state_count_array([BridgeCounts(LegCounts(top, DEFAULT_QUANTUM - top, 0),
+                                           LegCounts(0, DEFAULT_QUANTUM, 0))] * dof)
 
 
 def run_benchmark(robot="rvm1", *, steps=20000, repeats=7):
@@ -108,3 +116,29 @@ def run_benchmark(robot="rvm1", *, steps=20000, repeats=7):
         "machine": platform.machine(),
         "load_average_1min": round(os.getloadavg()[0], 2),
     }
+
+
+def main(argv=None):
+    """``benchmarks/bench_plant.py``: :func:`run_benchmark` from the command line.
+
+    With ``--json`` one JSON object is printed on stdout and nothing else; otherwise a short
+    table.
+    """
+    parser = argparse.ArgumentParser(
+        description="Plant speed benchmark: wall time of one full RV-M1 plant step "
+                    "(RK4 included).")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--robot", default="rvm1", help="robot name or description file")
+    parser.add_argument("--steps", type=int, default=20000, help="calls per repeat")
+    parser.add_argument("--repeats", type=int, default=7, help="repeats (best is reported)")
+    args = parser.parse_args(argv)
+    if args.steps <= 0 or args.repeats <= 0:
+        parser.error("--steps and --repeats must be > 0")
+    result = run_benchmark(args.robot, steps=args.steps, repeats=args.repeats)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        width = max(map(len, result))
+        for key, value in result.items():
+            print(f"{key:<{width}}  {value}")
+    return 0
