@@ -11,6 +11,7 @@ trace. Before the motion the arm is held at the trajectory's first sample for ``
 seconds, so that gravity is taken up by the integrators as on the real robot.
 """
 
+import inspect
 import math
 import signal
 import time
@@ -28,6 +29,7 @@ from description.regmap import AXIS_FAULTS
 from hdl.top import MotionIC
 
 from .coupling import Coupling, CurrentSensor
+from .engines.workload import quantum_cycles
 from .outputs import Trace
 
 
@@ -37,8 +39,9 @@ __all__ = ["RunOptions", "RunResult", "run_scenario", "float_plan", "FIRMWARE_LE
 
 #: Cycles before a position tick by which the firmware has written the tick's setpoint.
 FIRMWARE_LEAD = 256
-#: Co-simulation quantum, cycles (10 us at 50 MHz).
-DEFAULT_QUANTUM = 500
+#: Co-simulation quantum, cycles: :data:`~cosim.engines.workload.QUANTUM_S` at the IC's
+#: default clock.
+DEFAULT_QUANTUM = quantum_cycles(inspect.signature(MotionIC).parameters["clk_freq"].default)
 
 
 @dataclass(frozen=True)

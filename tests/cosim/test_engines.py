@@ -15,6 +15,7 @@ from cosim.engines import (ADC_BITS, ENGINES, LEG_STATES, PIN_BITS, READ_CYCLES,
                            edge_schedule)
 from cosim.engines.amaranth import AmaranthEngine
 from cosim.engines.verilator import VerilatorEngine
+from cosim.engines.workload import quantum_cycles
 from cosim.ik_run import random_poses
 from hdl.models import qep as qep_model
 from hdl.models.ik import encode_pose
@@ -25,8 +26,6 @@ from description.regmap import AXIS_FAULTS, AXIS_MODES, POSITION_FORMAT, SPEED_R
 from hdl.top import MotionIC
 
 
-#: The plant's coupling quantum in the closed loop, 10 us.
-QUANTUM_S = 10e-6
 #: Registers compared after every quantum.
 STATUS_REGISTERS = ("POSITION", "SPEED", "DUTY", "FAULT", "STATUS")
 #: Speed-loop period of the small test IC, log2 cycles: short, so loops tick in a short run.
@@ -95,7 +94,7 @@ def random_script(ic, rng, quanta):
     a random session: axes configured in random modes with random gains, commands changed
     now and then, encoders on a random quadrature walk (with glitches and illegal jumps)."""
     addr = ic.regmap.address
-    quantum = round(ic.clk_freq * QUANTUM_S)
+    quantum = quantum_cycles(ic.clk_freq)
     filter_len = ic.axes[0].qep.filter_len
     duty_fmt = ic.regmap.register("axis0.DUTY_CMD").fmt
     phase = np.zeros(ic.n_axes, dtype=int)
@@ -263,7 +262,7 @@ def current_loop_session(ic, rng):
     """Reads and counts of a session in which every axis runs the current loop on random
     current samples, one sample per quantum, on both engines."""
     addr = ic.regmap.address
-    quantum = round(ic.clk_freq * QUANTUM_S)
+    quantum = quantum_cycles(ic.clk_freq)
     period = ic.axes[0].pwm.period
     gain = GAIN_FORMAT.quantize("gain", 1.0)
     limit = 1 << (ADC_BITS - 1)
