@@ -86,12 +86,12 @@ def train(engine):
     the bus and the unit as well as the free-running axes.
     """
     configure(engine)
-    ic, regmap = engine.ic, engine.regmap
+    regmap = engine.regmap
     quantum = quantum_cycles(engine.clk_freq)
     reads = [regmap.address(f"axis{n}.{name}") for n in range(engine.n_axes)
              for name in ("POSITION", "SPEED", "DUTY", "FAULT")]
     ik_start = 0
-    if ic.ik is not None:
+    if regmap.ik_registers:
         fields = {name: lsb for name, lsb, _, _ in regmap.register("ik.CTRL").fields}
         ik_start = 1 << fields["start"]
     for q in range(_TRAINING_QUANTA):
