@@ -18,15 +18,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reference import kinematics
-from firmware_model.driver import ICDriver
-from reference.float_controller import float_cascades
-from description.robot import load_robot
-from firmware_model.scenarios import build_trajectory
-from description.regmap import AXIS_FAULTS
 from description.plan import DEFAULT_CLOCK_HZ, ICPlan
+from description.regmap import AXIS_FAULTS
+from description.robot import load_robot
+from firmware_model.driver import ICDriver
+from firmware_model.scenarios import build_trajectory
+from reference import kinematics
+from reference.float_controller import float_cascades
 
 from .coupling import Coupling, CurrentSensor
+from .engines.workload import quantum_cycles
 from .outputs import Trace
 
 
@@ -36,8 +37,9 @@ __all__ = ["RunOptions", "RunResult", "run_scenario", "float_plan", "FIRMWARE_LE
 
 #: Cycles before a position tick by which the firmware has written the tick's setpoint.
 FIRMWARE_LEAD = 256
-#: Co-simulation quantum, cycles (10 us at the default clock).
-DEFAULT_QUANTUM = round(10e-6 * DEFAULT_CLOCK_HZ)
+#: Co-simulation quantum, cycles: :data:`~cosim.engines.workload.QUANTUM_S` at the default
+#: clock.
+DEFAULT_QUANTUM = quantum_cycles(DEFAULT_CLOCK_HZ)
 
 
 @dataclass(frozen=True)
