@@ -30,6 +30,9 @@ from pathlib import Path
 from amaranth.lib.wiring import In, Out
 
 from cosim import toolchain
+from description.plan import ICPlan
+from hdl.ik import IK
+from hdl.top import MotionIC, MotionICWithoutIK
 from hdl.verilog import Design, convert_with_header
 
 from . import workload
@@ -77,9 +80,9 @@ def _version(path):
     return (result.stdout or result.stderr).strip().splitlines()[0]
 
 
-def _ik_wiring(ic):
+def _ik_wiring(ik):
     """The IK unit's port names, as (inputs, outputs) of the unit."""
-    members = ic.ik.signature.members
+    members = ik.signature.members
     inputs = [name for name, member in members.items() if member.flow == In]
     outputs = [name for name, member in members.items() if member.flow == Out]
     return inputs, outputs
@@ -102,21 +105,28 @@ def _build_plan(ic, *, trace, opt, split_ik=True):
     """Everything a build depends on: the Verilog text of each model (``{module: text}``)
     and the commands' flags.
 
-    An IC with an IK unit is built as two models, the IC without the unit
-    (:meth:`hdl.top.MotionIC.without_ik`) and the unit, which the harness evaluates only
-    while it is not at rest (see ``harness.cpp``); a ``--trace`` build keeps the IC whole,
-    so that its waveforms hold the unit too.
+    ``ic`` is the IC's :class:`~description.plan.ICPlan`, or a :class:`hdl.top.MotionIC`
+    (then converted as it is when it is built whole). An IC with an IK unit is built as two
+    models from its plan, the IC without the unit (:class:`hdl.top.MotionICWithoutIK`) and
+    the unit, which the harness evaluates only while it is not at rest (see
+    ``harness.cpp``); a ``--trace`` build keeps the IC whole, so that its waveforms hold
+    the unit too.
     """
     if opt not in OPT_LEVELS:
         raise ValueError(f"opt must be one of {OPT_LEVELS}, not {opt!r}")
-    split = split_ik and ic.ik is not None and not trace
-    sources = {TOP: convert_with_header(
-        Design(TOP, ic.without_ik() if split else ic, ic.parameters), command=_COMMAND)}
+    plan = ic if isinstance(ic, ICPlan) else ic.plan
+    split = split_ik and plan.has_ik and not trace
+    if split:
+        top = MotionICWithoutIK(plan)
+    else:
+        top = ic if isinstance(ic, MotionIC) else MotionIC(plan=plan)
+    sources = {TOP: convert_with_header(Design(TOP, top, plan.parameters), command=_COMMAND)}
     ik_flags = ["-DMIC_IK=0"]
     if split:
+        ik = IK(plan.robot, **plan.ik_options)
         sources[IK_TOP] = convert_with_header(
-            Design(IK_TOP, ic.ik, {"robot": ic.robot.name}), command=_COMMAND)
-        inputs, outputs = _ik_wiring(ic)
+            Design(IK_TOP, ik, {"robot": plan.robot.name}), command=_COMMAND)
+        inputs, outputs = _ik_wiring(ik)
         ik_flags = ["-DMIC_IK=1",
                     "-DMIC_IK_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
                     "-DMIC_IK_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
@@ -125,7 +135,7 @@ def _build_plan(ic, *, trace, opt, split_ik=True):
                        "-MAKEFLAGS", f"OPT_FAST={opt} OPT_GLOBAL={opt}",
                        "-CFLAGS", "-fPIC"]
     harness_flags = [opt, "-std=c++17", "-fPIC", "-shared",
-                     f"-DMIC_N_AXES={ic.n_axes}", f"-DMIC_CURRENT={int(ic.current_loop)}",
+                     f"-DMIC_N_AXES={plan.n_axes}", f"-DMIC_CURRENT={int(plan.current_loop)}",
                      f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags,
                      f"-DMIC_TRACE={int(trace)}", f"-DVM_TRACE={int(trace)}"]
     # The model's static libraries stay private to this library, so two designs loaded in
@@ -139,7 +149,7 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, cach
 
     Parameters
     ----------
-    ic : hdl.top.MotionIC
+    ic : description.plan.ICPlan or hdl.top.MotionIC
     trace : bool
         Build with ``--trace`` (waveform windows).
     opt : str
