@@ -17,6 +17,7 @@ import numpy as np
 from amaranth.hdl import Module
 from amaranth.sim import Simulator
 
+from hdl.avalon import WORD_BYTES, AvalonMaster, BusTimeout
 from hdl.verilog import sync_domain
 
 from .base import LEG_STATES, LEGS, PIN_BITS, RESET_CYCLES, Engine
@@ -55,6 +56,9 @@ class AmaranthEngine(Engine):
         self._sim.add_clock(period)
         self._park = period * _PARK
         self._sim.add_testbench(self._testbench)
+        # Every bus cycle goes through _step, so the gate states of bus cycles are counted;
+        # a read takes exactly the one wait state of hdl.bus, as every engine's does.
+        self._bus = AvalonMaster(ic.bus, max_wait=1, tick=self._step)
         self._command = None
         self._result = None
         self._vcd_writer = None
@@ -128,13 +132,12 @@ class AmaranthEngine(Engine):
 
     # --- Engine primitives -------------------------------------------------------------
     def _reset(self):
-        ic, bus = self._ic, self._ic.bus
+        ic = self._ic
 
         async def reset(ctx):
             self._pins = [0] * len(PIN_BITS)
             self._set_pins(ctx)
-            for port in (bus.read, bus.write, bus.address, bus.writedata):
-                ctx.set(port, 0)
+            self._bus.idle(ctx)
             if ic.current_loop:
                 ctx.set(ic.current, 0)
             ctx.set(self._domain.rst, 1)
@@ -149,29 +152,17 @@ class AmaranthEngine(Engine):
         self._counts[:] = 0
 
     def _write(self, word, data):
-        bus = self._ic.bus
-
         async def write(ctx):
-            ctx.set(bus.address, word)
-            ctx.set(bus.writedata, data)
-            ctx.set(bus.write, 1)
-            await self._step(ctx)
-            ctx.set(bus.write, 0)
+            await self._bus.write(ctx, word * WORD_BYTES, data)
 
         self._execute(write)
 
     def _read(self, word):
-        bus = self._ic.bus
-
         async def read(ctx):
-            ctx.set(bus.address, word)
-            ctx.set(bus.read, 1)
-            await self._step(ctx)
-            waiting = ctx.get(bus.waitrequest)
-            value = ctx.get(bus.readdata)
-            await self._step(ctx)
-            ctx.set(bus.read, 0)
-            return None if waiting else value
+            try:
+                return await self._bus.read(ctx, word * WORD_BYTES)
+            except BusTimeout:
+                return None         # Engine.read reports it; the bus is idle again
 
         return self._execute(read)
 

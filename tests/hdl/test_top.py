@@ -3,7 +3,7 @@
 import pytest
 from amaranth.sim import Simulator
 
-from cosim.amaranth_bus import AvalonMaster
+from hdl.avalon import AvalonMaster
 from hdl.axis import FAULT_BIT
 from hdl.loops import GAIN_FORMAT
 from description.regmap import AXIS_MODES, GLOBAL_FAULTS, IC_ID, RegisterMap
@@ -18,7 +18,7 @@ def run(ic, bench):
     sim.add_clock(1 / ic.clk_freq)
 
     async def testbench(ctx):
-        await bench(ctx, AvalonMaster(ctx, ic.bus), ic.regmap.address)
+        await bench(ctx, AvalonMaster(ic.bus), ic.regmap.address)
     sim.add_testbench(testbench)
     sim.run()
 
@@ -31,22 +31,22 @@ def small_ic():
 
 def test_identity_and_config(small_ic):
     async def bench(ctx, bus, addr):
-        assert await bus.read(addr("global.ID")) == IC_ID
-        config = await bus.read(addr("global.CONFIG"))
+        assert await bus.read(ctx, addr("global.ID")) == IC_ID
+        config = await bus.read(ctx, addr("global.CONFIG"))
         assert config & 0xFF == small_ic.n_axes
-        assert await bus.read(addr("global.CLK_HZ")) == 50_000_000
+        assert await bus.read(ctx, addr("global.CLK_HZ")) == 50_000_000
     run(small_ic, bench)
 
 
 def test_read_back_and_sign_extension(small_ic):
     async def bench(ctx, bus, addr):
-        await bus.write(addr("axis1.POS_CMD"), -123456)
-        assert await bus.read(addr("axis1.POS_CMD"), signed=True) == -123456
+        await bus.write(ctx, addr("axis1.POS_CMD"), -123456)
+        assert await bus.read(ctx, addr("axis1.POS_CMD"), signed=True) == -123456
         kp = GAIN_FORMAT.quantize("kp_pos", 2.4)
-        await bus.write(addr("axis0.KP_POS"), kp)
-        assert await bus.read(addr("axis0.KP_POS")) == kp
-        assert await bus.read(addr("axis0.FAULT")) == 0
-        assert await bus.read(addr("global.FAULT")) == 0
+        await bus.write(ctx, addr("axis0.KP_POS"), kp)
+        assert await bus.read(ctx, addr("axis0.KP_POS")) == kp
+        assert await bus.read(ctx, addr("axis0.FAULT")) == 0
+        assert await bus.read(ctx, addr("global.FAULT")) == 0
     run(small_ic, bench)
 
 
@@ -58,9 +58,9 @@ def test_writes_are_posted_one_cycle(small_ic):
 
     async def bench(ctx, bus, addr):
         before = ctx.get(port)
-        await bus.write(addr("axis0.KP_POS"), first)
+        await bus.write(ctx, addr("axis0.KP_POS"), first)
         assert ctx.get(port) == before
-        await bus.write(addr("axis0.KP_POS"), second)
+        await bus.write(ctx, addr("axis0.KP_POS"), second)
         assert ctx.get(port) == first
         await ctx.tick()
         assert ctx.get(port) == second
@@ -71,23 +71,23 @@ def test_out_of_format_write_saturates_and_flags(small_ic):
     cfg = 1 << FAULT_BIT["cfg"]
 
     async def bench(ctx, bus, addr):
-        await bus.write(addr("axis0.KP_SPD"), 0x1_0000)   # 16.0 does not fit UQ4.12
-        assert await bus.read(addr("axis0.KP_SPD")) == GAIN_FORMAT.max_raw
-        await bus.write(addr("axis1.SPD_CMD"), -(1 << 30))
-        assert await bus.read(addr("axis1.SPD_CMD"), signed=True) == \
+        await bus.write(ctx, addr("axis0.KP_SPD"), 0x1_0000)   # 16.0 does not fit UQ4.12
+        assert await bus.read(ctx, addr("axis0.KP_SPD")) == GAIN_FORMAT.max_raw
+        await bus.write(ctx, addr("axis1.SPD_CMD"), -(1 << 30))
+        assert await bus.read(ctx, addr("axis1.SPD_CMD"), signed=True) == \
             small_ic.regmap.register("axis1.SPD_CMD").fmt.min_raw
-        assert await bus.read(addr("axis0.FAULT")) & cfg
-        assert await bus.read(addr("axis1.FAULT")) & cfg
+        assert await bus.read(ctx, addr("axis0.FAULT")) & cfg
+        assert await bus.read(ctx, addr("axis1.FAULT")) & cfg
         assert ctx.get(small_ic.irq)
         # Sticky until written 1; writing 0 leaves it.
-        await bus.write(addr("axis0.FAULT"), 0)
-        assert await bus.read(addr("axis0.FAULT")) & cfg
-        await bus.write(addr("axis0.FAULT"), cfg)
-        assert await bus.read(addr("axis0.FAULT")) == 0
+        await bus.write(ctx, addr("axis0.FAULT"), 0)
+        assert await bus.read(ctx, addr("axis0.FAULT")) & cfg
+        await bus.write(ctx, addr("axis0.FAULT"), cfg)
+        assert await bus.read(ctx, addr("axis0.FAULT")) == 0
         # Mode 3 does not exist: saturated to the last mode, flagged.
-        await bus.write(addr("axis0.CTRL"), 3 << 2)
-        assert (await bus.read(addr("axis0.CTRL")) >> 2) & 3 == max(AXIS_MODES.values())
-        assert await bus.read(addr("axis0.FAULT")) & cfg
+        await bus.write(ctx, addr("axis0.CTRL"), 3 << 2)
+        assert (await bus.read(ctx, addr("axis0.CTRL")) >> 2) & 3 == max(AXIS_MODES.values())
+        assert await bus.read(ctx, addr("axis0.FAULT")) & cfg
     run(small_ic, bench)
 
 
@@ -97,21 +97,21 @@ def test_unmapped_and_read_only_accesses_are_flagged(small_ic):
     beyond = RegisterMap.axis_base(small_ic.n_axes)  # the axis that does not exist
 
     async def bench(ctx, bus, addr):
-        await bus.write(hole, 0x55)
-        fault = await bus.read(addr("global.FAULT"))
+        await bus.write(ctx, hole, 0x55)
+        fault = await bus.read(ctx, addr("global.FAULT"))
         assert fault == 1 << GLOBAL_BIT["bus_unmapped"]
-        assert await bus.read(addr("global.BAD_ADDR")) == hole
-        await bus.write(addr("global.FAULT"), fault)
-        assert await bus.read(addr("global.FAULT")) == 0
+        assert await bus.read(ctx, addr("global.BAD_ADDR")) == hole
+        await bus.write(ctx, addr("global.FAULT"), fault)
+        assert await bus.read(ctx, addr("global.FAULT")) == 0
         if beyond < regmap.size:
-            assert await bus.read(beyond) == 0
-            assert await bus.read(addr("global.FAULT")) == 1 << GLOBAL_BIT["bus_unmapped"]
-            assert await bus.read(addr("global.BAD_ADDR")) == beyond
-            await bus.write(addr("global.FAULT"), 0xFF)
-        await bus.write(addr("axis0.POSITION"), 99)
-        assert await bus.read(addr("global.FAULT")) == 1 << GLOBAL_BIT["bus_readonly"]
-        assert await bus.read(addr("global.BAD_ADDR")) == addr("axis0.POSITION")
-        assert await bus.read(addr("axis0.POSITION")) == 0
+            assert await bus.read(ctx, beyond) == 0
+            assert await bus.read(ctx, addr("global.FAULT")) == 1 << GLOBAL_BIT["bus_unmapped"]
+            assert await bus.read(ctx, addr("global.BAD_ADDR")) == beyond
+            await bus.write(ctx, addr("global.FAULT"), 0xFF)
+        await bus.write(ctx, addr("axis0.POSITION"), 99)
+        assert await bus.read(ctx, addr("global.FAULT")) == 1 << GLOBAL_BIT["bus_readonly"]
+        assert await bus.read(ctx, addr("global.BAD_ADDR")) == addr("axis0.POSITION")
+        assert await bus.read(ctx, addr("axis0.POSITION")) == 0
     run(small_ic, bench)
 
 
@@ -122,26 +122,26 @@ def test_position_preset_and_loop_flags_through_bus(small_ic):
     spd_sat = 1 << FAULT_BIT["spd_sat"]
 
     async def bench(ctx, bus, addr):
-        await bus.write(addr("axis0.POS_LOAD"), -777)
-        assert await bus.read(addr("axis0.POSITION"), signed=True) == -777
+        await bus.write(ctx, addr("axis0.POS_LOAD"), -777)
+        assert await bus.read(ctx, addr("axis0.POSITION"), signed=True) == -777
         # Duty mode past duty_max: the PWM clips and says so.
-        await bus.write(addr("axis0.DUTY_CMD"), duty_max + 100)
-        await bus.write(addr("axis0.CTRL"), 1 | AXIS_MODES["duty"] << 2)
+        await bus.write(ctx, addr("axis0.DUTY_CMD"), duty_max + 100)
+        await bus.write(ctx, addr("axis0.CTRL"), 1 | AXIS_MODES["duty"] << 2)
         await ctx.tick().repeat(2 * ic.axes[0].pwm.period)
-        assert await bus.read(addr("axis0.FAULT")) & clip
-        assert await bus.read(addr("axis0.STATUS")) & 1
+        assert await bus.read(ctx, addr("axis0.FAULT")) & clip
+        assert await bus.read(ctx, addr("axis0.STATUS")) & 1
         # Speed mode with a large command and the largest gain: the speed loop saturates.
-        await bus.write(addr("axis1.KP_SPD"), GAIN_FORMAT.max_raw)
-        await bus.write(addr("axis1.SPD_CMD"), 100 << 8)
-        await bus.write(addr("axis1.CTRL"), 1 | AXIS_MODES["speed"] << 2)
+        await bus.write(ctx, addr("axis1.KP_SPD"), GAIN_FORMAT.max_raw)
+        await bus.write(ctx, addr("axis1.SPD_CMD"), 100 << 8)
+        await bus.write(ctx, addr("axis1.CTRL"), 1 | AXIS_MODES["speed"] << 2)
         await ctx.tick().repeat(3 << ic.timer.speed_log2)
-        assert await bus.read(addr("axis1.FAULT")) & spd_sat
-        assert await bus.read(addr("axis1.DUTY"), signed=True) == duty_max
-        await bus.write(addr("axis1.FAULT"), spd_sat)
+        assert await bus.read(ctx, addr("axis1.FAULT")) & spd_sat
+        assert await bus.read(ctx, addr("axis1.DUTY"), signed=True) == duty_max
+        await bus.write(ctx, addr("axis1.FAULT"), spd_sat)
         # The cause persists, so the next evaluation raises it again.
         await ctx.tick().repeat(2 << ic.timer.speed_log2)
-        assert await bus.read(addr("axis1.FAULT")) & spd_sat
-        ticks = await bus.read(addr("global.TICKS"))
+        assert await bus.read(ctx, addr("axis1.FAULT")) & spd_sat
+        ticks = await bus.read(ctx, addr("global.TICKS"))
         assert ticks >= 2
     run(ic, bench)
 

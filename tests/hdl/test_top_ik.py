@@ -5,7 +5,7 @@ import pytest
 from amaranth.sim import Simulator
 
 from reference.kinematics import forward
-from cosim.amaranth_bus import AvalonMaster
+from hdl.avalon import AvalonMaster
 from hdl.models.ik import encode_pose, solve_raw
 from description.regmap import AXIS_MODES
 from hdl.top import MotionIC
@@ -26,17 +26,17 @@ def run(ic, bench):
     sim.add_clock(1 / ic.clk_freq)
 
     async def testbench(ctx):
-        await bench(ctx, AvalonMaster(ctx, ic.bus), ic.regmap.address)
+        await bench(ctx, AvalonMaster(ic.bus), ic.regmap.address)
     sim.add_testbench(testbench)
     sim.run()
 
 
-async def request(bus, addr, raw, *, elbow=0, apply=False):
+async def request(ctx, bus, addr, raw, *, elbow=0, apply=False):
     for name, value in zip(("X", "Y", "Z", "PITCH", "ROLL"), raw):
-        await bus.write(addr(f"ik.{name}"), value)
-    await bus.write(addr("ik.CTRL"), 1 | elbow << 1 | int(apply) << 2)
+        await bus.write(ctx, addr(f"ik.{name}"), value)
+    await bus.write(ctx, addr("ik.CTRL"), 1 | elbow << 1 | int(apply) << 2)
     for _ in range(100):
-        status = await bus.read(addr("ik.STATUS"))
+        status = await bus.read(ctx, addr("ik.STATUS"))
         if status & 2:
             return status
     raise AssertionError("IK never became valid")
@@ -55,23 +55,23 @@ def test_ik_request_through_bus(rvm1_ic):
 
     async def bench(ctx, bus, addr):
         for n in range(dof):
-            await bus.write(addr(f"axis{n}.POS_CMD"), 0)
+            await bus.write(ctx, addr(f"axis{n}.POS_CMD"), 0)
         # The elbow bit of the starting write is the one used, whatever CTRL held before.
-        await bus.write(addr("ik.CTRL"), 1 << 1)
-        status = status_fields(await request(bus, addr, raw, elbow=0, apply=True), dof)
+        await bus.write(ctx, addr("ik.CTRL"), 1 << 1)
+        status = status_fields(await request(ctx, bus, addr, raw, elbow=0, apply=True), dof)
         assert status == dict(busy=0, valid=1, out_of_reach=0, joint_limit=0)
-        assert await bus.read(addr("ik.CYCLES")) == ic.ik.latency
-        counts = [await bus.read(addr(f"ik.COUNTS{i}"), signed=True) for i in range(dof)]
+        assert await bus.read(ctx, addr("ik.CYCLES")) == ic.ik.latency
+        counts = [await bus.read(ctx, addr(f"ik.COUNTS{i}"), signed=True) for i in range(dof)]
         assert tuple(counts) == tuple(want.counts)
         # "apply" loaded every axis's position command with the solution.
-        assert [await bus.read(addr(f"axis{i}.POS_CMD"), signed=True)
+        assert [await bus.read(ctx, addr(f"axis{i}.POS_CMD"), signed=True)
                 for i in range(dof)] == counts
 
         # Out of reach: the flag is raised and the position commands are left alone.
         far = encode_pose(plan, (2000.0, 0.0, 200.0, 0.0, 0.0))
-        status = status_fields(await request(bus, addr, far, apply=True), dof)
+        status = status_fields(await request(ctx, bus, addr, far, apply=True), dof)
         assert status["out_of_reach"] and status["valid"]
-        assert [await bus.read(addr(f"axis{i}.POS_CMD"), signed=True)
+        assert [await bus.read(ctx, addr(f"axis{i}.POS_CMD"), signed=True)
                 for i in range(dof)] == counts
     run(ic, bench)
 
@@ -80,9 +80,9 @@ def test_ik_start_while_busy_is_flagged(rvm1_ic):
     ic = rvm1_ic
 
     async def bench(ctx, bus, addr):
-        await bus.write(addr("ik.CTRL"), 1)
-        await bus.write(addr("ik.CTRL"), 1)      # the unit is still busy
-        assert await bus.read(addr("global.FAULT")) & 0b100
+        await bus.write(ctx, addr("ik.CTRL"), 1)
+        await bus.write(ctx, addr("ik.CTRL"), 1)      # the unit is still busy
+        assert await bus.read(ctx, addr("global.FAULT")) & 0b100
     run(ic, bench)
 
 
