@@ -32,6 +32,9 @@ from typing import Mapping
 
 import numpy as np
 
+from .errors import ConfigError
+from .tables import Table
+
 
 __all__ = [
     "RobotConfigError", "Motor", "FrictionTable", "Inertial", "Joint", "GeometryValue",
@@ -67,7 +70,7 @@ _MNM_PER_A = 1e-3     # mN m / A -> N m / A
 _RPM_PER_V = 2.0 * math.pi / 60.0  # speed constant rpm/V -> rad/s per V
 
 
-class RobotConfigError(ValueError):
+class RobotConfigError(ConfigError):
     """A robot or motor description is missing a field or holds a value out of range.
 
     The message names the field with its path in the description, e.g.
@@ -422,65 +425,10 @@ def _read_table(name_or_path):
     return table
 
 
-class _Fields:
-    """Typed access to one TOML table with error messages that carry the field path."""
+class _Fields(Table):
+    """A table of a robot description: its errors are :exc:`RobotConfigError`."""
 
-    def __init__(self, table, path):
-        if not isinstance(table, Mapping):
-            raise RobotConfigError(f"{path} must be a table, got {table!r}")
-        self.table = table
-        self.path = path
-
-    def name(self, key):
-        return f"{self.path}.{key}" if self.path else key
-
-    def has(self, key):
-        return key in self.table
-
-    def raw(self, key):
-        if key not in self.table:
-            raise RobotConfigError(f"{self.name(key)} is missing")
-        return self.table[key]
-
-    def sub(self, key):
-        return _Fields(self.raw(key), self.name(key))
-
-    def text(self, key, default=None):
-        if default is not None and key not in self.table:
-            return default
-        value = self.raw(key)
-        if not isinstance(value, str):
-            raise RobotConfigError(f"{self.name(key)} must be a string, got {value!r}")
-        return value
-
-    def flag(self, key, default):
-        value = self.table.get(key, default)
-        if not isinstance(value, bool):
-            raise RobotConfigError(f"{self.name(key)} must be true or false, got {value!r}")
-        return value
-
-    def number(self, key, *, positive=False, nonnegative=False):
-        value = self.raw(key)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            raise RobotConfigError(f"{self.name(key)} must be a finite number, got {value!r}")
-        if positive and not value > 0:
-            raise RobotConfigError(f"{self.name(key)} must be > 0, got {value!r}")
-        if nonnegative and not value >= 0:
-            raise RobotConfigError(f"{self.name(key)} must be >= 0, got {value!r}")
-        return float(value)
-
-    def vector(self, key, size=None):
-        value = self.raw(key)
-        if not isinstance(value, list) or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                for v in value):
-            raise RobotConfigError(f"{self.name(key)} must be an array of finite numbers, "
-                                   f"got {value!r}")
-        if size is not None and len(value) != size:
-            raise RobotConfigError(f"{self.name(key)} must have {size} elements, "
-                                   f"got {len(value)}")
-        return tuple(float(v) for v in value)
+    error = RobotConfigError
 
 
 def _motor(f):
@@ -594,10 +542,7 @@ def robot_from_table(table):
         A field is missing or out of range; the message names the field.
     """
     top = _Fields(table, "")
-    kinematics = top.text("kinematics")
-    if kinematics not in KINEMATICS:
-        raise RobotConfigError(f"kinematics must be one of {', '.join(KINEMATICS)}, "
-                               f"got {kinematics!r}")
+    kinematics = top.text("kinematics", choices=KINEMATICS)
 
     geo = top.sub("geometry")
     geometry = {}

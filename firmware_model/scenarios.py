@@ -52,16 +52,16 @@ chosen so that every point of each path lies inside the RV-M1's joint ranges (wi
 """
 
 import importlib.util
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
+from description.errors import ConfigError
 from description.robot import POSE_NAMES, load_robot
+from description.tables import Table
 
 from . import planner
 
@@ -81,7 +81,7 @@ IK_ENGINES = ("hdl", "float")
 PTP_PROFILES = ("trapezoid", "quintic")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ConfigError):
     """A scenario field is missing or out of range; the message names it
     (``scenario.trajectory.points[3].x must be a number, got 'a'``)."""
 
@@ -216,72 +216,11 @@ class Scenario:
 
 # ---------------------------------------------------------------------------- parsing
 
-class _Table:
-    """Typed access to one table, with the field path in every error."""
+class _Table(Table):
+    """A table of a scenario: its errors are :exc:`ScenarioError`."""
 
-    def __init__(self, table, path):
-        if not isinstance(table, Mapping):
-            raise ScenarioError(f"{path} must be a table, got {table!r}")
-        self.table = table
-        self.path = path
-
-    def name(self, key):
-        return f"{self.path}.{key}"
-
-    def has(self, key):
-        return key in self.table
-
-    def raw(self, key, default=...):
-        if key not in self.table:
-            if default is ...:
-                raise ScenarioError(f"{self.name(key)} is missing")
-            return default
-        return self.table[key]
-
-    def sub(self, key):
-        return _Table(self.raw(key), self.name(key))
-
-    def text(self, key, default=..., choices=None):
-        value = self.raw(key, default)
-        if not isinstance(value, str):
-            raise ScenarioError(f"{self.name(key)} must be a string, got {value!r}")
-        if choices is not None and value not in choices:
-            raise ScenarioError(f"{self.name(key)} must be one of {', '.join(choices)}, "
-                                f"got {value!r}")
-        return value
-
-    def flag(self, key, default):
-        value = self.raw(key, default)
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{self.name(key)} must be true or false, got {value!r}")
-        return value
-
-    def number(self, key, default=..., *, positive=False, nonnegative=False):
-        return _number(self.raw(key, default), self.name(key), positive=positive,
-                       nonnegative=nonnegative)
-
-    def integer(self, key, minimum):
-        value = self.raw(key)
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise ScenarioError(f"{self.name(key)} must be an integer >= {minimum}, "
-                                f"got {value!r}")
-        return value
-
-    def items(self, key):
-        value = self.raw(key)
-        if not isinstance(value, list):
-            raise ScenarioError(f"{self.name(key)} must be a list, got {value!r}")
-        return [(f"{self.name(key)}[{i}]", item) for i, item in enumerate(value)]
-
-
-def _number(value, name, *, positive=False, nonnegative=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ScenarioError(f"{name} must be a number, got {value!r}")
-    if positive and value <= 0:
-        raise ScenarioError(f"{name} must be > 0, got {value!r}")
-    if nonnegative and value < 0:
-        raise ScenarioError(f"{name} must be >= 0, got {value!r}")
-    return float(value)
+    error = ScenarioError
+    number_text = "a number"
 
 
 def _pose(table, path, angle_names):
@@ -304,11 +243,11 @@ def _points(t, angle_names, count):
 def _joint_values(t, key, dof, *, scalar_ok=False):
     value = t.raw(key)
     if scalar_ok and not isinstance(value, list):
-        return (_number(value, t.name(key)),) * dof
+        return (t.check_number(value, t.name(key)),) * dof
     if not isinstance(value, list) or len(value) != dof:
         raise ScenarioError(f"{t.name(key)} must be a list of {dof} numbers (one per joint), "
                             f"got {value!r}")
-    return tuple(_number(v, f"{t.name(key)}[{i}]") for i, v in enumerate(value))
+    return tuple(t.check_number(v, f"{t.name(key)}[{i}]") for i, v in enumerate(value))
 
 
 def _trajectory(t, robot):
@@ -378,7 +317,7 @@ def scenario_from_table(table, path="scenario"):
         robot = load_robot(robot_name)
     except ValueError as exc:
         raise ScenarioError(f"{t.name('robot')}: {exc}") from None
-    o = _Table(t.raw("options", {}), t.name("options"))
+    o = t.sub("options", {})
     elbow = o.raw("elbow", 1)
     if elbow not in (1, -1) or isinstance(elbow, bool):
         raise ScenarioError(f"{o.name('elbow')} must be 1 or -1, got {elbow!r}")
