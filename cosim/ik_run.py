@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from reference import kinematics as kin
+from description.errors import MotionICError
 from description.robot import load_robot
 
 
@@ -22,7 +23,7 @@ __all__ = ["IKInputError", "CLOCK_HZ", "solve", "decode_position", "random_poses
 CLOCK_HZ = 50e6
 
 
-class IKInputError(ValueError):
+class IKInputError(MotionICError, ValueError):
     """The pose is not a number, does not fit the input format, is out of the arm's reach,
     or its solution leaves a joint range. The message names the coordinate or joint."""
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from description.errors import ConfigError
 from reference import kinematics
 from firmware_model.driver import ICDriver
 from reference.float_controller import float_cascades
@@ -63,6 +64,11 @@ class RunOptions:
         Current-loop ADC full scale, A (read as +/-2047 counts).
     record_counts : bool
         Keep every quantum's leg-state counts (:attr:`RunResult.counts`; engine comparisons).
+
+    Raises
+    ------
+    description.errors.ConfigError
+        An option out of range (the message names it).
     """
 
     engine: str | None = None
@@ -76,14 +82,14 @@ class RunOptions:
 
     def __post_init__(self):
         if self.controller not in ("hdl", "float"):
-            raise ValueError(f"controller must be 'hdl' or 'float', not {self.controller!r}")
+            raise ConfigError(f"controller must be 'hdl' or 'float', not {self.controller!r}")
         if not isinstance(self.quantum, int) or not 1 <= self.quantum <= 5000:
-            raise ValueError(f"quantum must be an integer number of cycles in [1, 5000], "
-                             f"not {self.quantum!r}")
+            raise ConfigError(f"quantum must be an integer number of cycles in [1, 5000], "
+                              f"not {self.quantum!r}")
         if not self.settle >= 0:
-            raise ValueError(f"settle must be >= 0 s, not {self.settle!r}")
+            raise ConfigError(f"settle must be >= 0 s, not {self.settle!r}")
         if self.duration is not None and not self.duration > 0:
-            raise ValueError(f"duration must be > 0 s, not {self.duration!r}")
+            raise ConfigError(f"duration must be > 0 s, not {self.duration!r}")
 
 
 @dataclass

@@ -32,6 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from description.errors import MotionICError
 from hdl.verilog import to_verilog
 
 
@@ -48,7 +49,7 @@ ECP5_DEVICE = ("--85k", "CABGA381")
 TARGET_MHZ = 50.0
 
 
-class SynthError(RuntimeError):
+class SynthError(MotionICError, RuntimeError):
     """A tool is missing or failed; the message says which and how to install it."""
 
 

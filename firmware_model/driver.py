@@ -19,6 +19,7 @@ import math
 import numbers
 from dataclasses import dataclass
 
+from description.errors import MotionICError
 from description.fixed import Rounding
 from description.regmap import (
     ANGLE_FORMAT, AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, Access, RegisterMap,
@@ -37,7 +38,7 @@ __all__ = [
 DEFAULT_IK_POLLS = 64
 
 
-class DriverError(ValueError):
+class DriverError(MotionICError, ValueError):
     """A value the driver was asked to write does not fit, or the IC answered wrongly."""
 
 

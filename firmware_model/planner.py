@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from description.errors import MotionICError
 from reference.kinematics import inverse
 
 
@@ -44,7 +45,7 @@ __all__ = [
 _SAMPLE_SLACK = 1e-9
 
 
-class PlannerError(ValueError):
+class PlannerError(MotionICError, ValueError):
     """A planner input is missing, malformed or out of range; the message names it."""
 
 

@@ -17,6 +17,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from description.errors import ConfigError
+
 
 __all__ = ["CHANNEL_A", "CHANNEL_B", "CHANNEL_Z", "EncoderNoise", "EncoderEdges",
            "Encoder", "EncoderConfigError"]
@@ -26,7 +28,7 @@ _GRAY = ((0, 0), (1, 0), (1, 1), (0, 1))
 _TWO_PI = 2.0 * math.pi
 
 
-class EncoderConfigError(ValueError):
+class EncoderConfigError(ConfigError):
     """An encoder parameter is out of range; the message names it."""
 
 

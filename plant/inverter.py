@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from description.errors import ConfigError, MotionICError
+
 from .kernel import njit
 
 
@@ -39,11 +41,12 @@ __all__ = ["GATE_BITS", "LegState", "LegCounts", "BridgeCounts", "ShootThroughEr
 GATE_BITS = {"a_hi": 0, "a_lo": 1, "b_hi": 2, "b_lo": 3}
 
 
-class ShootThroughError(ValueError):
-    """Both switches of one leg are on."""
+class ShootThroughError(MotionICError, ValueError):
+    """Both switches of one leg are on: the gate signals (of the IC, in a co-simulation)
+    short the DC link."""
 
 
-class InverterConfigError(ValueError):
+class InverterConfigError(ConfigError):
     """An inverter parameter or input is out of range; the message names it."""
 
 

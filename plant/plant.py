@@ -17,6 +17,8 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from description.errors import ConfigError
+
 from . import kernel
 from .arm import build_model
 from .encoder import Encoder
@@ -26,7 +28,7 @@ from .inverter import HBridge, bridge_voltages, state_count_array
 __all__ = ["Disturbance", "PlantState", "QuantumResult", "Plant", "PlantConfigError"]
 
 
-class PlantConfigError(ValueError):
+class PlantConfigError(ConfigError):
     """A plant option is out of range; the message names it."""
 
 

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from description.errors import MotionICError
 from hdl.top import MotionIC
 
 __all__ = ["Engine", "EngineError", "EngineUnavailable", "EDGE_DTYPE", "LEG_STATES",
@@ -71,7 +72,7 @@ _WORD_BYTES = 4
 _DATA_BITS = 32
 
 
-class EngineError(RuntimeError):
+class EngineError(MotionICError, RuntimeError):
     """The simulation cannot go on as asked (a hung bus, a closed engine, no waveforms)."""
 
 
