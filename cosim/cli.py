@@ -9,6 +9,8 @@ import argparse
 import json
 import sys
 
+from description.errors import MotionICError
+
 
 __all__ = ["main", "build_parser"]
 
@@ -16,7 +18,7 @@ __all__ = ["main", "build_parser"]
 ROBOTS = ("rvm1", "scara")
 
 
-class CLIError(Exception):
+class CLIError(MotionICError):
     """A user error: printed on stderr without a traceback, exit status 2."""
 
 
@@ -309,7 +311,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         status = args.func(args)
-    except (CLIError, ValueError, OSError, RuntimeError) as error:
+    except MotionICError as error:
+        # A user error. Anything else is a bug and keeps its traceback.
         print(f"motion-ic {args.command}: error: {error}", file=sys.stderr)
         return 2
     return status or 0
