@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from description.errors import MotionICError
 from description.plan import DEFAULT_CLOCK_HZ
 from description.robot import POSE_NAMES, load_robot
 from reference import kinematics as kin
@@ -24,7 +25,7 @@ __all__ = ["IKInputError", "CLOCK_HZ", "solve", "decode_position", "random_poses
 CLOCK_HZ = DEFAULT_CLOCK_HZ
 
 
-class IKInputError(ValueError):
+class IKInputError(MotionICError, ValueError):
     """The pose is not a number, does not fit the input format, is out of the arm's reach,
     or its solution leaves a joint range. The message names the coordinate or joint."""
 

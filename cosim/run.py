@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from description.errors import ConfigError
 from description.plan import DEFAULT_CLOCK_HZ, ICPlan
 from description.regmap import AXIS_FAULTS
 from description.robot import load_robot
@@ -64,6 +65,11 @@ class RunOptions:
         Current-loop ADC full scale, A (read as +/-2047 counts).
     record_counts : bool
         Keep every quantum's leg-state counts (:attr:`RunResult.counts`; engine comparisons).
+
+    Raises
+    ------
+    description.errors.ConfigError
+        An option out of range (the message names it).
     """
 
     engine: str | None = None
@@ -77,14 +83,14 @@ class RunOptions:
 
     def __post_init__(self):
         if self.controller not in ("hdl", "float"):
-            raise ValueError(f"controller must be 'hdl' or 'float', not {self.controller!r}")
+            raise ConfigError(f"controller must be 'hdl' or 'float', not {self.controller!r}")
         if not isinstance(self.quantum, int) or not 1 <= self.quantum <= 5000:
-            raise ValueError(f"quantum must be an integer number of cycles in [1, 5000], "
-                             f"not {self.quantum!r}")
+            raise ConfigError(f"quantum must be an integer number of cycles in [1, 5000], "
+                              f"not {self.quantum!r}")
         if not self.settle >= 0:
-            raise ValueError(f"settle must be >= 0 s, not {self.settle!r}")
+            raise ConfigError(f"settle must be >= 0 s, not {self.settle!r}")
         if self.duration is not None and not self.duration > 0:
-            raise ValueError(f"duration must be > 0 s, not {self.duration!r}")
+            raise ConfigError(f"duration must be > 0 s, not {self.duration!r}")
 
 
 @dataclass

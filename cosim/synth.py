@@ -32,6 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from description.errors import MotionICError
 from hdl.catalogue import block_names, factories
 from hdl.verilog import to_verilog
 
@@ -50,7 +51,7 @@ ECP5_DEVICE = ("--85k", "CABGA381")
 TARGET_MHZ = 50.0
 
 
-class SynthError(RuntimeError):
+class SynthError(MotionICError, RuntimeError):
     """A tool failed (its log's tail is in the message), or is missing
     (:class:`SynthToolMissing`)."""
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from description.errors import ConfigError, MotionICError
 from description.formats import GATE_ORDER, LEG_STATES
 
 from .kernel import njit
@@ -41,11 +42,12 @@ __all__ = ["GATE_BITS", "LegState", "LegCounts", "BridgeCounts", "ShootThroughEr
 GATE_BITS = {name: bit for bit, name in enumerate(GATE_ORDER)}
 
 
-class ShootThroughError(ValueError):
-    """Both switches of one leg are on."""
+class ShootThroughError(MotionICError, ValueError):
+    """Both switches of one leg are on: the gate signals (of the IC, in a co-simulation)
+    short the DC link."""
 
 
-class InverterConfigError(ValueError):
+class InverterConfigError(ConfigError):
     """An inverter parameter or input is out of range; the message names it."""
 
 

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from description.errors import MotionICError
 from description.plan import ICPlan
 from hdl.top import MotionIC
 
@@ -72,7 +73,7 @@ _WORD_BYTES = 4
 _DATA_BITS = 32
 
 
-class EngineError(RuntimeError):
+class EngineError(MotionICError, RuntimeError):
     """The simulation cannot go on as asked (a hung bus, a closed engine, no waveforms)."""
 
 
