@@ -1,4 +1,3 @@
-# amaranth: UnusedElaboratable=no
 """The README's register map is the one the gateware decodes, as ``motion-ic regs`` prints it."""
 
 import re
@@ -6,7 +5,7 @@ import shlex
 from pathlib import Path
 
 from cosim.cli import main
-from hdl.top import MotionIC
+from description.plan import ICPlan
 
 
 BEGIN, END = "<!-- register-map:begin -->\n", "\n<!-- register-map:end -->"
@@ -34,9 +33,9 @@ def test_readme_register_map_is_what_the_named_command_prints(capsys):
 
 
 def test_readme_lists_the_registers_a_current_loop_build_adds():
-    default = {m.register.name for m in MotionIC(robot="rvm1").regmap.entries.values()
+    default = {m.register.name for m in ICPlan.build(robot="rvm1").regmap.entries.values()
                if m.block == "axis0"}
-    added = [m.register for m in MotionIC(robot="rvm1", current_loop=True).regmap.entries.values()
+    added = [m.register for m in ICPlan.build(robot="rvm1", current_loop=True).regmap.entries.values()
              if m.block == "axis0" and m.register.name not in default]
     names = [f"`axisN.{reg.name}` (+0x{reg.offset:02X})" for reg in added]
     sentence = f"Builds with `--current-loop` add {', '.join(names[:-1])} and {names[-1]}."

@@ -5,13 +5,13 @@ import pytest
 from cosim.bench.engines import free_run_rate
 from cosim.engines.base import LEG_STATES, EngineUnavailable
 from cosim.engines.workload import configure
-from hdl.top import MotionIC
+from description.plan import ICPlan
 
 
 def test_free_run_rate_runs_the_configured_model():
     from cosim.engines.verilator import VerilatorEngine
     try:
-        engine = VerilatorEngine(MotionIC(1))
+        engine = VerilatorEngine(ICPlan.build(1))
     except EngineUnavailable as exc:
         pytest.skip(str(exc))
     with engine:

@@ -1,4 +1,3 @@
-# amaranth: UnusedElaboratable=no
 """Closed-loop runs: short windows of the seed scenarios, bad input, interruption."""
 
 import json
@@ -15,7 +14,7 @@ from cosim.run import RunOptions, run_scenario
 from cosim.outputs import summarize
 from firmware_model.scenarios import builtin_scenarios
 from firmware_model.planner import PlannerError
-from hdl.top import MotionIC
+from description.plan import ICPlan
 
 
 SCENARIOS = builtin_scenarios()
@@ -29,7 +28,7 @@ def cli(*args, **kwargs):
 def test_float_run_short_window():
     options = RunOptions(controller="float", settle=0.02, duration=0.03, progress=False)
     result = run_scenario(SCENARIOS["step"], options)
-    ic = MotionIC(robot="rvm1")
+    ic = ICPlan.build(robot="rvm1")
     ticks = len(result.trace)
     # One row per position tick over settle + motion.
     assert abs(ticks - (0.05 * ic.timer.pos_hz)) <= 2
@@ -50,7 +49,7 @@ def test_hdl_run_short_window_holds_pose():
     # The IC's position register follows the plant's encoder count.
     cpu = np.array([j.counts_per_joint_unit for j in result.trace.robot.joints])
     assert np.max(np.abs(a["pos"] - np.floor(a["q"] * cpu))) <= 1
-    assert np.all(np.abs(a["duty"]) <= MotionIC(robot="rvm1").axes[0].pwm.duty_max)
+    assert np.all(np.abs(a["duty"]) <= ICPlan.build(robot="rvm1").axis.pwm.duty_max)
 
 
 def test_unreachable_line_point_stops_before_moving(tmp_path):

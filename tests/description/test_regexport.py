@@ -12,7 +12,7 @@ import pytest
 from cosim.cli import main
 from description.regexport import to_c_header, to_json, to_markdown
 from description.regmap import AXIS_STRIDE, IC_ID
-from hdl.top import MotionIC
+from description.plan import ICPlan
 
 
 BUILDS = {
@@ -24,7 +24,7 @@ BUILDS = {
 
 @pytest.fixture(params=list(BUILDS))
 def regmap(request):
-    return MotionIC(**BUILDS[request.param]).regmap
+    return ICPlan.build(**BUILDS[request.param]).regmap
 
 
 def mask(lsb, width):
@@ -158,7 +158,7 @@ def test_markdown_is_the_maps_table(regmap):
 @pytest.mark.parametrize("robot", ["rvm1", "scara"])
 @pytest.mark.parametrize("current_loop", [False, True])
 def test_regs_command_prints_the_builds_map(robot, current_loop, capsys):
-    regmap = MotionIC(robot=robot, current_loop=current_loop).regmap
+    regmap = ICPlan.build(robot=robot, current_loop=current_loop).regmap
     flags = ["--robot", robot] + (["--current-loop"] if current_loop else [])
     assert main(["regs", "--format", "md"] + flags) == 0
     assert capsys.readouterr().out == regmap.markdown() + "\n"
@@ -174,7 +174,7 @@ def test_regs_command_prints_the_builds_map(robot, current_loop, capsys):
 
 def test_regs_defaults_to_the_build_motion_ic_verilog_writes(capsys):
     assert main(["regs", "--format", "md"]) == 0
-    assert capsys.readouterr().out == MotionIC(robot="rvm1").regmap.markdown() + "\n"
+    assert capsys.readouterr().out == ICPlan.build(robot="rvm1").regmap.markdown() + "\n"
 
 
 @pytest.mark.parametrize("argv,message", [
