@@ -295,10 +295,6 @@ class MotionIC(_ICLogic, wiring.Component):
         """The IK unit, or None for an IC built without a robot."""
         return self._ik
 
-    def without_ik(self):
-        """:class:`MotionICWithoutIK` of this IC's plan, or None without an IK unit."""
-        return MotionICWithoutIK(self._plan) if self._plan.has_ik else None
-
     def elaborate(self, platform):
         return self._elaborate(self, self._ik)
 
