@@ -24,7 +24,7 @@ from .pwm import PWM
 from .qep import QEP
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
                                 POSITION_FORMAT, SPEED_REF_FORMAT)
-from .plans import AxisPlan, plan_of, plan_property
+from .plans import AxisPlan, Planned, plan_of
 from .registers import layout
 from .speed import SpeedEstimator
 
@@ -36,7 +36,7 @@ __all__ = ["Axis", "FAULT_BIT"]
 FAULT_BIT = {name: bit for bit, (name, _) in enumerate(AXIS_FAULTS)}
 
 
-class Axis(wiring.Component):
+class Axis(Planned, wiring.Component):
     """One axis of the motion-control IC.
 
     Parameters
@@ -152,14 +152,6 @@ class Axis(wiring.Component):
     def speed_estimator(self):
         return self._speed
 
-    @property
-    def plan(self):
-        """The :class:`~description.plan.AxisPlan` this axis is built from."""
-        return self._plan
-
-    parameters = plan_property("parameters")
-    current_loop = plan_property("current_loop")
-    duty_format = plan_property("duty_format")
 
     @property
     def pos_loop(self):

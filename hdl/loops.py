@@ -31,7 +31,7 @@ from amaranth.lib.wiring import In, Out
 from description.formats import GAIN_FORMAT
 
 from .fixed import Rounding, hdl_shift_round
-from .plans import LoopPlan, plan_of, plan_property
+from .plans import LoopPlan, Planned, plan_of
 
 
 __all__ = ["PI", "GAIN_FORMAT"]
@@ -39,7 +39,7 @@ __all__ = ["PI", "GAIN_FORMAT"]
 
 
 
-class PI(wiring.Component):
+class PI(Planned, wiring.Component):
     """Fixed-point PI (or P) controller, evaluated once per ``strobe``.
 
     Parameters
@@ -99,23 +99,6 @@ class PI(wiring.Component):
             ports["ki"] = In(plan.gain_format.shape)
         super().__init__(ports)
 
-    @property
-    def plan(self):
-        """The :class:`~description.plan.LoopPlan` this loop is built from."""
-        return self._plan
-
-    in_format = plan_property("in_format")
-    gain_format = plan_property("gain_format")
-    out_limit = plan_property("out_limit")
-    out_frac_bits = plan_property("out_frac_bits")
-    scale_log2 = plan_property("scale_log2")
-    shift = plan_property("shift")
-    integral = plan_property("integral")
-    out_width = plan_property("out_width")
-    error_width = plan_property("error_width")
-    product_width = plan_property("product_width")
-    integrator_limit = plan_property("integrator_limit")
-    latency = plan_property("latency")
 
     def elaborate(self, platform):
         m = Module()

@@ -5,7 +5,7 @@ from description.plan import (AxisPlan, ICPlan, LoopPlan, PWMPlan, QEPPlan, Spee
                               TimerPlan)
 
 
-__all__ = ["plan_of", "plan_property", "AxisPlan", "ICPlan", "LoopPlan", "PWMPlan", "QEPPlan",
+__all__ = ["Planned", "plan_of", "AxisPlan", "ICPlan", "LoopPlan", "PWMPlan", "QEPPlan",
            "SpeedPlan", "TimerPlan"]
 
 
@@ -18,7 +18,24 @@ def plan_of(cls, plan, *args, **kwargs):
     return plan
 
 
-def plan_property(name):
-    """A read-only property of a block that reads attribute ``name`` of its plan."""
-    return property(lambda self: getattr(self._plan, name),
-                    doc=f"``plan.{name}`` (see :mod:`description.plan`).")
+class Planned:
+    """A block built from a plan (its ``_plan``), whose plan's facts read as its own:
+    ``pwm.half_period`` is ``pwm.plan.half_period``, ``pi.latency`` is ``pi.plan.latency``.
+
+    Only names the block does not define itself are looked up in the plan, so a block's
+    ports and its own properties always win.
+    """
+
+    @property
+    def plan(self):
+        """The plan (:mod:`description.plan`) this block is built from."""
+        return self._plan
+
+    def __getattr__(self, name):
+        plan = self.__dict__.get("_plan")
+        if plan is not None and not name.startswith("_"):
+            try:
+                return getattr(plan, name)
+            except AttributeError:
+                pass
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")

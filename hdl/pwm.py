@@ -73,7 +73,7 @@ from amaranth.lib.wiring import In, Out
 from description.formats import GATE_ORDER
 from description.plan import DEFAULT_CLOCK_HZ
 
-from .plans import PWMPlan, plan_of, plan_property
+from .plans import PWMPlan, Planned, plan_of
 
 
 __all__ = ["Gate", "PWM"]
@@ -87,7 +87,7 @@ Gate = enum.IntEnum("Gate", [(name.upper(), bit) for bit, name in enumerate(GATE
 Gate.__doc__ = "Bit positions of the switches in :attr:`PWM.gates`."
 
 
-class PWM(wiring.Component):
+class PWM(Planned, wiring.Component):
     """Triangle-carrier PWM with dead band and sign-magnitude modulation for one H-bridge.
 
     The module docstring states the carrier, latching, modulation, dead-band and safe-state
@@ -147,19 +147,6 @@ class PWM(wiring.Component):
             "duty_clip": Out(1),
         })
 
-    @property
-    def plan(self):
-        """The :class:`~description.plan.PWMPlan` this block is built from."""
-        return self._plan
-
-    clk_freq = plan_property("clk_freq")
-    freq = plan_property("freq")
-    half_period = plan_property("half_period")
-    period = plan_property("period")
-    freq_actual = plan_property("freq_actual")
-    dead_time = plan_property("dead_time")
-    duty_max = plan_property("duty_max")
-    latency = plan_property("latency")
 
     @property
     def duty_shape(self):

@@ -23,7 +23,7 @@ from amaranth.lib.wiring import In, Out
 from description.formats import ILLEGAL_COUNT_WIDTH
 from description.plan import SYNC_STAGES, check_filter_len
 
-from .plans import QEPPlan, plan_of, plan_property
+from .plans import QEPPlan, Planned, plan_of
 
 
 __all__ = ["GlitchFilter", "QEP"]
@@ -89,7 +89,7 @@ class GlitchFilter(wiring.Component):
         return m
 
 
-class QEP(wiring.Component):
+class QEP(Planned, wiring.Component):
     """Quadrature encoder interface with glitch filter, x4 decoder and index latch.
 
     Parameters
@@ -162,16 +162,6 @@ class QEP(wiring.Component):
             "overflow": Out(1),
         })
 
-    @property
-    def plan(self):
-        """The :class:`~description.plan.QEPPlan` this block is built from."""
-        return self._plan
-
-    filter_len = plan_property("filter_len")
-    width = plan_property("width")
-    position_format = plan_property("position_format")
-    latency = plan_property("latency")
-    illegal_count_max = plan_property("illegal_count_max")
 
     def elaborate(self, platform):
         m = Module()

@@ -17,7 +17,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .fixed import hdl_saturate
-from .plans import SpeedPlan, plan_of, plan_property
+from .plans import SpeedPlan, Planned, plan_of
 
 
 __all__ = ["SpeedEstimator"]
@@ -25,7 +25,7 @@ __all__ = ["SpeedEstimator"]
 
 
 
-class SpeedEstimator(wiring.Component):
+class SpeedEstimator(Planned, wiring.Component):
     """Count difference between consecutive speed-loop strobes.
 
     Parameters
@@ -68,15 +68,6 @@ class SpeedEstimator(wiring.Component):
             "overflow": Out(1),
         })
 
-    @property
-    def plan(self):
-        """The :class:`~description.plan.SpeedPlan` this block is built from."""
-        return self._plan
-
-    pos_width = plan_property("pos_width")
-    width = plan_property("width")
-    speed_format = plan_property("speed_format")
-    latency = plan_property("latency")
 
     def elaborate(self, platform):
         m = Module()

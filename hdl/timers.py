@@ -21,7 +21,7 @@ from amaranth.lib.wiring import Out
 
 from description.plan import DEFAULT_CLOCK_HZ
 
-from .plans import TimerPlan, plan_of, plan_property
+from .plans import TimerPlan, Planned, plan_of
 
 
 __all__ = ["LoopTimer"]
@@ -30,7 +30,7 @@ __all__ = ["LoopTimer"]
 
 
 
-class LoopTimer(wiring.Component):
+class LoopTimer(Planned, wiring.Component):
     """Speed- and position-loop strobes from one free-running counter.
 
     Parameters
@@ -69,19 +69,6 @@ class LoopTimer(wiring.Component):
                              pos_ratio=pos_ratio, pos_lead=pos_lead)
         super().__init__()
 
-    @property
-    def plan(self):
-        """The :class:`~description.plan.TimerPlan` this block is built from."""
-        return self._plan
-
-    clk_freq = plan_property("clk_freq")
-    speed_log2 = plan_property("speed_log2")
-    pos_ratio = plan_property("pos_ratio")
-    pos_lead = plan_property("pos_lead")
-    speed_period = plan_property("speed_period")
-    pos_period = plan_property("pos_period")
-    speed_hz = plan_property("speed_hz")
-    pos_hz = plan_property("pos_hz")
 
     def elaborate(self, platform):
         m = Module()

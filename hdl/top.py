@@ -16,7 +16,7 @@ from .bus import RegisterBank, avalon_signature
 from .ik import IK, IKPlan, ik_signature
 from .registers import layout
 from description.regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULT_FIELDS, GLOBAL_FAULTS, IC_ID
-from .plans import ICPlan, plan_property
+from .plans import ICPlan, Planned
 from .timers import LoopTimer
 
 
@@ -38,9 +38,10 @@ def _ports(plan):
     return ports
 
 
-class _ICLogic:
+class _ICLogic(Planned):
     """The IC's logic around its parts, shared by :class:`MotionIC` and
-    :class:`MotionICWithoutIK`."""
+    :class:`MotionICWithoutIK`; the plan's facts (``n_axes``, ``clk_freq``, ``regmap``...)
+    read as the IC's own."""
 
     def _build_parts(self, plan):
         self._plan = plan
@@ -270,17 +271,6 @@ class MotionIC(_ICLogic, wiring.Component):
         self._ik = IK(plan.robot, **plan.ik_options) if plan.has_ik else None
         super().__init__(_ports(plan))
 
-    @property
-    def plan(self):
-        """The :class:`~description.plan.ICPlan` this IC is built from."""
-        return self._plan
-
-    n_axes = plan_property("n_axes")
-    clk_freq = plan_property("clk_freq")
-    current_loop = plan_property("current_loop")
-    regmap = plan_property("regmap")
-    parameters = plan_property("parameters")
-    robot = plan_property("robot")
 
     @property
     def axes(self):
@@ -318,10 +308,6 @@ class MotionICWithoutIK(_ICLogic, wiring.Component):
         self._ik = None
         ik_plan = IKPlan(plan.robot, **plan.ik_options)
         super().__init__({**_ports(plan), "ik": In(ik_signature(ik_plan))})
-
-    @property
-    def plan(self):
-        return self._plan
 
     def elaborate(self, platform):
         return self._elaborate(self, self.ik)
