@@ -217,15 +217,10 @@ def cmd_report(args):
 
 
 def cmd_bench(args):
-    from cosim.bench import run_bench
+    from cosim.bench import print_result, run_bench
 
     result = run_bench(seconds=args.seconds, window_s=args.window)
-    if args.json:
-        print(json.dumps(result))
-        return
-    width = max(len(k) for k in result)
-    for key, value in result.items():
-        print(f"{key:<{width}}  {value}")
+    print_result(result, as_json=args.json)
 
 
 def _synth_blocks(names):

@@ -238,6 +238,12 @@ FILTER_LEN_RANGE = range(1, 256)
 WIDTH_RANGE = range(2, 65)
 
 
+def _check_width(name, width):
+    if not isinstance(width, int) or width not in WIDTH_RANGE:
+        raise ValueError(f"{name} must be an integer number of bits in "
+                         f"[{WIDTH_RANGE.start}, {WIDTH_RANGE.stop - 1}], not {width!r}")
+
+
 def check_filter_len(filter_len):
     """The glitch filter's length check, shared by :class:`QEPPlan` and the filter block."""
     if not isinstance(filter_len, int) or filter_len not in FILTER_LEN_RANGE:
@@ -263,9 +269,7 @@ class QEPPlan:
 
     def __post_init__(self):
         check_filter_len(self.filter_len)
-        if not isinstance(self.width, int) or self.width not in WIDTH_RANGE:
-            raise ValueError(f"width must be an integer number of bits in "
-                             f"[{WIDTH_RANGE.start}, {WIDTH_RANGE.stop - 1}], not {self.width!r}")
+        _check_width("width", self.width)
 
     @property
     def position_format(self):
@@ -304,10 +308,7 @@ class SpeedPlan:
     width: int = 16
 
     def __post_init__(self):
-        if not isinstance(self.pos_width, int) or self.pos_width not in WIDTH_RANGE:
-            raise ValueError(f"pos_width must be an integer number of bits in "
-                             f"[{WIDTH_RANGE.start}, {WIDTH_RANGE.stop - 1}], "
-                             f"not {self.pos_width!r}")
+        _check_width("pos_width", self.pos_width)
         if not isinstance(self.width, int) or not 2 <= self.width <= self.pos_width + 1:
             raise ValueError(f"width must be an integer number of bits in "
                              f"[2, {self.pos_width + 1}] (pos_width + 1), not {self.width!r}")

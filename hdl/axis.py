@@ -41,22 +41,9 @@ class Axis(Planned, wiring.Component):
 
     Parameters
     ----------
-    clk_freq : float
-        System clock in Hz.
-    pwm_freq : float
-        PWM carrier frequency in Hz.
-    dead_time : int
-        Inverter dead band in clock cycles.
-    qep_filter : int
-        Encoder glitch-filter length in cycles.
-    speed_width : int
-        Width of the speed estimate (counts per speed period).
-    pos_scale_log2, spd_scale_log2, cur_scale_log2 : int
-        Fixed gain scaling of the position, speed and current loops.
-    current_loop : bool
-        Elaborate the inner PI current loop; the speed loop then commands a current.
-    current_limit : int
-        Current reference limit in ADC counts (current loop only).
+    clk_freq, pwm_freq, dead_time, qep_filter, speed_width, pos_scale_log2, spd_scale_log2, \
+cur_scale_log2, current_loop, current_limit
+        As for :class:`description.plan.AxisPlan`, which they build.
     plan : AxisPlan or None
         The whole configuration at once (what :class:`hdl.top.MotionIC` passes); the
         parameters above are then not used. Every sub-block is built from its part of it.

@@ -26,8 +26,10 @@ from pathlib import Path
 from cosim import toolchain
 from cosim.engines.workload import EDGE_INTERVAL
 
+from .output import print_result
 
-__all__ = ["run_bench", "cocotb_rate", "closed_loop_rate", "CLOSED_LOOP_ROUNDS"]
+
+__all__ = ["run_bench", "cocotb_rate", "closed_loop_rate", "print_result", "CLOSED_LOOP_ROUNDS"]
 
 #: Windows of the closed loop, each between two free runs of the compiled model.
 CLOSED_LOOP_ROUNDS = 3

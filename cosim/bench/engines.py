@@ -23,7 +23,6 @@ from :func:`run_benchmark`; :func:`main` is the command line of
 """
 
 import argparse
-import json
 import time
 
 from cosim.engines.amaranth import AmaranthEngine
@@ -31,6 +30,7 @@ from cosim.engines.build import OPT_LEVELS
 from cosim.engines.verilator import VerilatorEngine
 from cosim.engines.workload import EDGE_INTERVAL, configure, quantum_cycles, stepping_edges
 from hdl.top import MotionIC
+from cosim.bench.output import print_result
 
 
 __all__ = ["run_benchmark", "free_run_rate", "main"]
@@ -178,10 +178,5 @@ def main(argv=None):
     ic = MotionIC(5) if args.robot == "none" else MotionIC(robot=args.robot)
     result = run_benchmark(ic, seconds=args.seconds,
                            opt="-" + args.opt, compare_opt=args.compare_opt)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        width = max(map(len, result))
-        for key, value in result.items():
-            print(f"{key:<{width}}  {value}")
+    print_result(result, as_json=args.json)
     return 0

@@ -13,7 +13,6 @@ command line of ``benchmarks/bench_plant.py``::
 """
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -28,6 +27,7 @@ from description.robot import load_robot
 from plant import kernel
 from plant.inverter import BridgeCounts, LegCounts, state_count_array
 from plant.plant import Plant
+from cosim.bench.output import print_result
 
 
 __all__ = ["TARGET_US_PER_STEP", "run_benchmark", "main"]
@@ -135,10 +135,5 @@ def main(argv=None):
     if args.steps <= 0 or args.repeats <= 0:
         parser.error("--steps and --repeats must be > 0")
     result = run_benchmark(args.robot, steps=args.steps, repeats=args.repeats)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        width = max(map(len, result))
-        for key, value in result.items():
-            print(f"{key:<{width}}  {value}")
+    print_result(result, as_json=args.json)
     return 0

@@ -1,13 +1,10 @@
 """The firmware's register access layer, on a Python model of the register semantics and on
 the gateware in the Amaranth engine: both buses must give the driver the same answers."""
 
-import gc
 import re
-import warnings
 
 import numpy as np
 import pytest
-from amaranth.hdl import UnusedElaboratable
 
 from cosim.engines.amaranth import AmaranthEngine
 from firmware_model.driver import (
@@ -23,17 +20,9 @@ from hdl.loops import GAIN_FORMAT
 from description.regmap import (
     AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, LENGTH_FORMAT, Access, RegisterMap,
 )
+from description.plan import ICPlan
+from hdl.ik import IKPlan
 from hdl.top import MotionIC
-
-
-@pytest.fixture(autouse=True)
-def collect_unused_designs():
-    """Designs built here only for their properties are never elaborated: collect them while
-    Amaranth's warning about unused elaboratables is silenced, not later in another test."""
-    yield
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UnusedElaboratable)
-        gc.collect()
 
 
 #: Seed 003: step-test start pose and the gains of J1.
@@ -54,7 +43,8 @@ class FakeBus:
     """
 
     def __init__(self, ic, *, ik_busy_reads=1, ident=IC_ID):
-        self.ic = ic
+        self.ic = ic = ic.plan if isinstance(ic, MotionIC) else ic
+        self.ik_plan = IKPlan(ic.robot, **ic.ik_options) if ic.has_ik else None
         self.regmap = ic.regmap
         self.ik_busy_reads = ik_busy_reads
         self.words = {addr: m.register.reset for addr, m in self.regmap.entries.items()}
@@ -64,7 +54,7 @@ class FakeBus:
         self.words[self.addr("global.ID")] = ident
         self.words[self.addr("global.CONFIG")] = (
             ic.n_axes << fields["n_axes"] | int(ic.current_loop) << fields["current_loop"]
-            | int(ic.ik is not None) << fields["has_ik"])
+            | int(ic.has_ik) << fields["has_ik"])
         self.words[self.addr("global.CLK_HZ")] = int(ic.clk_freq)
         self.pending = None
 
@@ -129,10 +119,10 @@ class FakeBus:
     def _ik_done(self):
         raw = [self.words[self.addr(f"ik.{n}")] for n in ("X", "Y", "Z", "PITCH", "ROLL")]
         elbow = self.words[self.addr("ik.CTRL")] >> 1 & 1
-        res = solve_raw(self.ic.ik.plan, *raw, elbow=elbow)
+        res = solve_raw(self.ik_plan, *raw, elbow=elbow)
         for i, c in enumerate(res.counts):
             self.words[self.addr(f"ik.COUNTS{i}")] = c
-        self.words[self.addr("ik.CYCLES")] = self.ic.ik.latency
+        self.words[self.addr("ik.CYCLES")] = self.ik_plan.latency
         limits = sum(int(b) << i for i, b in enumerate(res.joint_limit))
         status = 1 << 1 | int(res.out_of_reach) << 2 | limits << 3
         self.words[self.addr("ik.STATUS")] = status
@@ -219,7 +209,7 @@ def test_configure_rejects_unknown_trip_and_current_gains(driver):
 
 
 def test_current_loop_gains_are_required():
-    ic = MotionIC(2, current_loop=True, speed_log2=8)
+    ic = ICPlan.build(2, current_loop=True, speed_log2=8)
     drv = ICDriver(FakeBus(ic), ic.regmap)
     with pytest.raises(DriverError, match=r"axis 0 kp_cur is required"):
         drv.configure_axis(0, KP_POS, KP_SPD, KI_SPD)

@@ -1,26 +1,16 @@
 """The IC through its register bus only, as the firmware sees it."""
 
 import pytest
-from amaranth.sim import Simulator
 
-from hdl.avalon import AvalonMaster
 from hdl.axis import FAULT_BIT
 from hdl.loops import GAIN_FORMAT
 from description.regmap import AXIS_MODES, GLOBAL_FAULTS, IC_ID, RegisterMap
 from hdl.top import MotionIC, MAX_AXES
 
+from bus_bench import run
+
 
 GLOBAL_BIT = {name: bit for bit, (name, _) in enumerate(GLOBAL_FAULTS)}
-
-
-def run(ic, bench):
-    sim = Simulator(ic)
-    sim.add_clock(1 / ic.clk_freq)
-
-    async def testbench(ctx):
-        await bench(ctx, AvalonMaster(ic.bus), ic.regmap.address)
-    sim.add_testbench(testbench)
-    sim.run()
 
 
 @pytest.fixture

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-from amaranth.sim import Simulator
 
 from reference.kinematics import forward
-from hdl.avalon import AvalonMaster
 from hdl.models.ik import encode_pose, solve_raw
 from description.regmap import AXIS_MODES
 from hdl.top import MotionIC
+
+from bus_bench import run
 
 
 @pytest.fixture(scope="module")
@@ -19,16 +19,6 @@ def rvm1_ic():
 def status_fields(status, dof):
     return dict(busy=status & 1, valid=status >> 1 & 1, out_of_reach=status >> 2 & 1,
                 joint_limit=status >> 3 & ((1 << dof) - 1))
-
-
-def run(ic, bench):
-    sim = Simulator(ic)
-    sim.add_clock(1 / ic.clk_freq)
-
-    async def testbench(ctx):
-        await bench(ctx, AvalonMaster(ic.bus), ic.regmap.address)
-    sim.add_testbench(testbench)
-    sim.run()
 
 
 async def request(ctx, bus, addr, raw, *, latency, elbow=0, apply=False):

@@ -1,33 +1,18 @@
-# amaranth: UnusedElaboratable=no
 """The float cascade against the bit-true model of the gateware loops: equal where no
 rounding is needed, within the derived bound otherwise."""
 
-import gc
 import math
-import warnings
 
 import numpy as np
 import pytest
-from amaranth.hdl import UnusedElaboratable
 
 from reference.float_controller import FloatCascade, float_cascades
 from hdl.models.loops import PIModel
 from firmware_model.scenarios import builtin_scenarios
-from hdl.axis import Axis
-from hdl.fixed import saturate_int
-from hdl.loops import GAIN_FORMAT
-from hdl.timers import LoopTimer
-from description.plan import ICPlan
+from description.fixed import saturate_int
+from description.formats import GAIN_FORMAT
+from description.plan import AxisPlan, ICPlan, TimerPlan
 
-
-@pytest.fixture(autouse=True)
-def collect_unused_designs():
-    """Designs built here only for their properties are never elaborated: collect them while
-    Amaranth's warning about unused elaboratables is silenced, not later in another test."""
-    yield
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UnusedElaboratable)
-        gc.collect()
 
 #: Seed 003 gains of J1: P 2.4, PI [3.17, 0.05].
 SEED_GAINS = (2.4, 3.17, 0.05)
@@ -73,7 +58,7 @@ def exact_multiple(raw_gain, shift, multiple=1):
 
 def run_both(axis, gains, positions, commands, *, currents=None):
     """Drive both cascades through the same samples; returns (float, fixed) duty arrays."""
-    ratio = LoopTimer().pos_ratio
+    ratio = TimerPlan().pos_ratio
     flt, fix = FloatCascade(axis, *gains), FixedCascade(axis, *gains)
     out_f, out_x = [], []
     for k, (pos, cmd) in enumerate(zip(positions, commands)):
@@ -90,13 +75,13 @@ def run_both(axis, gains, positions, commands, *, currents=None):
 
 def random_motion(rng, ticks, step_scale):
     """Integer encoder positions at the speed ticks of each position tick: a random walk."""
-    ratio = LoopTimer().pos_ratio
+    ratio = TimerPlan().pos_ratio
     steps = rng.integers(-step_scale, step_scale + 1, size=(ticks, ratio))
     return np.cumsum(steps.ravel()).reshape(ticks, ratio)
 
 
 def test_exact_gains_and_errors_give_equal_outputs():
-    axis = Axis()
+    axis = AxisPlan()
     kp_pos, kp_spd, ki_spd = 2.0, 3.0, 0.125
     pos_raw, spd_raw, ki_raw = (GAIN_FORMAT.quantize("k", k) for k in (kp_pos, kp_spd, ki_spd))
     assert GAIN_FORMAT.from_raw(pos_raw) == kp_pos       # exact binary fractions
@@ -117,7 +102,7 @@ def test_exact_gains_and_errors_give_equal_outputs():
 
 @pytest.mark.parametrize("seed", range(3))
 def test_general_gains_stay_within_the_rounding_bound(seed):
-    axis = Axis()
+    axis = AxisPlan()
     rng = np.random.default_rng(seed)
     # Random register values; small errors keep both loops away from their limits, where the
     # bound holds (it assumes the same hold decisions).
@@ -134,7 +119,7 @@ def test_general_gains_stay_within_the_rounding_bound(seed):
 
 
 def test_current_loop_exact_gains_equal_the_bit_true_cascade():
-    axis = Axis(current_loop=True)
+    axis = AxisPlan(current_loop=True)
     # Whole ADC-count errors times this gain are whole output counts.
     k_cur = 2.0 ** (axis.cur_loop.shift - GAIN_FORMAT.frac_bits)
     gains = (2.0, 3.0, 0.125, k_cur, k_cur)
@@ -151,7 +136,7 @@ def test_current_loop_exact_gains_equal_the_bit_true_cascade():
 
 
 def test_limits_and_gains_come_from_the_axis():
-    axis = Axis()
+    axis = AxisPlan()
     cascade = FloatCascade(axis, *SEED_GAINS)
     kp_pos = GAIN_FORMAT.from_raw(GAIN_FORMAT.quantize("kp", SEED_GAINS[0]))
     assert cascade.pos_loop.kp == kp_pos * 2.0 ** axis.pos_loop.scale_log2
@@ -171,13 +156,13 @@ def test_limits_and_gains_come_from_the_axis():
 
 
 def test_gain_errors_name_the_loop():
-    axis = Axis()
+    axis = AxisPlan()
     with pytest.raises(ValueError, match=r"speed loop ki = -1.0 does not fit its format UQ4.12"):
         FloatCascade(axis, 2.4, 3.17, -1.0)
     with pytest.raises(ValueError, match=r"kp_cur and ki_cur must be None"):
         FloatCascade(axis, *SEED_GAINS, kp_cur=1.0, ki_cur=0.1)
     with pytest.raises(ValueError, match=r"kp_cur and ki_cur are required"):
-        FloatCascade(Axis(current_loop=True), *SEED_GAINS)
+        FloatCascade(AxisPlan(current_loop=True), *SEED_GAINS)
 
 
 def test_one_cascade_per_axis_from_scenario_gains():
