@@ -145,6 +145,7 @@ def cmd_run(args):
     from pathlib import Path
 
     from cosim.outputs import write_plots, write_trace
+    from cosim.engines.workload import QUANTUM_S
     from cosim.run import RunOptions, run_scenario
     from description.plan import DEFAULT_CLOCK_HZ
 
@@ -152,8 +153,10 @@ def cmd_run(args):
     if args.robot is not None and args.robot != scenario.robot:
         raise CLIError(f"--robot {args.robot}: scenario {scenario.name} is written for "
                        f"{scenario.robot}")
+    quantum_s = QUANTUM_S if args.quantum_us is None else args.quantum_us * 1e-6
+    quantum = round(quantum_s * DEFAULT_CLOCK_HZ)
     options = RunOptions(engine=args.engine, controller=args.controller,
-                         quantum=round(args.quantum_us * 1e-6 * DEFAULT_CLOCK_HZ), settle=args.settle,
+                         quantum=quantum, settle=args.settle,
                          duration=args.duration, progress=not args.no_progress)
     if args.current_loop:
         scenario = replace(scenario, options=replace(scenario.options, current_loop=True))
@@ -300,7 +303,7 @@ def build_parser():
     p.add_argument("--controller", choices=("hdl", "float"), default="hdl",
                    help="hdl: the IC's fixed-point gateware (default); float: float64 cascade")
     p.add_argument("-o", "--output", default=None, help="folder for traces, plots, summary")
-    p.add_argument("--quantum-us", type=float, default=10.0,
+    p.add_argument("--quantum-us", type=float, default=None,
                    help="co-simulation quantum, us (default 10)")
     p.add_argument("--settle", type=float, default=0.3,
                    help="seconds of holding before the motion (default 0.3)")

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from description.errors import MotionICError
+from description.formats import ADC_BITS, LEG_STATES
 from description.plan import ICPlan
 from hdl.top import MotionIC
 
@@ -49,15 +50,13 @@ RESET_CYCLES = 4
 #: Clock cycles of one bus write and of one bus read (hdl.bus: reads have one wait state).
 WRITE_CYCLES, READ_CYCLES = 1, 2
 
-#: Leg-state index of :meth:`Engine.run`: ``high side on | low side on << 1``, so that a leg's
-#: two gate bits (``gates[2l]`` high side, ``gates[2l+1]`` low side) read as the index.
-LEG_STATES = ("off", "high", "low", "shoot_through")
+# Leg-state index of :meth:`Engine.run` (:data:`description.formats.LEG_STATES`):
+# ``high side on | low side on << 1``, so that a leg's two gate bits (``gates[2l]`` high side,
+# ``gates[2l+1]`` low side) read as the index. ADC_BITS: the width of one axis's signed
+# current sample in ``MotionIC.current``.
 
 #: Bit of each encoder pin in an edge's ``pins`` value.
 PIN_BITS = {"a": 0, "b": 1, "z": 2}
-
-#: Width of one axis's signed current sample in ``MotionIC.current``.
-ADC_BITS = 12
 
 #: One encoder edge: from absolute cycle ``cycle`` on, the pins of ``axis`` are ``pins``.
 #: Aligned, so that a compiled harness reads the array in place (16 bytes per edge).
