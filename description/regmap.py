@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from .fixed import Q, QFormat
-from .robot import POSE_NAMES
+from .poses import POSE_NAMES
 from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, GAIN_FORMAT, LENGTH_FORMAT, POSITION_FORMAT,
                       SPEED_FORMAT, SPEED_REF_FORMAT)
 

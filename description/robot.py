@@ -32,6 +32,8 @@ from typing import Mapping
 
 import numpy as np
 
+from .poses import POSE_NAMES
+
 from .errors import ConfigError
 from .tables import Table
 
@@ -45,9 +47,6 @@ __all__ = [
 #: Default clearance of the tool point from the J1 axis, m (:attr:`Robot.axis_clearance`).
 AXIS_CLEARANCE = 1e-3
 
-#: Names of the pose coordinates of each kinematic structure.
-POSE_NAMES = MappingProxyType({"rvm1": ("x", "y", "z", "pitch", "roll"),
-                               "scara": ("x", "y", "z", "yaw")})
 
 #: Folder of the built-in descriptions.
 ROBOTS_DIR = Path(__file__).with_name("robots")
