@@ -6,10 +6,25 @@ netlist found in a build tree can always be traced back and regenerated.
 Every block is clocked by one ``sync`` domain with an asynchronous reset (:func:`sync_domain`):
 ``rst`` clears the registers at once and must be released synchronously to ``clk``. The
 simulators use the same domain, so the Verilog and the Amaranth simulation agree.
+
+Yosys writes each combinational process as ``always @*`` and, so that it also runs at time
+zero, makes it read a per-module trigger, ``reg \\$auto$...dump_module$N = 0``, through an
+empty ``if``. That trigger fires only under Verilog-2005 semantics, where a declaration's
+initial value is an assignment at time zero. Under IEEE 1800 (``iverilog -g2012``, which is
+what cocotb compiles with) the value is there before time zero and no event comes of it, so a
+process whose inputs all start at their reset values never runs, and a register it feeds,
+TRIP_MASK for one, loads X on the first clock edge. Yosys also leaves the ``if`` out of a
+process with a single assignment. :func:`to_verilog` therefore sets every trigger with a
+nonblocking assignment in an ``initial`` block, which takes effect once every process has
+started and is waiting at its ``@*``, under both semantics, and gives the single-assignment
+processes the ``if`` as well. (Verilator settles combinational logic by itself and needs no
+trigger.) The logic does not change: only the empty ``if``s read the trigger, and running a
+combinational process again with the same inputs gives the values it already computed.
 """
 
 import hashlib
 import json
+import re
 import sys
 from dataclasses import dataclass
 from importlib import metadata
@@ -29,10 +44,41 @@ def sync_domain(name="sync"):
     return ClockDomain(name, async_reset=True)
 
 
+_MODULE = re.compile(r"^module\b.*?^endmodule\b", re.M | re.S)
+_TRIGGER = re.compile(r"^  reg (?P<name>\\\$auto\$verilog_backend\.cc:\d+:dump_module\$\d+ ) = 0;$",
+                      re.M)
+_PROCESS = re.compile(r"^  always @\*", re.M)
+_ONE_ASSIGNMENT = re.compile(r"^  always @\*\n(?P<statement>    [^\n]*;)$", re.M)
+
+
+def _time_zero_trigger(module):
+    """``module`` (one Yosys module's text) with its ``always @*`` processes sure to run at
+    time zero under Verilog-2005 and IEEE 1800 semantics alike (see the module docstring)."""
+    processes = len(_PROCESS.findall(module))
+    if not processes:
+        return module
+    triggers = _TRIGGER.findall(module)
+    if len(triggers) != 1:
+        raise RuntimeError(f"expected one always @* trigger in {module.splitlines()[0]!r}, "
+                           f"found {len(triggers)}")
+    trigger = triggers[0]
+    module = _TRIGGER.sub(lambda _: f"  reg {trigger};\n  initial {trigger} <= 1'h0;", module)
+    guard = f"    if ({trigger}) begin end"
+    module = _ONE_ASSIGNMENT.sub(
+        lambda match: f"  always @* begin\n{guard}\n{match['statement']}\n  end", module)
+    guarded = module.count(f"  always @* begin\n{guard}\n")
+    if guarded != processes:
+        raise RuntimeError(f"{processes - guarded} always @* processes without the trigger "
+                           f"in {module.splitlines()[0]!r}")
+    return module
+
+
 def to_verilog(elaboratable, name, **kwargs):
     """Verilog text of ``elaboratable`` as module ``name``, its domain from
-    :func:`sync_domain` (``clk`` and ``rst`` become ports)."""
-    return verilog.convert(elaboratable, name=name, missing_domain=sync_domain, **kwargs)
+    :func:`sync_domain` (``clk`` and ``rst`` become ports), every combinational process
+    triggered at time zero in every simulator (see the module docstring)."""
+    text = verilog.convert(elaboratable, name=name, missing_domain=sync_domain, **kwargs)
+    return _MODULE.sub(lambda match: _time_zero_trigger(match[0]), text)
 
 
 @dataclass(frozen=True)
