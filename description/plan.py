@@ -504,6 +504,10 @@ class AxisPlan:
 
 # --- the IC ---------------------------------------------------------------------------------
 
+#: The servo part's architectures: one loop datapath per loop type serving every axis
+#: (:class:`hdl.loops.SharedLoops`, the default), or a datapath per axis and loop.
+SERVO_ARCHITECTURES = ("shared", "per_axis")
+
 _AXIS_FIELDS = ("pwm_freq", "dead_time", "qep_filter", "speed_width", "pos_scale_log2",
                 "spd_scale_log2", "cur_scale_log2", "current_limit")
 
@@ -531,6 +535,8 @@ class ICPlan:
         Verilog header records them.
     regmap : RegisterMap
         The address space of this configuration.
+    servo : str
+        One of :data:`SERVO_ARCHITECTURES`.
     """
 
     n_axes: int
@@ -542,10 +548,11 @@ class ICPlan:
     ik_options: MappingProxyType
     axis_options: MappingProxyType
     regmap: RegisterMap = field(repr=False, compare=False)
+    servo: str = "shared"
 
     @classmethod
     def build(cls, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
-              speed_log2=15, pos_ratio=2, ik_kwargs=None, **axis_kwargs):
+              speed_log2=15, pos_ratio=2, ik_kwargs=None, servo="shared", **axis_kwargs):
         """Validate a configuration and derive every block's plan.
 
         Parameters
@@ -562,6 +569,9 @@ class ICPlan:
             Loop timing, see :class:`TimerPlan`.
         ik_kwargs : dict or None
             Precision and unrolling parameters of the IK unit.
+        servo : str
+            ``"shared"`` (one datapath per loop type for all axes; axis ``k``'s loops
+            sample and answer ``k`` cycles after the common tick) or ``"per_axis"``.
         axis_kwargs
             Further :class:`AxisPlan` parameters (``pwm_freq``, ``dead_time``, ...).
         """
@@ -579,6 +589,9 @@ class ICPlan:
             raise ValueError(f"n_axes must be an integer in [1, {MAX_AXES}], not {n_axes!r}")
         if not clk_freq > 0:
             raise ValueError(f"clk_freq must be > 0 Hz, not {clk_freq!r}")
+        if servo not in SERVO_ARCHITECTURES:
+            raise ValueError(f"servo must be one of {', '.join(SERVO_ARCHITECTURES)}, "
+                             f"not {servo!r}")
         unknown = sorted(set(axis_kwargs) - set(_AXIS_FIELDS))
         if unknown:
             raise TypeError(f"unknown axis parameter {unknown[0]!r}; the axis takes "
@@ -598,7 +611,8 @@ class ICPlan:
         return cls(n_axes=n_axes, clk_freq=clk_freq, current_loop=bool(current_loop),
                    robot=robot, timer=timer, axis=axis,
                    ik_options=MappingProxyType(dict(ik_kwargs or {})),
-                   axis_options=MappingProxyType(dict(axis_kwargs)), regmap=regmap)
+                   axis_options=MappingProxyType(dict(axis_kwargs)), regmap=regmap,
+                   servo=servo)
 
     @property
     def has_ik(self):
@@ -613,10 +627,18 @@ class ICPlan:
         """Whole clock cycles in ``seconds`` (rounded to the nearest)."""
         return round(seconds * self.clk_freq)
 
+    def loop_offset(self, axis):
+        """Cycles by which axis ``axis``'s loops sample and answer later than a lone axis's:
+        with the shared servo the axes take the one datapath in turn, one per cycle."""
+        if not _is_int(axis) or not 0 <= axis < self.n_axes:
+            raise ValueError(f"axis must be an integer in [0, {self.n_axes - 1}], "
+                             f"not {axis!r}")
+        return axis if self.servo == "shared" else 0
+
     @property
     def parameters(self):
         """What made this IC, for the header of generated Verilog."""
         robot = {"robot": self.robot.name} if self.robot is not None else {}
         return {**robot, "n_axes": self.n_axes, "clk_freq": self.clk_freq,
                 "current_loop": self.current_loop, "speed_log2": self.timer.speed_log2,
-                "pos_ratio": self.timer.pos_ratio, **self.axis_options}
+                "pos_ratio": self.timer.pos_ratio, "servo": self.servo, **self.axis_options}

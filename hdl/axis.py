@@ -13,13 +13,13 @@ ADC counts (Q11.0). Loop gains are UQ4.12 registers with a fixed per-loop power-
 (``*_scale_log2``; see :class:`hdl.loops.PI`).
 """
 
-from amaranth.hdl import Module, Signal, Mux, Cat, signed
+from amaranth.hdl import Elaboratable, Module, Signal, Mux, Cat, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from description.plan import DEFAULT_CLOCK_HZ
 
-from .loops import PI, GAIN_FORMAT
+from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
 from .pwm import PWM
 from .qep import QEP
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
@@ -29,7 +29,7 @@ from .registers import layout
 from .speed import SpeedEstimator
 
 
-__all__ = ["Axis", "FAULT_BIT"]
+__all__ = ["Axis", "AxisGroup", "FAULT_BIT"]
 
 
 #: Bit index of each axis fault, by name.
@@ -47,6 +47,11 @@ cur_scale_log2, current_loop, current_limit
     plan : AxisPlan or None
         The whole configuration at once (what :class:`hdl.top.MotionIC` passes); the
         parameters above are then not used. Every sub-block is built from its part of it.
+    shared_loops : bool
+        Leave the loops' datapaths out: the axis then drives one port per loop
+        (``pos_link``, ``spd_link``, ``cur_link``, each :func:`hdl.loops.loop_signature`
+        flipped) that the IC connects to the :class:`hdl.loops.SharedLoops` serving all its
+        axes. False (the default) gives the axis a :class:`hdl.loops.PI` per loop.
 
     Members
     -------
@@ -84,7 +89,7 @@ cur_scale_log2, current_loop, current_limit
 
     def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, pwm_freq=18e3, dead_time=64, qep_filter=4,
                  speed_width=16, pos_scale_log2=-7, spd_scale_log2=5, cur_scale_log2=0,
-                 current_loop=False, current_limit=1800, plan=None):
+                 current_loop=False, current_limit=1800, plan=None, shared_loops=False):
         self._plan = plan = plan_of(
             AxisPlan, plan, clk_freq, pwm_freq=pwm_freq, dead_time=dead_time,
             qep_filter=qep_filter, speed_width=speed_width, pos_scale_log2=pos_scale_log2,
@@ -94,9 +99,15 @@ cur_scale_log2, current_loop, current_limit
         self._pwm = PWM(plan=plan.pwm)
         self._qep = QEP(plan=plan.qep)
         self._speed = SpeedEstimator(plan=plan.speed_estimator)
-        self._pos_loop = PI(plan=plan.pos_loop)
-        self._spd_loop = PI(plan=plan.spd_loop)
-        self._cur_loop = PI(plan=plan.cur_loop) if current_loop else None
+        self._shared = shared = bool(shared_loops)
+        if shared:
+            # The loops' facts (shift, limits, latency) still read as the axis's own.
+            self._pos_loop, self._spd_loop = plan.pos_loop, plan.spd_loop
+            self._cur_loop = plan.cur_loop if current_loop else None
+        else:
+            self._pos_loop = PI(plan=plan.pos_loop)
+            self._spd_loop = PI(plan=plan.spd_loop)
+            self._cur_loop = PI(plan=plan.cur_loop) if current_loop else None
         nf = len(AXIS_FAULTS)
         ports = {
             "a": In(1), "b": In(1), "z": In(1),
@@ -124,7 +135,17 @@ cur_scale_log2, current_loop, current_limit
                 "kp_cur": In(GAIN_FORMAT.shape), "ki_cur": In(GAIN_FORMAT.shape),
                 "cur_sample": Out(CURRENT_FORMAT.shape), "cur_ref": Out(CURRENT_FORMAT.shape),
             })
+        if shared:
+            ports["pos_link"] = In(loop_signature(plan.pos_loop))
+            ports["spd_link"] = In(loop_signature(plan.spd_loop))
+            if current_loop:
+                ports["cur_link"] = In(loop_signature(plan.cur_loop))
         super().__init__(ports)
+
+    @property
+    def shared_loops(self):
+        """Whether the loops' datapaths are outside the axis (see ``shared_loops``)."""
+        return self._shared
 
     # Derived facts, read by the bus, the firmware model and the tests.
     @property
@@ -156,8 +177,11 @@ cur_scale_log2, current_loop, current_limit
         m = Module()
         m.submodules.qep = qep = self._qep
         m.submodules.speed = speed = self._speed
-        m.submodules.pos_loop = pos_loop = self._pos_loop
-        m.submodules.spd_loop = spd_loop = self._spd_loop
+        if self._shared:
+            pos_loop, spd_loop = self.pos_link, self.spd_link
+        else:
+            m.submodules.pos_loop = pos_loop = self._pos_loop
+            m.submodules.spd_loop = spd_loop = self._spd_loop
         m.submodules.pwm = pwm = self._pwm
 
         fault = Signal(len(AXIS_FAULTS))
@@ -212,7 +236,10 @@ cur_scale_log2, current_loop, current_limit
         events = Signal(layout(AXIS_FAULT_FIELDS))
         duty_loop = spd_loop.out
         if self._plan.current_loop:
-            m.submodules.cur_loop = cur_loop = self._cur_loop
+            if self._shared:
+                cur_loop = self.cur_link
+            else:
+                m.submodules.cur_loop = cur_loop = self._cur_loop
             cur_sample = Signal(CURRENT_FORMAT.shape)
             take = Signal()
             m.d.sync += take.eq(pwm.sync)
@@ -253,4 +280,46 @@ cur_scale_log2, current_loop, current_limit
         m.d.sync += fault.eq(kept | (trip_now << FAULT_BIT["tripped"]))
         # The axis stays tripped until its fault bits are cleared (re-arm).
         m.d.comb += tripped.eq(fault[FAULT_BIT["tripped"]])
+        return m
+
+
+class AxisGroup(Elaboratable):
+    """``n`` axes of one plan and, for the shared servo, the loop datapaths they take in turn
+    (:class:`hdl.loops.SharedLoops`, one per loop type): the servo part of the IC, whose
+    ports are the axes' own. Axis ``k``'s loops sample and answer ``k`` cycles after a tick
+    common to all axes (:meth:`description.plan.ICPlan.loop_offset`).
+
+    Parameters
+    ----------
+    plan : AxisPlan
+        The plan of every axis.
+    n : int
+        Number of axes, >= 1.
+    shared : bool
+        Shared loop datapaths (True) or a datapath per axis and loop.
+    """
+
+    def __init__(self, plan, n, *, shared=True):
+        if not isinstance(plan, AxisPlan):
+            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        self.plan = plan
+        self.shared = bool(shared)
+        self.axes = [Axis(plan=plan, shared_loops=self.shared) for _ in range(n)]
+        self.engines = {}
+        if self.shared:
+            loops = {"pos": plan.pos_loop, "spd": plan.spd_loop}
+            if plan.current_loop:
+                loops["cur"] = plan.cur_loop
+            self.engines = {name: SharedLoops(plan=loop, n=n) for name, loop in loops.items()}
+
+    def elaborate(self, platform):
+        m = Module()
+        for name, engine in self.engines.items():
+            m.submodules[f"{name}_loops"] = engine
+            for k, axis in enumerate(self.axes):
+                wiring.connect(m, getattr(axis, f"{name}_link"), engine.ch[k])
+        for k, axis in enumerate(self.axes):
+            m.submodules[f"axis{k}"] = axis
         return m

@@ -15,7 +15,7 @@ from description.plan import ICPlan
 from .axis import Axis
 from .cordic import Cordic
 from .ik import IK, IKPlan
-from .loops import PI
+from .loops import PI, SharedLoops
 from .pwm import PWM
 from .qep import QEP
 from .speed import SpeedEstimator
@@ -111,6 +111,30 @@ def _pi(pick):
     return make
 
 
+def _servo_plan(plan, servo):
+    """``plan`` without its IK unit, with the servo architecture ``servo``."""
+    return ICPlan.build(plan.n_axes, clk_freq=plan.clk_freq, current_loop=plan.current_loop,
+                        speed_log2=plan.timer.speed_log2, pos_ratio=plan.timer.pos_ratio,
+                        servo=servo, **plan.axis_options)
+
+
+def _servo(servo):
+    def make(build):
+        part = _servo_plan(build.plan, servo)
+        return MotionIC(plan=part), part.parameters
+    return make
+
+
+def _shared(pick):
+    def make(build):
+        loop = pick(build.plan.axis)
+        if loop is None:
+            return None
+        n = build.plan.n_axes
+        return SharedLoops(plan=loop, n=n), {**loop.parameters, "n": n}
+    return make
+
+
 def _ik_plan(build):
     plan = build.plan
     return IKPlan(plan.robot, **plan.ik_options) if plan.has_ik else None
@@ -154,8 +178,16 @@ CATALOGUE = {block.name: block for block in (
     Block("ik_scara", "the IK unit", _ik, synth=True, robot="scara"),
     Block("motion_ic", "the whole IC",
           _from_plan(MotionIC, lambda plan: plan), verilog=True, synth=True),
-    Block("axis", "axis 0", _from_plan(Axis, lambda plan: plan.axis),
+    Block("servo", "the IC without its IK unit: axes, shared loop datapaths, timer, bus",
+          _servo("shared"), synth=True),
+    Block("servo_per_axis", "the IC without its IK unit, a loop datapath per axis",
+          _servo("per_axis"), synth=True),
+    Block("axis", "axis 0, its loops outside (the shared servo's axis)",
+          lambda build: (Axis(plan=build.plan.axis, shared_loops=True),
+                         build.plan.axis.parameters),
           verilog=True, synth=True),
+    Block("axis_per_axis", "axis 0 with a loop datapath of its own",
+          _from_plan(Axis, lambda plan: plan.axis), synth=True),
     Block("qep", "quadrature decoder of axis 0",
           _from_plan(QEP, lambda plan: plan.axis.qep), verilog=True, synth=True),
     Block("pwm", "H-bridge PWM of axis 0",
@@ -171,6 +203,12 @@ CATALOGUE = {block.name: block for block in (
           verilog=True, synth=True),
     Block("pi_current", "current loop of axis 0 (current-loop builds)",
           _pi(lambda axis: axis.cur_loop), verilog=True),
+    Block("shared_position", "the position-loop datapath all axes share",
+          _shared(lambda axis: axis.pos_loop), verilog=True, synth=True),
+    Block("shared_speed", "the speed-loop datapath all axes share",
+          _shared(lambda axis: axis.spd_loop), verilog=True, synth=True),
+    Block("shared_current", "the current-loop datapath all axes share (current-loop builds)",
+          _shared(lambda axis: axis.cur_loop), verilog=True),
     Block("ik", "the IK unit of the IC (builds with a robot)", _ik, verilog=True),
 )}
 

@@ -24,7 +24,7 @@ the integration would push it. Both events raise the ``windup`` pulse, an output
 The same arithmetic is modelled bit for bit in :mod:`hdl.models.loops`.
 """
 
-from amaranth.hdl import Module, Signal, Mux, signed
+from amaranth.hdl import Array, Cat, Module, Signal, Mux, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -34,7 +34,7 @@ from .fixed import Rounding, hdl_shift_round
 from .plans import LoopPlan, Planned, plan_of
 
 
-__all__ = ["PI", "GAIN_FORMAT"]
+__all__ = ["PI", "SharedLoops", "loop_signature", "GAIN_FORMAT"]
 
 
 
@@ -80,10 +80,11 @@ class PI(Planned, wiring.Component):
     """
 
     def __init__(self, *, in_format=None, out_limit=None, out_frac_bits=0, scale_log2=0,
-                 gain_format=GAIN_FORMAT, integral=True, plan=None):
+                 gain_format=GAIN_FORMAT, integral=True, plan=None, external_state=False):
         self._plan = plan = plan_of(LoopPlan, plan, in_format=in_format, out_limit=out_limit,
                                     out_frac_bits=out_frac_bits, scale_log2=scale_log2,
                                     gain_format=gain_format, integral=integral)
+        self._external = bool(external_state)
         ports = {
             "setpoint": In(plan.in_format.shape),
             "feedback": In(plan.in_format.shape),
@@ -97,14 +98,31 @@ class PI(Planned, wiring.Component):
         }
         if plan.integral:
             ports["ki"] = In(plan.gain_format.shape)
+        if self._external:
+            # The state lives outside (one datapath serving many loops, see
+            # :class:`SharedLoops`): the integrator comes in, and the stage-5 values are shown
+            # before their register so the owner can register them per loop.
+            ports.update({
+                "next_valid": Out(1), "next_out": Out(signed(plan.out_width)),
+                "next_sat": Out(1), "next_windup": Out(1),
+            })
+            if plan.integral:
+                ports.update({"acc_in": In(signed(self.accumulator_width)),
+                              "next_acc": Out(signed(self.accumulator_width))})
         super().__init__(ports)
+
+    @property
+    def accumulator_width(self):
+        """Width of the integrator register: two guard bits over the clamp, so that
+        ``I + ki*e`` and ``p + I`` never overflow."""
+        return max(self.product_width, self.integrator_limit.bit_length() + 1) + 2
 
 
     def elaborate(self, platform):
         m = Module()
         ew, pw = self.error_width, self.product_width
-        # Two guard bits over the clamp so that I + ki*e and p + I never overflow.
-        aw = max(pw, self.integrator_limit.bit_length() + 1) + 2
+        aw = self.accumulator_width
+        external = self._external
 
         # Stage 1: error, sampled at the strobe so a setpoint write mid-evaluation is harmless.
         err = Signal(signed(ew))
@@ -137,7 +155,11 @@ class PI(Planned, wiring.Component):
             inc_up, inc_down = Signal(), Signal()
             prop3 = Signal(signed(pw))
             s3 = Signal()
-            m.d.comb += trial.eq(acc + inc)
+            acc3 = Signal(signed(aw))
+            m.d.comb += trial.eq((self.acc_in if external else acc) + inc)
+            if external:
+                with m.If(s2):
+                    m.d.sync += acc3.eq(self.acc_in)
             with m.If(s2):
                 m.d.sync += [
                     candidate.eq(Mux(trial > ilim, ilim, Mux(trial < -ilim, -ilim, trial))),
@@ -164,13 +186,17 @@ class PI(Planned, wiring.Component):
             wind4 = Signal()
             with m.If(s3):
                 m.d.sync += [
-                    acc.eq(Mux(hold, acc, candidate)),
+                    acc.eq(Mux(hold, acc3 if external else acc, candidate)),
                     prop4.eq(prop3),
                     wind4.eq(hold | clamp_hit),
                 ]
             m.d.sync += s4.eq(s3 & ~self.reset)
             # Stage 5: output from the integrator actually kept.
             y, hi, lo = clip_out(prop4 + acc)
+            if external:
+                m.d.comb += [self.next_valid.eq(s4), self.next_out.eq(y),
+                             self.next_sat.eq(hi | lo), self.next_windup.eq(wind4),
+                             self.next_acc.eq(acc)]
             with m.If(s4):
                 m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(wind4)]
             m.d.sync += s_out.eq(s4 & ~self.reset)
@@ -178,6 +204,9 @@ class PI(Planned, wiring.Component):
                 m.d.sync += acc.eq(0)
         else:
             y, hi, lo = clip_out(prop)
+            if external:
+                m.d.comb += [self.next_valid.eq(s2), self.next_out.eq(y),
+                             self.next_sat.eq(hi | lo), self.next_windup.eq(0)]
             with m.If(s2):
                 m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(0)]
             m.d.sync += s_out.eq(s2 & ~self.reset)
@@ -188,4 +217,138 @@ class PI(Planned, wiring.Component):
             m.d.sync += [self.sat.eq(0), self.windup.eq(0)]
         with m.If(self.reset):
             m.d.sync += [self.out.eq(0), self.sat.eq(0), self.windup.eq(0)]
+        return m
+
+
+def loop_signature(plan):
+    """The ports of one loop as its user sees them on :class:`PI` (``setpoint``...
+    ``windup``); a :class:`SharedLoops` offers one such port per loop it serves, and an
+    :class:`hdl.axis.Axis` built with shared loops drives one (flipped) per loop."""
+    members = {
+        "setpoint": In(plan.in_format.shape),
+        "feedback": In(plan.in_format.shape),
+        "strobe": In(1),
+        "kp": In(plan.gain_format.shape),
+        "reset": In(1),
+        "out": Out(signed(plan.out_width)),
+        "valid": Out(1),
+        "sat": Out(1),
+        "windup": Out(1),
+    }
+    if plan.integral:
+        members["ki"] = In(plan.gain_format.shape)
+    return wiring.Signature(members)
+
+
+class SharedLoops(Planned, wiring.Component):
+    """One :class:`PI` datapath evaluating ``n`` loops of the same plan (the same loop of
+    ``n`` axes), with the per-loop state (integrator, output, flags) in registers beside it.
+
+    Each port ``ch[k]`` behaves as a :class:`PI` of its own, with one difference of timing:
+    loops strobed in the same cycle are taken one per cycle in index order, so loop ``k``
+    samples its ``setpoint`` and ``feedback`` ``k`` cycles after a common strobe (in general:
+    in the first cycle no lower-numbered loop is waiting) and shows its result that many
+    cycles later than a :class:`PI` would. With ``n = 1`` it is a :class:`PI` cycle for cycle
+    (for strobes at least :attr:`latency` cycles apart: the integrator is not forwarded
+    between evaluations in flight together).
+    The arithmetic is the :class:`PI`'s, so :mod:`hdl.models.loops` holds per evaluation.
+
+    A loop strobed again while it still waits to be taken is taken once; the loop timer's
+    periods are tens of thousands of cycles, the wait at most ``n - 1``.
+
+    Parameters
+    ----------
+    plan : LoopPlan
+        The loops' configuration.
+    n : int
+        Number of loops served, in [1, 64].
+    """
+
+    def __init__(self, *, plan, n):
+        if not isinstance(plan, LoopPlan):
+            raise TypeError(f"plan must be a LoopPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
+            raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
+        self._plan = plan
+        self._n = n
+        super().__init__({"ch": Out(loop_signature(plan)).array(n)})
+
+    @property
+    def n(self):
+        return self._n
+
+    @property
+    def worst_latency(self):
+        """Cycles from a common strobe to the last loop's ``valid``."""
+        return self._plan.latency + self._n - 1
+
+    def elaborate(self, platform):
+        m = Module()
+        plan, n = self._plan, self._n
+        m.submodules.core = core = PI(plan=plan, external_state=True)
+        ch = self.ch
+        latency = plan.latency
+        # Per-loop state: the integrator (PI only) and the shown output and flags.
+        accs = [Signal(signed(core.accumulator_width), name=f"acc{k}") for k in range(n)]
+        outs = [Signal(signed(plan.out_width), name=f"out{k}") for k in range(n)]
+        pending = Signal(n)    # strobed, not taken yet
+
+        # Take the lowest-numbered loop that is strobed now or waiting.
+        want = Signal(n)
+        m.d.comb += want.eq(Cat(*[(ch[k].strobe | pending[k]) & ~ch[k].reset
+                                  for k in range(n)]))
+        issue = Signal()
+        index = Signal(range(n))
+        m.d.comb += issue.eq(want.any())
+        for k in reversed(range(n)):
+            with m.If(want[k]):
+                m.d.comb += index.eq(k)
+
+        # The index travels with its evaluation, and so does its liveness: a reset of the
+        # loop an evaluation belongs to kills it in whichever stage it is, as in a lone PI.
+        resets = Cat(*[c.reset for c in ch])
+        stage_index, stage_live = [index], [issue]
+        for s in range(1, latency):
+            nxt, live = Signal(range(n), name=f"index{s}"), Signal(name=f"live{s}")
+            m.d.sync += [nxt.eq(stage_index[-1]),
+                         live.eq(stage_live[-1] & ~resets.bit_select(stage_index[-1], 1))]
+            stage_index.append(nxt)
+            stage_live.append(live)
+
+        def pick(values, sel):
+            return Array(values)[sel] if n > 1 else values[0]
+
+        m.d.comb += [
+            core.setpoint.eq(pick([c.setpoint for c in ch], index)),
+            core.feedback.eq(pick([c.feedback for c in ch], index)),
+            core.strobe.eq(issue),
+            core.reset.eq(0),
+            core.kp.eq(pick([c.kp for c in ch], stage_index[1])),
+        ]
+        if plan.integral:
+            m.d.comb += [
+                core.ki.eq(pick([c.ki for c in ch], stage_index[1])),
+                core.acc_in.eq(pick(accs, stage_index[2])),
+            ]
+
+        done = stage_index[latency - 1]
+        for k in range(n):
+            c = ch[k]
+            taken = issue & (index == k)
+            result = stage_live[-1] & (done == k) & ~c.reset
+            with m.If(taken):
+                m.d.sync += pending[k].eq(0)
+            with m.Elif(c.strobe):
+                m.d.sync += pending[k].eq(1)
+            m.d.sync += [c.valid.eq(result), c.sat.eq(result & core.next_sat),
+                         c.windup.eq(result & core.next_windup)]
+            with m.If(result):
+                m.d.sync += outs[k].eq(core.next_out)
+                if plan.integral:
+                    m.d.sync += accs[k].eq(core.next_acc)
+            with m.If(c.reset):
+                m.d.sync += [outs[k].eq(0), pending[k].eq(0)]
+                if plan.integral:
+                    m.d.sync += accs[k].eq(0)
+            m.d.comb += c.out.eq(outs[k])
         return m

@@ -11,7 +11,7 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ, MAX_AXES
 from description.robot import POSE_NAMES
 
-from .axis import Axis
+from .axis import AxisGroup
 from .bus import RegisterBank, avalon_signature
 from .ik import IK, IKPlan, ik_signature
 from .registers import layout
@@ -45,7 +45,9 @@ class _ICLogic(Planned):
 
     def _build_parts(self, plan):
         self._plan = plan
-        self._axes = [Axis(plan=plan.axis) for _ in range(plan.n_axes)]
+        self._servo = AxisGroup(plan.axis, plan.n_axes, shared=plan.servo == "shared")
+        self._axes = self._servo.axes
+        self._engines = self._servo.engines
         self._timer = LoopTimer(plan=plan.timer)
         self._regmap = plan.regmap
 
@@ -86,8 +88,8 @@ class _ICLogic(Planned):
 
         any_fault = g_fault.any()
         pos_cmds = []
+        m.submodules.servo = self._servo
         for n, axis in enumerate(self._axes):
-            m.submodules[f"axis{n}"] = axis
             any_fault = any_fault | axis.fault.any()
             pos_cmds.append(self._wire_axis(m, io, bank, n, axis, timer))
         if ik is not None:
@@ -238,6 +240,9 @@ class MotionIC(_ICLogic, wiring.Component):
         Speed-loop periods per position-loop period (2: 762.9 Hz).
     current_loop : bool
         Give every axis the inner PI current loop (seed 000's cascade).
+    servo : str
+        ``"shared"`` (default: one loop datapath per loop type for all axes) or
+        ``"per_axis"``; see :meth:`description.plan.ICPlan.build`.
     axis_kwargs
         Further parameters of every :class:`hdl.axis.Axis` (``pwm_freq``, ``dead_time``,
         ``qep_filter``, ``*_scale_log2``, ``current_limit``...).
@@ -260,11 +265,13 @@ class MotionIC(_ICLogic, wiring.Component):
     """
 
     def __init__(self, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
-                 speed_log2=15, pos_ratio=2, ik_kwargs=None, plan=None, **axis_kwargs):
+                 speed_log2=15, pos_ratio=2, ik_kwargs=None, servo="shared", plan=None,
+                 **axis_kwargs):
         if plan is None:
             plan = ICPlan.build(n_axes, robot=robot, clk_freq=clk_freq,
                                 current_loop=current_loop, speed_log2=speed_log2,
-                                pos_ratio=pos_ratio, ik_kwargs=ik_kwargs, **axis_kwargs)
+                                pos_ratio=pos_ratio, ik_kwargs=ik_kwargs, servo=servo,
+                                **axis_kwargs)
         elif not isinstance(plan, ICPlan):
             raise TypeError(f"plan must be an ICPlan, not {plan!r}")
         self._build_parts(plan)
@@ -279,6 +286,12 @@ class MotionIC(_ICLogic, wiring.Component):
     @property
     def timer(self):
         return self._timer
+
+    @property
+    def loop_engines(self):
+        """The shared loop datapaths by loop (``pos``, ``spd``, ``cur``); empty for the
+        per-axis servo."""
+        return dict(self._engines)
 
     @property
     def ik(self):

@@ -1,0 +1,256 @@
+"""The shared servo: one loop datapath serving every axis (:class:`hdl.loops.SharedLoops`),
+against a lone :class:`hdl.loops.PI` cycle for cycle and against the loop and axis models."""
+
+import gc
+import random
+import warnings
+
+import pytest
+from amaranth.hdl import Elaboratable, Module
+from amaranth.hdl import UnusedElaboratable
+from amaranth.sim import Simulator
+
+from description.fixed import Q
+from description.plan import AxisPlan, LoopPlan
+from description.regmap import AXIS_MODES
+from hdl.axis import AxisGroup
+from hdl.loops import GAIN_FORMAT, PI, SharedLoops
+from hdl.models.axis import expected, random_program
+from hdl.models.loops import PIModel
+
+from test_axis import move, settle_cycles
+
+
+PLANS = {
+    "pi": LoopPlan(in_format=Q(15, 8), out_limit=1389, scale_log2=5),
+    "p": LoopPlan(in_format=Q(31, 0), out_limit=(1 << 23) - 1, out_frac_bits=8,
+                  scale_log2=-7, integral=False),
+}
+
+
+class _Pair(Elaboratable):
+    def __init__(self, plan):
+        self.pi = PI(plan=plan)
+        self.shared = SharedLoops(plan=plan, n=1)
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.pi, m.submodules.shared = self.pi, self.shared
+        return m
+
+
+@pytest.mark.parametrize("kind", sorted(PLANS))
+def test_one_loop_is_a_pi_cycle_for_cycle(kind):
+    """Random strobes (at least a latency apart: the contract), resets (also in the middle
+    of an evaluation), inputs and gains."""
+    plan = PLANS[kind]
+    dut = _Pair(plan)
+    ch = dut.shared.ch[0]
+    rng = random.Random(5)
+    fmt = plan.in_format
+    inputs = ["setpoint", "feedback", "strobe", "kp", "reset"] + (["ki"] if plan.integral else [])
+    outputs = ["out", "valid", "sat", "windup"]
+    seen = {"valid": 0, "sat": 0, "windup": 0}
+
+    async def bench(ctx):
+        last_strobe = -plan.latency
+        for cycle in range(3000):
+            values = {
+                "setpoint": rng.randint(fmt.min_raw, fmt.max_raw) if rng.random() < 0.3
+                else rng.randint(-3000, 3000),
+                "feedback": rng.randint(-3000, 3000),
+                "strobe": int(rng.random() < 0.15 and cycle - last_strobe >= plan.latency),
+                "kp": rng.choice([0, GAIN_FORMAT.max_raw, rng.randint(0, GAIN_FORMAT.max_raw)]),
+                "ki": rng.randint(0, GAIN_FORMAT.max_raw),
+                "reset": int(rng.random() < 0.03),
+            }
+            if values["strobe"]:
+                last_strobe = cycle
+            for name in inputs:
+                ctx.set(getattr(dut.pi, name), values[name])
+                ctx.set(getattr(ch, name), values[name])
+            await ctx.tick()
+            for name in outputs:
+                assert ctx.get(getattr(ch, name)) == ctx.get(getattr(dut.pi, name)), \
+                    f"{name} differs in cycle {cycle}"
+            for name in seen:
+                seen[name] += ctx.get(getattr(dut.pi, name))
+
+    sim = Simulator(dut)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    assert seen["valid"] > 100 and seen["sat"] > 5
+    if plan.integral:
+        assert seen["windup"] > 5
+
+
+def test_loops_taken_in_turn_match_the_model():
+    """Four loops strobed together: loop k answers k cycles after loop 0, each with the
+    model's output, and the integrators stay apart."""
+    plan, n = PLANS["pi"], 4
+    dut = SharedLoops(plan=plan, n=n)
+    models = [PIModel.like(plan) for _ in range(n)]
+    rng = random.Random(8)
+    outs = []
+
+    async def bench(ctx):
+        for period in range(60):
+            wanted = []
+            for k, ch in enumerate(dut.ch):
+                sp, fb = rng.randint(-(6 << 8), 6 << 8), rng.randint(-(6 << 8), 6 << 8)
+                kp = GAIN_FORMAT.max_raw if rng.random() < 0.15 else rng.randint(0, GAIN_FORMAT.max_raw >> 2)
+                ki = rng.randint(0, 400)
+                for name, value in (("setpoint", sp), ("feedback", fb), ("kp", kp), ("ki", ki)):
+                    ctx.set(getattr(ch, name), value)
+                wanted.append(models[k].step(sp, fb, kp, ki))
+            for ch in dut.ch:
+                ctx.set(ch.strobe, 1)
+            await ctx.tick()
+            for ch in dut.ch:
+                ctx.set(ch.strobe, 0)
+            valid_at = {}
+            for cycle in range(1, plan.latency + n + 2):
+                for k, ch in enumerate(dut.ch):
+                    if ctx.get(ch.valid):
+                        valid_at[k] = cycle
+                        assert ctx.get(ch.out) == wanted[k].out, f"period {period} loop {k}"
+                        assert ctx.get(ch.sat) == wanted[k].sat
+                        assert ctx.get(ch.windup) == wanted[k].windup
+                await ctx.tick()
+            assert valid_at == {k: plan.latency + k for k in range(n)}, valid_at
+            outs.extend(w.out for w in wanted)
+
+    sim = Simulator(dut)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    assert len(set(outs)) > 100 and max(outs) == plan.out_limit == -min(outs)
+
+
+def test_shared_loops_checked(rejects):
+    rejects(lambda: SharedLoops(plan=PLANS["pi"], n=0), r"n must be an integer in \[1, 64\]")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UnusedElaboratable)
+        with pytest.raises(TypeError, match=r"plan must be a LoopPlan, not 'pi'"):
+            SharedLoops(plan="pi", n=2)
+        gc.collect()
+
+
+def _run_group(group, programs):
+    """Every axis of ``group`` through its own program, the loop ticks common to all."""
+    axes = group.axes
+    n = len(axes)
+    first = axes[0]
+    got = [[] for _ in axes]
+
+    async def bench(ctx):
+        await ctx.tick().repeat(4)
+        counts = [0] * n
+        for period in range(len(programs[0])):
+            for k, axis in enumerate(axes):
+                step = programs[k][period]
+                for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd",
+                             "ki_spd"):
+                    ctx.set(getattr(axis, name), step[name])
+                ctx.set(axis.enable, step["enable"])
+                counts[k] = await move(ctx, axis, counts[k], step["delta"])
+            await ctx.tick().repeat(settle_cycles(first))
+            for k, axis in enumerate(axes):
+                assert ctx.get(axis.position) == programs[k][period]["position"]
+            for signal in ("pos_tick", "speed_tick"):
+                for axis in axes:
+                    ctx.set(getattr(axis, signal), 1)
+                await ctx.tick()
+                for axis in axes:
+                    ctx.set(getattr(axis, signal), 0)
+                latency = (first.pos_loop.latency if signal == "pos_tick"
+                           else 1 + first.spd_loop.latency)
+                await ctx.tick().repeat(latency + n)
+            for k, axis in enumerate(axes):
+                got[k].append((ctx.get(axis.speed), ctx.get(axis.speed_ref),
+                               ctx.get(axis.duty)))
+
+    sim = Simulator(group)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    return got
+
+
+def test_shared_servo_cascade_bit_exact_on_every_axis():
+    plan = AxisPlan(qep_filter=1)
+    group = AxisGroup(plan, 3)
+    programs = [random_program(seed, 60, gain_format=GAIN_FORMAT, duty_max=plan.pwm.duty_max,
+                               max_step=25) for seed in (3, 11, 17)]
+    got = _run_group(group, programs)
+    for k, axis in enumerate(group.axes):
+        want = expected(axis, programs[k])
+        for period, (g, w) in enumerate(zip(got[k], want)):
+            assert g == (w.speed, w.speed_ref, w.duty), f"axis {k} period {period}"
+        assert {p["mode"] for p in programs[k]} == set(AXIS_MODES.values())
+        assert len({w.duty for w in want}) > 5
+
+
+def test_shared_current_loops_bit_exact_on_every_axis():
+    """Speed PI -> current reference -> current PI at every PWM period -> duty, on two axes
+    sharing all three datapaths; each axis's current differs, the encoders stand still."""
+    plan = AxisPlan(qep_filter=1, pwm_freq=1e6, dead_time=4, current_loop=True,
+                    current_limit=1500, cur_scale_log2=-5)
+    group = AxisGroup(plan, 2)
+    axes = group.axes
+    assert set(group.engines) == {"pos", "spd", "cur"}
+    rng = random.Random(4)
+    spd = [PIModel.like(plan.spd_loop) for _ in axes]
+    cur = [PIModel.like(plan.cur_loop) for _ in axes]
+    gains = [(GAIN_FORMAT.quantize("kp", 3.17), GAIN_FORMAT.quantize("ki", 0.05),
+              GAIN_FORMAT.quantize("kp", 1.5), GAIN_FORMAT.quantize("ki", 0.2)),
+             (GAIN_FORMAT.quantize("kp", 2.0), GAIN_FORMAT.quantize("ki", 0.1),
+              GAIN_FORMAT.quantize("kp", 0.8), GAIN_FORMAT.quantize("ki", 0.4))]
+    seen = []
+
+    async def bench(ctx):
+        for axis, (kp_s, ki_s, kp_c, ki_c) in zip(axes, gains):
+            for name, value in (("kp_spd", kp_s), ("ki_spd", ki_s), ("kp_cur", kp_c),
+                                ("ki_cur", ki_c), ("mode", AXIS_MODES["speed"]), ("enable", 1)):
+                ctx.set(getattr(axis, name), value)
+        cur_ref = [0] * len(axes)
+        for period in range(60):
+            if period % 8 == 0:
+                for k, axis in enumerate(axes):
+                    spd_cmd = rng.randint(-(30 << 8), 30 << 8)
+                    ctx.set(axis.spd_cmd, spd_cmd)
+                    kp_s, ki_s, _, _ = gains[k]
+                    cur_ref[k] = spd[k].step(spd_cmd, 0, kp_s, ki_s).out
+                for axis in axes:
+                    ctx.set(axis.speed_tick, 1)
+                await ctx.tick()
+                for axis in axes:
+                    ctx.set(axis.speed_tick, 0)
+                await ctx.tick().repeat(1 + plan.spd_loop.latency + len(axes))
+                for k, axis in enumerate(axes):
+                    assert ctx.get(axis.cur_ref) == cur_ref[k], f"axis {k} period {period}"
+            currents = [max(-2048, min(2047, cur_ref[k] + rng.randint(-600, 600)))
+                        for k in range(len(axes))]
+            for axis, current in zip(axes, currents):
+                ctx.set(axis.current, current)
+            for _ in range(plan.pwm.period):
+                if ctx.get(axes[0].pwm.sync):
+                    break
+                await ctx.tick()
+            else:
+                raise AssertionError(f"PWM sync not seen in one carrier period, period {period}")
+            await ctx.tick().repeat(1 + 1 + plan.cur_loop.latency + len(axes))
+            for k, axis in enumerate(axes):
+                _, _, kp_c, ki_c = gains[k]
+                want = cur[k].step(cur_ref[k], currents[k], kp_c, ki_c)
+                assert ctx.get(axis.cur_sample) == currents[k]
+                assert ctx.get(axis.duty) == want.out, f"axis {k} period {period}"
+                seen.append(want)
+
+    sim = Simulator(group)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    assert any(s.sat for s in seen) and any(not s.sat for s in seen)
+    assert len({s.out for s in seen}) > 20
