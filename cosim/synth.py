@@ -38,7 +38,7 @@ from hdl.verilog import to_verilog
 
 
 __all__ = ["SynthError", "SynthToolMissing", "DEFAULT_BLOCKS", "TARGETS", "ECP5_DEVICE",
-           "synth"]
+           "blocks_of", "synth"]
 
 #: yosys synthesis command per target.
 TARGETS = {
@@ -68,6 +68,14 @@ class SynthToolMissing(SynthError):
 #: :data:`hdl.catalogue.CATALOGUE` marked for synthesis, from an RV-M1 IC without the
 #: current loop (the CORDIC, both IK units, the whole IC and its axis parts).
 DEFAULT_BLOCKS = factories(block_names("synth"), robot="rvm1")
+
+
+def blocks_of(ik_variant="pipelined"):
+    """``{name: factory}`` of every block ``motion-ic synth`` accepts in ``--blocks`` (the
+    defaults and those sized on request), from an RV-M1 IC with the IK unit
+    ``ik_variant``."""
+    return dict(factories(block_names("synth", on_request=True), robot="rvm1",
+                          ik_variant=ik_variant))
 
 
 def _yosys():

@@ -33,7 +33,7 @@ from .regmap import RegisterMap, ik_registers
 
 
 __all__ = [
-    "DEFAULT_CLOCK_HZ", "MAX_AXES", "SYNC_STAGES",
+    "DEFAULT_CLOCK_HZ", "MAX_AXES", "SYNC_STAGES", "IK_VARIANTS",
     "PWMPlan", "LoopPlan", "QEPPlan", "SpeedPlan", "TimerPlan", "AxisPlan", "ICPlan",
 ]
 
@@ -504,6 +504,9 @@ class AxisPlan:
 
 # --- the IC ---------------------------------------------------------------------------------
 
+#: The IK unit variants an IC can carry (:attr:`ICPlan.ik_variant`).
+IK_VARIANTS = ("pipelined", "folded")
+
 _AXIS_FIELDS = ("pwm_freq", "dead_time", "qep_filter", "speed_width", "pos_scale_log2",
                 "spd_scale_log2", "cur_scale_log2", "current_limit")
 
@@ -526,6 +529,9 @@ class ICPlan:
         The plan of every axis.
     ik_options : Mapping
         Precision and unrolling parameters of the IK unit (:class:`hdl.ik.IKPlan`).
+    ik_variant : str
+        Which IK unit the IC carries: ``"pipelined"`` (:class:`hdl.ik.IK`) or ``"folded"``
+        (:class:`hdl.ik_folded.FoldedIK`: the same outputs in less area, more cycles).
     axis_options : Mapping
         The axis parameters given to :meth:`build` (the rest are the defaults), as the
         Verilog header records them.
@@ -542,10 +548,12 @@ class ICPlan:
     ik_options: MappingProxyType
     axis_options: MappingProxyType
     regmap: RegisterMap = field(repr=False, compare=False)
+    ik_variant: str = "pipelined"
 
     @classmethod
     def build(cls, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
-              speed_log2=15, pos_ratio=2, ik_kwargs=None, **axis_kwargs):
+              speed_log2=15, pos_ratio=2, ik_kwargs=None, ik_variant="pipelined",
+              **axis_kwargs):
         """Validate a configuration and derive every block's plan.
 
         Parameters
@@ -562,6 +570,9 @@ class ICPlan:
             Loop timing, see :class:`TimerPlan`.
         ik_kwargs : dict or None
             Precision and unrolling parameters of the IK unit.
+        ik_variant : {"pipelined", "folded"}
+            The IK unit: pipelined (a few dozen cycles) or folded (one CORDIC
+            micro-rotation per cycle, about four times the latency, a fraction of the area).
         axis_kwargs
             Further :class:`AxisPlan` parameters (``pwm_freq``, ``dead_time``, ...).
         """
@@ -579,6 +590,9 @@ class ICPlan:
             raise ValueError(f"n_axes must be an integer in [1, {MAX_AXES}], not {n_axes!r}")
         if not clk_freq > 0:
             raise ValueError(f"clk_freq must be > 0 Hz, not {clk_freq!r}")
+        if ik_variant not in IK_VARIANTS:
+            raise ValueError(f"ik_variant must be one of {', '.join(IK_VARIANTS)}, "
+                             f"not {ik_variant!r}")
         unknown = sorted(set(axis_kwargs) - set(_AXIS_FIELDS))
         if unknown:
             raise TypeError(f"unknown axis parameter {unknown[0]!r}; the axis takes "
@@ -598,7 +612,8 @@ class ICPlan:
         return cls(n_axes=n_axes, clk_freq=clk_freq, current_loop=bool(current_loop),
                    robot=robot, timer=timer, axis=axis,
                    ik_options=MappingProxyType(dict(ik_kwargs or {})),
-                   axis_options=MappingProxyType(dict(axis_kwargs)), regmap=regmap)
+                   axis_options=MappingProxyType(dict(axis_kwargs)), ik_variant=ik_variant,
+                   regmap=regmap)
 
     @property
     def has_ik(self):
@@ -619,4 +634,5 @@ class ICPlan:
         robot = {"robot": self.robot.name} if self.robot is not None else {}
         return {**robot, "n_axes": self.n_axes, "clk_freq": self.clk_freq,
                 "current_loop": self.current_loop, "speed_log2": self.timer.speed_log2,
-                "pos_ratio": self.timer.pos_ratio, **self.axis_options}
+                "pos_ratio": self.timer.pos_ratio, **self.axis_options,
+                **({"ik_variant": self.ik_variant} if self.ik_variant != "pipelined" else {})}

@@ -14,7 +14,8 @@ from description.plan import ICPlan
 
 from .axis import Axis
 from .cordic import Cordic
-from .ik import IK, IKPlan
+from .ik import IKPlan
+from .ik_folded import ik_unit
 from .loops import PI
 from .pwm import PWM
 from .qep import QEP
@@ -35,11 +36,14 @@ class Build:
         Robot whose joints size the IC and whose IK unit it carries; None: no IK unit.
     current_loop : bool
         Every axis has the inner PI current loop.
+    ik_variant : {"pipelined", "folded"}
+        The IK unit the IC carries (:attr:`description.plan.ICPlan.ik_variant`).
     """
 
-    def __init__(self, robot="rvm1", *, current_loop=False):
+    def __init__(self, robot="rvm1", *, current_loop=False, ik_variant="pipelined"):
         self.robot = robot
         self.current_loop = bool(current_loop)
+        self.ik_variant = ik_variant
         self._plan = None
 
     @classmethod
@@ -50,7 +54,7 @@ class Build:
         if not isinstance(plan, ICPlan):
             raise TypeError(f"plan must be an ICPlan or a MotionIC, not {plan!r}")
         build = cls(plan.robot.name if plan.robot is not None else None,
-                    current_loop=plan.current_loop)
+                    current_loop=plan.current_loop, ik_variant=plan.ik_variant)
         build._plan = plan
         return build
 
@@ -58,11 +62,14 @@ class Build:
     def plan(self):
         """The :class:`~description.plan.ICPlan` of this build (built once)."""
         if self._plan is None:
-            self._plan = ICPlan.build(robot=self.robot, current_loop=self.current_loop)
+            self._plan = ICPlan.build(robot=self.robot, current_loop=self.current_loop,
+                                      ik_variant=self.ik_variant)
         return self._plan
 
     def __repr__(self):
         loop = ", current_loop=True" if self.current_loop else ""
+        if self.ik_variant != "pipelined":
+            loop += f", ik_variant={self.ik_variant!r}"
         return f"hdl.top.MotionIC(robot={self.robot!r}{loop})"
 
 
@@ -83,9 +90,15 @@ class Block:
         ``motion-ic verilog`` writes it.
     synth : bool
         ``motion-ic synth`` sizes it by default and accepts it in ``--blocks``.
+    on_request : bool
+        With ``synth``: ``motion-ic synth`` sizes it only when ``--blocks`` names it (a
+        variant of a block that it sizes by default).
     robot : str or None
         The block is taken from an IC for this robot whatever the build asked for
         (``ik_scara`` beside an RV-M1 IC).
+    ik_variant : str or None
+        The block is taken from an IC with this IK unit whatever the build asked for
+        (``ik_rvm1_folded`` beside a pipelined IC).
     """
 
     name: str
@@ -93,13 +106,17 @@ class Block:
     make: object
     verilog: bool = False
     synth: bool = False
+    on_request: bool = False
     robot: str | None = None
+    ik_variant: str | None = None
 
     def build_for(self, build):
         """The build this block is taken from when ``build`` is asked for."""
-        if self.robot is None or self.robot == build.robot:
+        robot = build.robot if self.robot is None else self.robot
+        variant = build.ik_variant if self.ik_variant is None else self.ik_variant
+        if (robot, variant) == (build.robot, build.ik_variant):
             return build
-        return Build(self.robot, current_loop=build.current_loop)
+        return Build(robot, current_loop=build.current_loop, ik_variant=variant)
 
 
 def _pi(pick):
@@ -121,9 +138,12 @@ def _ik(build):
     if ik_plan is None:
         return None
     plan = build.plan
-    return IK(plan.robot, **plan.ik_options), {"robot": plan.robot.name,
-                                                "angle_bits": ik_plan.angle_bits,
-                                                "latency": ik_plan.latency}
+    unit = ik_unit(plan.robot, plan.ik_variant, **plan.ik_options)
+    parameters = {"robot": plan.robot.name, "angle_bits": ik_plan.angle_bits,
+                  "latency": unit.latency}
+    if plan.ik_variant != "pipelined":
+        parameters["ik_variant"] = plan.ik_variant
+    return unit, parameters
 
 
 def _cordic(build):
@@ -154,6 +174,13 @@ CATALOGUE = {block.name: block for block in (
     Block("ik_scara", "the IK unit", _ik, synth=True, robot="scara"),
     Block("motion_ic", "the whole IC",
           _from_plan(MotionIC, lambda plan: plan), verilog=True, synth=True),
+    Block("ik_rvm1_folded", "the folded IK unit", _ik, synth=True, on_request=True,
+          robot="rvm1", ik_variant="folded"),
+    Block("ik_scara_folded", "the folded IK unit", _ik, synth=True, on_request=True,
+          robot="scara", ik_variant="folded"),
+    Block("motion_ic_folded", "the whole IC with the folded IK unit",
+          _from_plan(MotionIC, lambda plan: plan), synth=True,
+          on_request=True, ik_variant="folded"),
     Block("axis", "axis 0", _from_plan(Axis, lambda plan: plan.axis),
           verilog=True, synth=True),
     Block("qep", "quadrature decoder of axis 0",
@@ -175,11 +202,13 @@ CATALOGUE = {block.name: block for block in (
 )}
 
 
-def block_names(tool):
-    """Names of the blocks ``tool`` ("verilog" or "synth") takes, in catalogue order."""
+def block_names(tool, *, on_request=False):
+    """Names of the blocks ``tool`` ("verilog" or "synth") takes, in catalogue order; with
+    ``on_request``, also those ``motion-ic synth`` sizes only when named."""
     if tool not in ("verilog", "synth"):
         raise ValueError(f"tool must be 'verilog' or 'synth', not {tool!r}")
-    return [name for name, block in CATALOGUE.items() if getattr(block, tool)]
+    return [name for name, block in CATALOGUE.items() if getattr(block, tool)
+            and (on_request or tool != "synth" or not block.on_request)]
 
 
 def made(build, names):
@@ -196,11 +225,13 @@ def made(build, names):
 class _Factory:
     """Builds one block in a fresh build on each call; its repr says which."""
 
-    def __init__(self, block, robot, current_loop):
+    def __init__(self, block, robot, current_loop, ik_variant="pipelined"):
         self._block, self._robot, self._current_loop = block, robot, current_loop
+        self._ik_variant = ik_variant
 
     def _build(self):
-        return self._block.build_for(Build(self._robot, current_loop=self._current_loop))
+        return self._block.build_for(Build(self._robot, current_loop=self._current_loop,
+                                           ik_variant=self._ik_variant))
 
     def __call__(self):
         build = self._build()
@@ -213,7 +244,8 @@ class _Factory:
         return f"{self._build()!r}: {self._block.doc}"
 
 
-def factories(names, *, robot="rvm1", current_loop=False):
+def factories(names, *, robot="rvm1", current_loop=False, ik_variant="pipelined"):
     """``(name, factory)`` pairs; each factory returns the block, freshly built, of the build
-    ``robot``/``current_loop`` (what :func:`cosim.synth.synth` takes)."""
-    return [(name, _Factory(CATALOGUE[name], robot, current_loop)) for name in names]
+    ``robot``/``current_loop``/``ik_variant`` (what :func:`cosim.synth.synth` takes)."""
+    return [(name, _Factory(CATALOGUE[name], robot, current_loop, ik_variant))
+            for name in names]

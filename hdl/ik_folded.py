@@ -37,19 +37,17 @@ from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from description.plan import IK_VARIANTS
 from description.formats import ANGLE_IO_BITS, LENGTH_FORMAT
 from description.robot import load_robot
 
-from .cordic import CordicMode, CordicPlan, Sqrt, SqrtPlan
+from .cordic import CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
 from .ik import (DEFAULT_ANGLE_BITS, IK, IKPlan, _below, _minus_round_shift, _round_shift,
                  _square, _times_const, ik_signature)
 
 
 __all__ = ["FoldedCordic", "FoldedIKPlan", "FoldedIK", "IK_VARIANTS", "ik_unit"]
 
-#: The IK unit variants: ``"pipelined"`` (:class:`hdl.ik.IK`) and ``"folded"``
-#: (:class:`FoldedIK`).
-IK_VARIANTS = ("pipelined", "folded")
 
 
 class FoldedCordic(wiring.Component):
@@ -93,8 +91,8 @@ class FoldedCordic(wiring.Component):
 
     @property
     def latency(self):
-        """Cycles from ``start`` to valid outputs: the load, the pre-rotation step and one
-        cycle per micro-rotation."""
+        """Cycles from ``start`` to valid outputs: the load, the first step (the inputs,
+        pre-rotated if need be) and one cycle per micro-rotation."""
         return self._plan.iterations + 2
 
     def elaborate(self, platform):
@@ -105,58 +103,67 @@ class FoldedCordic(wiring.Component):
         y = Signal(signed(iw))
         z = Signal(signed(zw))
         vector = Signal()
-        pre = Signal()                   # the next step is the pre-rotation
+        first = Signal()                 # the step that enters the (pre-rotated) inputs
         run = Signal()                   # micro-rotations under way
-        i = Signal(range(max(n, 2)))     # the next micro-rotation (its shift)
+        i = Signal(range(max(n, 2)))     # the next micro-rotation
 
-        # Direction of the step: vectoring drives y to zero, rotation z.
-        ccw = Signal()
-        m.d.comb += ccw.eq(Mux(vector, y[-1], ~z[-1]))
-        # The pre-rotation is needed when vectoring a vector with x < 0, or rotating by an
-        # angle beyond +/-90 degrees (top two bits 01 or 10); its direction is the rule's.
-        needed = Signal()
-        m.d.comb += needed.eq(Mux(vector, x[-1], z[-1] ^ z[-2]))
+        # The inputs are held for the first step; the pre-rotation is needed when vectoring
+        # a vector with x < 0, or rotating by an angle beyond +/-90 degrees (top two bits 01
+        # or 10), and turns the way the direction rule says.
+        x_in = Signal(signed(p.xy_width))
+        y_in = Signal(signed(p.xy_width))
+        need = Signal()
+        d_in = Signal()
+        zi = Signal(signed(zw))
+        m.d.comb += zi.eq(self.z << (p.z_guard - p.z_in_frac_bits))
+        v_in = self.mode == CordicMode.VECTOR
+        xi = Signal(signed(iw))
+        yi = Signal(signed(iw))
+        m.d.comb += [xi.eq(x_in << g), yi.eq(y_in << g)]
 
-        # x - d (y >> s) and y + d (x >> s), d = +1 when ccw: the direction selects what each
-        # adder adds (a subtraction is the complement plus a carry in). In the pre-rotation
-        # (s = 0) the words' own terms are zero: (x, y) -> (-d y, d x).
-        shift = Mux(pre, 0, i)
+        # Direction: ccw (d = +1) when vectoring drives a negative y up, or rotation a
+        # non-negative z down.
+        d = Signal()
+        m.d.comb += d.eq(Mux(first, d_in, Mux(vector, y[-1], ~z[-1])))
+        # Micro-rotation: x - d (y >> i), y + d (x >> i), z - d atan(2**-i); the direction
+        # selects what each adder adds (a subtraction is the complement plus a carry in).
+        # The first step is the same adders on the cleared words (a synchronous clear costs
+        # no logic): the inputs, or pre-rotated, (x, y, z) -> (-d y, d x, z - d quarter).
         ty = Signal(signed(iw))
         tx = Signal(signed(iw))
-        m.d.comb += [ty.eq(y >> shift), tx.eq(x >> shift)]
-        own_x = Mux(pre, 0, x)
-        own_y = Mux(pre, 0, y)
-        xn = (own_x + Mux(ccw, ~ty, ty) + ccw)[:iw]
-        yn = (own_y + Mux(ccw, tx, ~tx) + ~ccw)[:iw]
+        m.d.comb += [ty.eq(y >> i), tx.eq(x >> i)]
+        turn = ~first | need
+        sub_x, sub_y = d & turn, ~d & turn
+        op_x = Mux(first, Mux(need, yi, xi), ty) ^ sub_x.replicate(iw)
+        op_y = Mux(first, Mux(need, xi, yi), tx) ^ sub_y.replicate(iw)
+        xn = _add_carry(x, op_x, sub_x, iw)
+        yn = _add_carry(y, op_y, sub_y, iw)
 
-        # z - d a: the table entry of the step (a quarter turn for the pre-rotation), the
-        # output rounding's half LSB folded into the last entry.
+        # The angle constant: the step's table entry (the output rounding's half LSB folded
+        # into the last one), or the pre-rotation's quarter turn.
         half = 1 << (p.z_guard - 1) if p.z_guard else 0
-        delta = Signal(zw)
-        with m.Switch(Cat(ccw, pre, i)):
+        mask = (1 << zw) - 1
+        step = Signal(zw)
+        with m.Switch(Cat(d, i)):
             for k in range(n):
                 h = half if k == n - 1 else 0
                 a = p.atan_table[k]
-                with m.Case(((k << 2) | 0b00)):
-                    m.d.comb += delta.eq((h + a) & ((1 << zw) - 1))
-                with m.Case(((k << 2) | 0b01)):
-                    m.d.comb += delta.eq((h - a) & ((1 << zw) - 1))
-            quarter = 1 << (zw - 2)
-            with m.Case("-" * len(i) + "10"):
-                m.d.comb += delta.eq(quarter)
-            with m.Case("-" * len(i) + "11"):
-                m.d.comb += delta.eq((-quarter) & ((1 << zw) - 1))
-        zn = (z + delta)[:zw]
+                with m.Case((k << 1) | 0):
+                    m.d.comb += step.eq((h + a) & mask)
+                with m.Case((k << 1) | 1):
+                    m.d.comb += step.eq((h - a) & mask)
+        quarter = 1 << (zw - 2)
+        delta = Mux(first, Mux(need, Mux(d, -quarter & mask, quarter), 0), step)
+        zn = _add_carry(z, delta, Const(0), zw)
 
         with m.If(self.start):
-            m.d.sync += [x.eq(self.x << g), y.eq(self.y << g),
-                         z.eq(self.z << (p.z_guard - p.z_in_frac_bits)),
-                         vector.eq(self.mode == CordicMode.VECTOR),
-                         pre.eq(1), run.eq(1), i.eq(0)]
-        with m.Elif(pre):
-            with m.If(needed):
-                m.d.sync += [x.eq(xn), y.eq(yn), z.eq(zn)]
-            m.d.sync += pre.eq(0)
+            # (x and y are cleared: the first step adds the inputs to zero.)
+            m.d.sync += [x.eq(0), y.eq(0), z.eq(zi), x_in.eq(self.x), y_in.eq(self.y),
+                         need.eq(Mux(v_in, self.x[-1], zi[-1] ^ zi[-2])),
+                         d_in.eq(Mux(v_in, self.y[-1], ~zi[-1])),
+                         vector.eq(v_in), first.eq(1), run.eq(0), i.eq(0)]
+        with m.Elif(first):
+            m.d.sync += [x.eq(xn), y.eq(yn), z.eq(zn), first.eq(0), run.eq(1)]
         with m.Elif(run):
             m.d.sync += [x.eq(xn), y.eq(yn), z.eq(zn), i.eq(i + 1)]
             with m.If(i == n - 1):

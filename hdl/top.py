@@ -13,7 +13,8 @@ from description.robot import POSE_NAMES
 
 from .axis import Axis
 from .bus import RegisterBank, avalon_signature
-from .ik import IK, IKPlan, ik_signature
+from .ik import IKPlan, ik_signature
+from .ik_folded import ik_unit
 from .registers import layout
 from description.regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULT_FIELDS, GLOBAL_FAULTS, IC_ID
 from .plans import ICPlan, Planned
@@ -230,6 +231,9 @@ class MotionIC(_ICLogic, wiring.Component):
         None builds the servo axes alone.
     ik_kwargs : dict
         Precision and unrolling parameters of :class:`hdl.ik.IK`.
+    ik_variant : {"pipelined", "folded"}
+        The IK unit: :class:`hdl.ik.IK` or :class:`hdl.ik_folded.FoldedIK` (same ports and
+        outputs, longer latency, less area).
     clk_freq : float
         System clock in Hz (50 MHz in seed 003).
     speed_log2 : int
@@ -260,15 +264,18 @@ class MotionIC(_ICLogic, wiring.Component):
     """
 
     def __init__(self, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
-                 speed_log2=15, pos_ratio=2, ik_kwargs=None, plan=None, **axis_kwargs):
+                 speed_log2=15, pos_ratio=2, ik_kwargs=None, ik_variant="pipelined", plan=None,
+                 **axis_kwargs):
         if plan is None:
             plan = ICPlan.build(n_axes, robot=robot, clk_freq=clk_freq,
                                 current_loop=current_loop, speed_log2=speed_log2,
-                                pos_ratio=pos_ratio, ik_kwargs=ik_kwargs, **axis_kwargs)
+                                pos_ratio=pos_ratio, ik_kwargs=ik_kwargs,
+                                ik_variant=ik_variant, **axis_kwargs)
         elif not isinstance(plan, ICPlan):
             raise TypeError(f"plan must be an ICPlan, not {plan!r}")
         self._build_parts(plan)
-        self._ik = IK(plan.robot, **plan.ik_options) if plan.has_ik else None
+        self._ik = (ik_unit(plan.robot, plan.ik_variant, **plan.ik_options) if plan.has_ik
+                    else None)
         super().__init__(_ports(plan))
 
 

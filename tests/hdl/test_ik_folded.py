@@ -176,3 +176,26 @@ def test_variant_selection(rejects):
         del folded
         gc.collect()
     rejects(lambda: ik_unit("scara", "unrolled"), "variant must be one of pipelined, folded")
+
+
+def test_the_ic_carries_the_variant_its_plan_names(rejects):
+    from description.plan import ICPlan
+    from hdl.catalogue import block_names, factories
+    from hdl.top import MotionIC
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UnusedElaboratable)
+        plan = ICPlan.build(robot="scara", ik_variant="folded")
+        assert plan.parameters["ik_variant"] == "folded"
+        assert isinstance(MotionIC(plan=plan).ik, FoldedIK)
+        assert type(MotionIC(robot="scara").ik) is IK
+        assert "ik_variant" not in ICPlan.build(robot="scara").parameters
+        # The folded blocks are sized when named, not by default.
+        assert "ik_rvm1_folded" not in block_names("synth")
+        named = dict(factories(block_names("synth", on_request=True)))
+        assert isinstance(named["ik_scara_folded"](), FoldedIK)
+        assert isinstance(named["motion_ic_folded"]().ik, FoldedIK)
+        assert type(named["motion_ic"]().ik) is IK
+        gc.collect()
+    rejects(lambda: ICPlan.build(robot="scara", ik_variant="serial"),
+            "ik_variant must be one of pipelined, folded, not 'serial'")
