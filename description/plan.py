@@ -33,7 +33,7 @@ from .regmap import RegisterMap, ik_registers
 
 
 __all__ = [
-    "DEFAULT_CLOCK_HZ", "MAX_AXES", "SYNC_STAGES",
+    "DEFAULT_CLOCK_HZ", "MAX_AXES", "SYNC_STAGES", "IK_VARIANTS",
     "PWMPlan", "LoopPlan", "QEPPlan", "SpeedPlan", "TimerPlan", "AxisPlan", "ICPlan",
 ]
 
@@ -507,6 +507,8 @@ class AxisPlan:
 #: The servo part's architectures: one loop datapath per loop type serving every axis
 #: (:class:`hdl.loops.SharedLoops`, the default), or a datapath per axis and loop.
 SERVO_ARCHITECTURES = ("shared", "per_axis")
+#: The IK unit variants an IC can carry (:attr:`ICPlan.ik_variant`).
+IK_VARIANTS = ("pipelined", "folded")
 
 _AXIS_FIELDS = ("pwm_freq", "dead_time", "qep_filter", "speed_width", "pos_scale_log2",
                 "spd_scale_log2", "cur_scale_log2", "current_limit")
@@ -530,6 +532,9 @@ class ICPlan:
         The plan of every axis.
     ik_options : Mapping
         Precision and unrolling parameters of the IK unit (:class:`hdl.ik.IKPlan`).
+    ik_variant : str
+        Which IK unit the IC carries: ``"pipelined"`` (:class:`hdl.ik.IK`) or ``"folded"``
+        (:class:`hdl.ik_folded.FoldedIK`: the same outputs in less area, more cycles).
     axis_options : Mapping
         The axis parameters given to :meth:`build` (the rest are the defaults), as the
         Verilog header records them.
@@ -549,10 +554,12 @@ class ICPlan:
     axis_options: MappingProxyType
     regmap: RegisterMap = field(repr=False, compare=False)
     servo: str = "shared"
+    ik_variant: str = "pipelined"
 
     @classmethod
     def build(cls, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
-              speed_log2=15, pos_ratio=2, ik_kwargs=None, servo="shared", **axis_kwargs):
+              speed_log2=15, pos_ratio=2, ik_kwargs=None, servo="shared",
+              ik_variant="pipelined", **axis_kwargs):
         """Validate a configuration and derive every block's plan.
 
         Parameters
@@ -572,6 +579,9 @@ class ICPlan:
         servo : str
             ``"shared"`` (one datapath per loop type for all axes; axis ``k``'s loops
             sample and answer ``k`` cycles after the common tick) or ``"per_axis"``.
+        ik_variant : {"pipelined", "folded"}
+            The IK unit: pipelined (a few dozen cycles) or folded (one CORDIC
+            micro-rotation per cycle, about four times the latency, a fraction of the area).
         axis_kwargs
             Further :class:`AxisPlan` parameters (``pwm_freq``, ``dead_time``, ...).
         """
@@ -592,6 +602,9 @@ class ICPlan:
         if servo not in SERVO_ARCHITECTURES:
             raise ValueError(f"servo must be one of {', '.join(SERVO_ARCHITECTURES)}, "
                              f"not {servo!r}")
+        if ik_variant not in IK_VARIANTS:
+            raise ValueError(f"ik_variant must be one of {', '.join(IK_VARIANTS)}, "
+                             f"not {ik_variant!r}")
         unknown = sorted(set(axis_kwargs) - set(_AXIS_FIELDS))
         if unknown:
             raise TypeError(f"unknown axis parameter {unknown[0]!r}; the axis takes "
@@ -612,7 +625,7 @@ class ICPlan:
                    robot=robot, timer=timer, axis=axis,
                    ik_options=MappingProxyType(dict(ik_kwargs or {})),
                    axis_options=MappingProxyType(dict(axis_kwargs)), regmap=regmap,
-                   servo=servo)
+                   servo=servo, ik_variant=ik_variant)
 
     @property
     def has_ik(self):
@@ -641,4 +654,6 @@ class ICPlan:
         robot = {"robot": self.robot.name} if self.robot is not None else {}
         return {**robot, "n_axes": self.n_axes, "clk_freq": self.clk_freq,
                 "current_loop": self.current_loop, "speed_log2": self.timer.speed_log2,
-                "pos_ratio": self.timer.pos_ratio, "servo": self.servo, **self.axis_options}
+                "pos_ratio": self.timer.pos_ratio, **self.axis_options,
+                **({"servo": self.servo} if self.servo != "shared" else {}),
+                **({"ik_variant": self.ik_variant} if self.ik_variant != "pipelined" else {})}

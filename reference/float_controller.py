@@ -153,6 +153,10 @@ class FloatCascade:
         Current-loop gains; required exactly when the axis has the current loop.
     register_gains : bool
         See :class:`FloatPI`.
+    offset : int
+        Cycles by which this axis's loops answer later than a lone axis's
+        (:meth:`description.plan.ICPlan.loop_offset`: the shared servo takes the axes in
+        turn); it adds to the latencies below.
 
     Attributes
     ----------
@@ -172,13 +176,16 @@ class FloatCascade:
     """
 
     def __init__(self, axis, kp_pos, kp_spd, ki_spd, kp_cur=None, ki_cur=None, *,
-                 register_gains=True):
+                 register_gains=True, offset=0):
         has_cur = axis.cur_loop is not None
         if has_cur and (kp_cur is None or ki_cur is None):
             raise ValueError("kp_cur and ki_cur are required: the axis has the current loop")
         if not has_cur and (kp_cur is not None or ki_cur is not None):
             raise ValueError("kp_cur and ki_cur must be None: the axis has no current loop")
+        if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0:
+            raise ValueError(f"offset must be an integer >= 0 cycles, not {offset!r}")
         self._axis = axis
+        self._offset = offset
         self.pos_loop = FloatPI(axis.pos_loop, kp_pos, name="position loop",
                                 register_gains=register_gains)
         self.spd_loop = FloatPI(axis.spd_loop, kp_spd, ki_spd, name="speed loop",
@@ -192,12 +199,12 @@ class FloatCascade:
     @property
     def speed_latency(self):
         """Cycles from a speed tick to the gateware's new speed-loop output."""
-        return self._axis.speed_estimator.latency + self._axis.spd_loop.latency
+        return self._axis.speed_estimator.latency + self._axis.spd_loop.latency + self._offset
 
     @property
     def position_latency(self):
         """Cycles from a position tick to the gateware's new speed reference."""
-        return self._axis.pos_loop.latency
+        return self._axis.pos_loop.latency + self._offset
 
     @property
     def current_latency(self):
@@ -205,7 +212,7 @@ class FloatCascade:
         sample is registered one cycle before the loop is strobed)."""
         if self.cur_loop is None:
             raise ValueError("the axis has no current loop")
-        return 1 + self._axis.cur_loop.latency
+        return 1 + self._axis.cur_loop.latency + self._offset
 
     def reset(self, position=0.0):
         """Clear the loops; ``position`` is the speed estimator's previous sample (0 after
@@ -305,5 +312,5 @@ def float_cascades(plan, gains, *, register_gains=True):
     if len(gains) != plan.n_axes:
         raise ValueError(f"gains must hold one set per axis ({plan.n_axes}), got {len(gains)}")
     return tuple(FloatCascade(plan.axis, g.kp_pos, g.kp_spd, g.ki_spd, g.kp_cur, g.ki_cur,
-                              register_gains=register_gains)
-                 for g in gains)
+                              register_gains=register_gains, offset=plan.loop_offset(n))
+                 for n, g in enumerate(gains))

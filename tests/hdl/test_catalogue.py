@@ -6,20 +6,25 @@ from hdl.catalogue import CATALOGUE, Build, block_names, factories, made
 from description.plan import ICPlan
 from hdl.verilog import blocks
 
-#: The files ``motion-ic verilog`` writes for every build.
-ALWAYS = ["motion_ic", "axis", "qep", "pwm", "speed_estimator", "loop_timer",
-          "pi_position", "pi_speed"]
+#: The files ``motion-ic verilog`` writes for every build: the shared servo's loop datapaths,
+#: or with the per-axis servo each axis's loops.
+ALWAYS = ["motion_ic", "axis", "qep", "pwm", "speed_estimator", "loop_timer"]
+LOOPS = {"shared": ["shared_position", "shared_speed"], "per_axis": ["pi_position", "pi_speed"]}
+CURRENT = {"shared": "shared_current", "per_axis": "pi_current"}
 
 
+@pytest.mark.parametrize("servo", sorted(LOOPS))
 @pytest.mark.parametrize("kwargs,extra", [
     (dict(robot="rvm1"), ["ik"]),
-    (dict(robot="scara", current_loop=True), ["pi_current", "ik"]),
+    (dict(robot="scara", current_loop=True), ["current", "ik"]),
     (dict(n_axes=2), []),
 ])
-def test_verilog_blocks_are_built_from_the_ics_plan(kwargs, extra):
-    plan = ICPlan.build(**kwargs)
+def test_verilog_blocks_are_built_from_the_ics_plan(kwargs, extra, servo):
+    plan = ICPlan.build(**kwargs, servo=servo)
     designs = blocks(plan)
-    assert [d.name for d in designs] == ALWAYS + extra
+    extra = [CURRENT[servo] if name == "current" else name for name in extra]
+    assert [d.name for d in designs] == ALWAYS + LOOPS[servo] + extra
+    assert by_name_shared(designs) == (servo == "shared")
     by_name = {d.name: d.elaboratable for d in designs}
     assert by_name["motion_ic"].plan is plan and by_name["axis"].plan is plan.axis
     assert by_name["qep"].plan is plan.axis.qep and by_name["loop_timer"].plan is plan.timer
@@ -27,10 +32,15 @@ def test_verilog_blocks_are_built_from_the_ics_plan(kwargs, extra):
         assert by_name["ik"].plan.robot is plan.robot
 
 
+def by_name_shared(designs):
+    """Whether the written axis leaves its loops outside, as the shared servo's does."""
+    return {d.name: d.elaboratable for d in designs}["axis"].shared_loops
+
+
 def test_synth_blocks_are_built_fresh_from_their_build():
     names = block_names("synth")
-    assert names == ["cordic", "ik_rvm1", "ik_scara", "motion_ic", "axis", "qep", "pwm",
-                     "pi_position", "pi_speed"]
+    assert names == ["cordic", "ik_rvm1", "ik_scara", "motion_ic", "servo", "axis", "qep",
+                     "pwm", "shared_position", "shared_speed"]
     pairs = dict(factories(names, robot="rvm1"))
     assert pairs["qep"]() is not pairs["qep"]()
     assert pairs["ik_scara"]().plan.kinematics == "scara"

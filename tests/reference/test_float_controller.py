@@ -174,3 +174,20 @@ def test_one_cascade_per_axis_from_scenario_gains():
         assert cascade.spd_loop.ki == ki * 2.0 ** axis.spd_loop.scale_log2
     with pytest.raises(ValueError, match=r"gains must hold one set per axis \(5\), got 1"):
         float_cascades(plan, gains[:1])
+
+
+def test_shared_servo_offsets_reach_the_latencies():
+    """With the shared servo, axis k answers k cycles later; the per-axis servo has none."""
+    from types import SimpleNamespace
+    from description.plan import ICPlan
+
+    gains = [SimpleNamespace(kp_pos=2.4, kp_spd=3.17, ki_spd=0.05, kp_cur=None, ki_cur=None)] * 3
+    for servo, step in (("shared", 1), ("per_axis", 0)):
+        plan = ICPlan.build(3, servo=servo)
+        cascades = float_cascades(plan, gains)
+        base = plan.axis.speed_estimator.latency + plan.axis.spd_loop.latency
+        assert [c.speed_latency for c in cascades] == [base + step * k for k in range(3)]
+        assert [c.position_latency for c in cascades] == \
+            [plan.axis.pos_loop.latency + step * k for k in range(3)]
+    with pytest.raises(ValueError, match=r"offset must be an integer >= 0 cycles, not -1"):
+        FloatCascade(AxisPlan(), *SEED_GAINS, offset=-1)
