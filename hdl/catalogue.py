@@ -16,7 +16,7 @@ from .axis import Axis
 from .cordic import Cordic
 from .ik import IK, IKPlan
 from .loops import PI
-from .pwm import PWM
+from .pwm import PWM, Carrier, PWMChannel
 from .qep import QEP
 from .speed import SpeedEstimator
 from .timers import LoopTimer
@@ -160,6 +160,10 @@ CATALOGUE = {block.name: block for block in (
           _from_plan(QEP, lambda plan: plan.axis.qep), verilog=True, synth=True),
     Block("pwm", "H-bridge PWM of axis 0",
           _from_plan(PWM, lambda plan: plan.axis.pwm), verilog=True, synth=True),
+    Block("carrier", "PWM carrier, one for every axis",
+          _from_plan(Carrier, lambda plan: plan.axis.pwm), synth=True),
+    Block("pwm_channel", "H-bridge PWM of axis 0 without its carrier",
+          _from_plan(PWMChannel, lambda plan: plan.axis.pwm), synth=True),
     Block("speed_estimator", "speed estimator of axis 0",
           _from_plan(SpeedEstimator, lambda plan: plan.axis.speed_estimator),
           verilog=True),

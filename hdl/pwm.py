@@ -58,15 +58,23 @@ Enable and brake (priority: ``en = 0`` first, then ``brake``, then modulation)
     waits ``dead_time`` cycles of asserted command before it turns on. The carrier and the
     duty latching run on regardless of ``en`` and ``brake``, so ``sync`` never stops.
 
+Structure
+    :class:`Carrier` is the triangle counter alone and :class:`PWMChannel` everything of one
+    bridge (duty latch, compare, dead band, gates, ``duty_clip``), fed by a carrier. All
+    carriers start at 0 counting up at reset, so one :class:`Carrier` can feed every
+    channel of the IC and each channel behaves exactly as a :class:`PWM`, which is one
+    carrier and one channel.
+
 Timing
     The gates are registers: the gates seen in cycle ``n+1`` follow the carrier, latched duty,
     ``en`` and ``brake`` of cycle ``n``. ``carrier``, ``sync`` and ``duty_clip`` are in step
     with each other.
 """
 
+
 import enum
 
-from amaranth.hdl import Module, Mux, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -76,7 +84,7 @@ from description.plan import DEFAULT_CLOCK_HZ
 from .plans import PWMPlan, Planned, plan_of
 
 
-__all__ = ["Gate", "PWM"]
+__all__ = ["Gate", "CarrierSignature", "Carrier", "PWMChannel", "PWM"]
 
 
 #: Bit positions of the switches in :attr:`PWM.gates`, in the order of
@@ -85,6 +93,242 @@ __all__ = ["Gate", "PWM"]
 Gate = enum.IntEnum("Gate", [(name.upper(), bit) for bit, name in enumerate(GATE_ORDER)],
                     module=__name__)
 Gate.__doc__ = "Bit positions of the switches in :attr:`PWM.gates`."
+
+#: (high side, low side) of each leg.
+_LEGS = ((Gate.A_HI, Gate.A_LO), (Gate.B_HI, Gate.B_LO))
+
+
+def _above(v, c):
+    """``v > c`` for an unsigned value and an integer constant, as a chain of gates.
+
+    Compared from the lowest bit up, a 6-input LUT advances the chain by five bits; the
+    comparison operator would be a carry chain as long as ``v``.
+    """
+    if c < 0:
+        return Const(1)
+    if c >= (1 << len(v)) - 1:
+        return Const(0)
+    greater = Const(0)
+    for i in range(len(v)):
+        greater = (v[i] & greater) if (c >> i) & 1 else (v[i] | greater)
+    return greater
+
+
+class CarrierSignature(wiring.Signature):
+    """What a :class:`Carrier` gives its channels (members seen from the carrier).
+
+    Parameters
+    ----------
+    plan : PWMPlan
+        The PWM the carrier is for.
+
+    Members
+    -------
+    count : Out(carrier_width), counts
+        The triangle carrier, 0 .. P.
+    down : Out(1)
+        The carrier counts down (the half period P, P-1, ..., 1, the peak included).
+    sync : Out(1)
+        First cycle of a period (``count == 0``).
+    last : Out(1)
+        Last cycle of a period (``count == 1`` counting down): a channel latches its duty on
+        the clock edge that closes it.
+    level : Out(carrier_width), counts
+        ``P - 1 - count + down``, 0 .. P-1: a duty of magnitude ``|d|`` is in its active window
+        when ``|d| > level``, which is the window ``P - |d| <= k < P + |d|`` of the phase ``k``.
+    time : Out(time_width), cycles
+        Free-running cycle count modulo ``2**time_width``, the dead band's time base.
+    due : Out(time_width), cycles
+        ``time + dead_time`` modulo ``2**time_width``: ``time`` shows this value again first
+        exactly ``dead_time`` cycles later, since ``2**time_width >= dead_time``.
+    """
+
+    def __init__(self, plan):
+        self._plan = plan
+        super().__init__({
+            "count": Out(unsigned(plan.carrier_width)),
+            "down": Out(1),
+            "sync": Out(1),
+            "last": Out(1),
+            "level": Out(unsigned(plan.carrier_width)),
+            "time": Out(unsigned(self.time_width)),
+            "due": Out(unsigned(self.time_width)),
+        })
+
+    @property
+    def plan(self):
+        """The :class:`~description.plan.PWMPlan` of the carrier."""
+        return self._plan
+
+    @property
+    def time_width(self):
+        """Width of ``time`` and ``due``: the fewest bits with ``2**width >= dead_time``."""
+        return (self._plan.dead_time - 1).bit_length()
+
+    def __eq__(self, other):
+        return isinstance(other, CarrierSignature) and other.plan == self.plan
+
+    def __hash__(self):
+        return hash((CarrierSignature, self._plan))
+
+    def __repr__(self):
+        return f"CarrierSignature({self._plan!r})"
+
+
+class Carrier(Planned, wiring.Component):
+    """The triangle carrier alone: one counter that can feed any number of
+    :class:`PWMChannel`.
+
+    It counts ``0, 1, ..., P, P-1, ..., 1`` and again from 0 (:class:`CarrierSignature` names
+    its outputs); after reset it is at 0 counting up, as every carrier is, so channels fed
+    from one carrier behave exactly as channels with carriers of their own.
+
+    Parameters
+    ----------
+    clk_freq, freq, dead_time, plan
+        As :class:`PWM`.
+    """
+
+    def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, freq=18e3, dead_time=64, plan=None):
+        self._plan = plan_of(PWMPlan, plan, clk_freq, freq=freq, dead_time=dead_time)
+        super().__init__(CarrierSignature(self._plan))
+
+    def elaborate(self, platform):
+        m = Module()
+        P = self._plan.half_period
+        w = self._plan.carrier_width
+        level = Signal.like(self.level, init=P - 1)
+
+        # The direction turns after count P-1 going up and after count 1 going down, so
+        # each direction lasts exactly P cycles.
+        turn = Signal()
+        m.d.comb += [
+            turn.eq(Mux(self.down, self.count == 1, self.count == P - 1)),
+            self.sync.eq(self.count == 0),
+            self.last.eq(self.down & (self.count == 1)),
+            self.level.eq(level),
+            self.due.eq(self.time + self._plan.dead_time),
+        ]
+        # +1 going up, -1 going down: one adder whose addend is a function of `down`.
+        m.d.sync += [
+            self.count.eq(self.count + Cat(Const(1, 1), self.down.replicate(w - 1))),
+            self.time.eq(self.time + 1),
+        ]
+        with m.If(turn):
+            m.d.sync += self.down.eq(~self.down)
+        with m.Else():
+            # `level` moves against `count` and holds where the direction turns.
+            m.d.sync += level.eq(level + Cat(Const(1, 1), (~self.down).replicate(w - 1)))
+        return m
+
+
+class PWMChannel(Planned, wiring.Component):
+    """One H-bridge of the PWM fed by a :class:`Carrier`: duty latch, compare, dead band, gates.
+
+    The module docstring states the latching, modulation, dead-band and safe-state rules;
+    with ``carrier`` connected to a :class:`Carrier` of the same plan the channel's
+    ``gates`` and ``duty_clip`` are those of a :class:`PWM` of that plan.
+
+    Parameters
+    ----------
+    clk_freq, freq, dead_time, plan
+        As :class:`PWM`.
+
+    Members
+    -------
+    carrier : In(CarrierSignature)
+        The carrier, from :class:`Carrier` (``wiring.connect(m, carrier, channel.carrier)``).
+    duty, en, brake, gates, duty_clip
+        As :class:`PWM`.
+    """
+
+    def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, freq=18e3, dead_time=64, plan=None):
+        self._plan = plan_of(PWMPlan, plan, clk_freq, freq=freq, dead_time=dead_time)
+        super().__init__({
+            "carrier": In(CarrierSignature(self._plan)),
+            "duty": In(signed(self._plan.duty_width)),
+            "en": In(1),
+            "brake": In(1),
+            "gates": Out(len(Gate)),
+            "duty_clip": Out(1),
+        })
+
+    @property
+    def duty_shape(self):
+        """Shape of ``duty`` (see :attr:`PWM.duty_shape`)."""
+        return signed(self._plan.duty_width)
+
+    def elaborate(self, platform):
+        m = Module()
+        P, dt = self._plan.half_period, self._plan.dead_time
+        carrier = self.carrier
+
+        # Ones' complement magnitude: |d| for d >= 0, |d| - 1 for d < 0, so no adder.
+        sign = self.duty[-1]
+        magnitude = self.duty[:-1] ^ sign.replicate(len(self.duty) - 1)
+        # |d| > P, as 2*magnitude + sign > 2P for either sign: saturate, never wrap. The
+        # active window of a clipped duty is the whole period as it is for |d| = P, since
+        # `level` never exceeds P - 1.
+        clip = _above(Cat(sign, magnitude), 2 * P)
+
+        # Latched command of the period in progress; reset: duty 0, no active window.
+        negative = Signal()
+        latched = Signal.like(magnitude, name="latched_magnitude")
+        m.d.sync += self.duty_clip.eq(carrier.last & clip)
+        with m.If(carrier.last):
+            # Duty is latched at the carrier bottom, the point farthest from any pulse, so
+            # a pulse is never cut short or doubled.
+            m.d.sync += [negative.eq(sign), latched.eq(magnitude)]
+
+        # |d| > level (d >= 0) or |d| - 1 >= level (d < 0): one comparator of 2*latched + sign
+        # with 2*level, the window P - |d| <= k < P + |d| centred on the peak.
+        active = Cat(negative, latched) > Cat(Const(0, 1), carrier.level)
+
+        command = Signal(len(Gate))
+        with m.If(~self.en):
+            m.d.comb += command.eq(0)
+        with m.Elif(self.brake):
+            m.d.comb += [
+                command[Gate.A_LO].eq(1),
+                command[Gate.B_LO].eq(1),
+            ]
+        with m.Else():
+            drive_a = active & ~negative
+            drive_b = active & negative
+            m.d.comb += [
+                command[Gate.A_HI].eq(drive_a),
+                command[Gate.A_LO].eq(~drive_a),
+                command[Gate.B_HI].eq(drive_b),
+                command[Gate.B_LO].eq(~drive_b),
+            ]
+
+        # Dead band: a switch turns off on the first cycle its command is gone, and turns on
+        # only after its command has been held for dead_time cycles. The two commands of a
+        # leg exclude each other, so one timer per leg serves both: when the leg's command
+        # pair changes, the timer takes the carrier's `due` and runs out when the carrier's
+        # `time` reaches it, dead_time cycles later; a switch is on when its command was
+        # also asserted in the cycle before and the timer has run out. The gate of one
+        # switch can thus only rise once the other's has been low for dead_time cycles, and
+        # a shorter pulse is swallowed.
+        for hi, lo in _LEGS:
+            leg = hi.name[0].lower()
+            pair = Cat(command[hi], command[lo])
+            before = Signal(2, name=f"command_{leg}_before")
+            due = Signal.like(carrier.due, name=f"due_{leg}")
+            # Ran out in an earlier cycle since the last change of the pair.
+            was_out = Signal(name=f"run_out_{leg}")
+            out = was_out | (carrier.time == due)
+            changed = pair != before
+            m.d.sync += [
+                before.eq(pair),
+                was_out.eq(~changed & out),
+                self.gates[hi].eq(command[hi] & before[0] & out),
+                self.gates[lo].eq(command[lo] & before[1] & out),
+            ]
+            with m.If(changed):
+                m.d.sync += due.eq(carrier.due)
+
+        return m
 
 
 class PWM(Planned, wiring.Component):
@@ -184,70 +428,16 @@ class PWM(Planned, wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        P = self._plan.half_period
-
-        # Carrier: `down` is set for the half period P, P-1, ..., 1 (peak included) and clear
-        # for 0, 1, ..., P-1, so each direction lasts exactly P cycles.
-        down = Signal()
-        # Latched command of the period in progress: the active window starts where the
-        # carrier reaches `threshold` = P - |d|. Reset: duty 0, no active window.
-        threshold = Signal(range(P + 1), init=P)
-        negative = Signal()
-
-        magnitude = Signal(unsigned(len(self.duty)))
-        m.d.comb += magnitude.eq(Mux(self.duty < 0, -self.duty, self.duty))
-        # Saturate, never wrap: anything beyond +/-P is full on-time of its sign.
-        clip = magnitude > P
-
-        m.d.comb += self.sync.eq(self.carrier == 0)
-        m.d.sync += self.duty_clip.eq(0)
-        with m.If(down):
-            m.d.sync += self.carrier.eq(self.carrier - 1)
-            with m.If(self.carrier == 1):
-                m.d.sync += [
-                    down.eq(0),
-                    # Duty is latched at the carrier bottom, the point farthest from any
-                    # pulse, so a pulse is never cut short or doubled.
-                    threshold.eq(P - Mux(clip, P, magnitude)),
-                    negative.eq(self.duty < 0),
-                    self.duty_clip.eq(clip),
-                ]
-        with m.Else():
-            m.d.sync += self.carrier.eq(self.carrier + 1)
-            with m.If(self.carrier == P - 1):
-                m.d.sync += down.eq(1)
-
-        # 2*|d| cycles centred on the peak: carrier >= P-|d| going up, > P-|d| coming down.
-        active = (self.carrier > threshold) | ((self.carrier == threshold) & ~down)
-
-        command = Signal(len(Gate))
-        with m.If(~self.en):
-            m.d.comb += command.eq(0)
-        with m.Elif(self.brake):
-            m.d.comb += [
-                command[Gate.A_LO].eq(1),
-                command[Gate.B_LO].eq(1),
-            ]
-        with m.Else():
-            drive_a = active & ~negative
-            drive_b = active & negative
-            m.d.comb += [
-                command[Gate.A_HI].eq(drive_a),
-                command[Gate.A_LO].eq(~drive_a),
-                command[Gate.B_HI].eq(drive_b),
-                command[Gate.B_LO].eq(~drive_b),
-            ]
-
-        # Dead band: a switch turns off on the first cycle its command is gone, and turns on
-        # only after its command has been held for dead_time cycles. The two commands of a
-        # leg exclude each other, so the gate of one switch can only rise once the other's
-        # has been low for dead_time cycles, and a shorter pulse is swallowed.
-        for switch in Gate:
-            held = Signal(range(self._plan.dead_time + 1), name=f"held_{switch.name.lower()}")
-            with m.If(~command[switch]):
-                m.d.sync += held.eq(0)
-            with m.Elif(held != self._plan.dead_time):
-                m.d.sync += held.eq(held + 1)
-            m.d.sync += self.gates[switch].eq(command[switch] & (held == self._plan.dead_time))
-
+        m.submodules.carrier = carrier = Carrier(plan=self._plan)
+        m.submodules.channel = channel = PWMChannel(plan=self._plan)
+        wiring.connect(m, carrier, channel.carrier)
+        m.d.comb += [
+            channel.duty.eq(self.duty),
+            channel.en.eq(self.en),
+            channel.brake.eq(self.brake),
+            self.gates.eq(channel.gates),
+            self.sync.eq(carrier.sync),
+            self.carrier.eq(carrier.count),
+            self.duty_clip.eq(channel.duty_clip),
+        ]
         return m

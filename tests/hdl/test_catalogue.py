@@ -30,12 +30,16 @@ def test_verilog_blocks_are_built_from_the_ics_plan(kwargs, extra):
 def test_synth_blocks_are_built_fresh_from_their_build():
     names = block_names("synth")
     assert names == ["cordic", "ik_rvm1", "ik_scara", "motion_ic", "axis", "qep", "pwm",
-                     "pi_position", "pi_speed"]
+                     "carrier", "pwm_channel", "pi_position", "pi_speed"]
     pairs = dict(factories(names, robot="rvm1"))
     assert pairs["qep"]() is not pairs["qep"]()
     assert pairs["ik_scara"]().plan.kinematics == "scara"
     assert repr(pairs["ik_scara"]) == "hdl.top.MotionIC(robot='scara'): the IK unit"
     assert repr(pairs["pwm"]) == "hdl.top.MotionIC(robot='rvm1'): H-bridge PWM of axis 0"
+    # The shared carrier and the per-axis channel are the two halves of that PWM.
+    pwm, carrier, channel = pairs["pwm"](), pairs["carrier"](), pairs["pwm_channel"]()
+    assert carrier.plan == pwm.plan == channel.plan
+    assert channel.signature.members["carrier"].signature == carrier.signature.flip()
 
 
 def test_a_block_the_build_lacks_is_left_out():

@@ -6,9 +6,12 @@ import re
 import numpy as np
 import pytest
 from amaranth.back import verilog
+from amaranth.hdl import Module, signed
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
 from amaranth.sim import Simulator
 
-from hdl.pwm import PWM, Gate
+from hdl.pwm import PWM, Carrier, Gate, PWMChannel
 from hdl.models.pwm import Gates, PWMModel, PWMTrace, clip_duty, on_cycles, simulate
 
 
@@ -356,3 +359,90 @@ def test_verilog():
     text = verilog.convert(PWM())
     for port in ("duty", "en", "brake", "gates", "sync", "carrier", "duty_clip"):
         assert re.search(rf"\b(input|output)\b[^;]*\b{port}\b", text), port
+
+
+# 8. One carrier for several bridges ---------------------------------------------------------
+
+class SharedCarrier(wiring.Component):
+    """One :class:`Carrier` feeding ``n`` :class:`PWMChannel` of the same plan."""
+
+    def __init__(self, plan, n):
+        self.plan, self.n = plan, n
+        super().__init__({
+            **{f"duty{i}": In(signed(plan.duty_width)) for i in range(n)},
+            **{f"en{i}": In(1) for i in range(n)},
+            **{f"brake{i}": In(1) for i in range(n)},
+            **{f"gates{i}": Out(len(Gate)) for i in range(n)},
+            **{f"duty_clip{i}": Out(1) for i in range(n)},
+            "sync": Out(1),
+            "carrier": Out(plan.carrier_width),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.carrier = carrier = Carrier(plan=self.plan)
+        m.d.comb += [self.sync.eq(carrier.sync), self.carrier.eq(carrier.count)]
+        for i in range(self.n):
+            m.submodules[f"channel{i}"] = channel = PWMChannel(plan=self.plan)
+            wiring.connect(m, carrier, channel.carrier)
+            m.d.comb += [
+                channel.duty.eq(getattr(self, f"duty{i}")),
+                channel.en.eq(getattr(self, f"en{i}")),
+                channel.brake.eq(getattr(self, f"brake{i}")),
+                getattr(self, f"gates{i}").eq(channel.gates),
+                getattr(self, f"duty_clip{i}").eq(channel.duty_clip),
+            ]
+        return m
+
+
+@pytest.mark.parametrize("config", [
+    pytest.param(dict(freq=1e6, dead_time=4), id="P25-dt4"),
+    pytest.param(dict(freq=1e6, dead_time=1), id="P25-dt1"),
+    pytest.param(dict(freq=2.5e6, dead_time=8), id="P10-dt8"),
+])
+def test_one_carrier_feeds_many_channels_each_as_its_own_pwm(config):
+    single = PWM(**config)
+    n_channels, n = 3, 6_000
+    dut = SharedCarrier(single.plan, n_channels)
+    stimuli = [random_stimulus(random.Random(30 + i), single, n) for i in range(n_channels)]
+    ports = [(getattr(dut, f"gates{i}"), getattr(dut, f"duty_clip{i}"))
+             for i in range(n_channels)]
+    rows = []
+
+    async def bench(ctx):
+        cycles = aiter(ctx.tick().sample(dut.sync, dut.carrier, *(p for pair in ports
+                                                                    for p in pair)))
+        for k in range(n):
+            for i, (duty, en, brake) in enumerate(stimuli):
+                ctx.set(getattr(dut, f"duty{i}"), duty[k])
+                ctx.set(getattr(dut, f"en{i}"), en[k])
+                ctx.set(getattr(dut, f"brake{i}"), brake[k])
+            _, _, *outputs = await anext(cycles)
+            rows.append(outputs)
+
+    sim = Simulator(dut)
+    sim.add_clock(1 / single.clk_freq)
+    sim.add_testbench(bench)
+    sim.run()
+    columns = [np.array(column) for column in zip(*rows)]
+    for i, stimulus in enumerate(stimuli):
+        model = simulate(PWMModel.like(single), *stimulus)
+        assert np.array_equal(columns[0].astype(bool), model.sync)
+        assert np.array_equal(columns[1], model.carrier)
+        gates, clip = columns[2 + 2 * i], columns[3 + 2 * i].astype(bool)
+        mismatch = np.flatnonzero(gates != model.gates)
+        assert len(mismatch) == 0, (i, mismatch[:1])
+        assert np.array_equal(clip, model.duty_clip), i
+        # The stimulus reaches the dead band and the clipping on every channel.
+        assert clip.any() and (gates != 0).any()
+
+
+def test_channel_takes_only_a_carrier_of_its_plan():
+    carrier = Carrier(freq=1e6, dead_time=4)
+    assert PWMChannel(freq=1e6, dead_time=4).signature.members["carrier"].signature \
+        == carrier.signature.flip()
+    assert PWMChannel(freq=1e6, dead_time=5).signature.members["carrier"].signature \
+        != carrier.signature.flip()
+    # The dead band's time base is just wide enough to tell dead_time cycles apart.
+    assert carrier.signature.time_width == 2
+    assert Carrier().signature.time_width == 6 and Carrier(dead_time=65).signature.time_width == 7
