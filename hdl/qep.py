@@ -15,7 +15,7 @@ down. A filtered sample in which both A and B changed cannot be ordered: it is f
 illegal and the position is left alone.
 """
 
-from amaranth.hdl import Module, Mux, Signal, signed
+from amaranth.hdl import Cat, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.cdc import FFSynchronizer
 from amaranth.lib.wiring import In, Out
@@ -28,6 +28,9 @@ from .plans import QEPPlan, Planned, plan_of
 
 __all__ = ["GlitchFilter", "QEP"]
 
+#: Longest glitch filter built as a shift register of its samples: up to this length the
+#: samples and the output fit one 6-input LUT; longer filters count the samples instead.
+SHIFT_FILTER_MAX = 5
 
 
 
@@ -77,6 +80,15 @@ class GlitchFilter(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
+        if self._length <= SHIFT_FILTER_MAX:
+            # The last `length` samples, the current one included: the output takes the
+            # input when all of them differ from it, which one LUT decides.
+            history = Signal(self._length - 1)
+            samples = Cat(self.i, history)
+            m.d.sync += history.eq(samples[:-1])
+            with m.If(Mux(self.o, ~samples.any(), samples.all())):
+                m.d.sync += self.o.eq(self.i)
+            return m
         # Counts consecutive samples that disagree with the output; any agreeing sample
         # starts the count again, which is what drops a short pulse.
         run = Signal(range(self._length))
@@ -197,19 +209,25 @@ class QEP(Planned, wiring.Component):
             up.eq(Mux(a_edge, a != b, a == b)),
         ]
 
-        at_max = self.position == fmt.max_raw
-        at_min = self.position == fmt.min_raw
-        # A count past a limit is dropped: the position saturates, it never wraps.
+        # One adder for +1 and -1 on a legal count, 0 otherwise: the addend is a function of
+        # `step` and `up` alone. A count past a limit is dropped: the position saturates, it
+        # never wraps. Only a count away from zero can pass a limit, and it has passed one
+        # when the sum's sign is not the position's (max + 1 -> min, min - 1 -> max).
+        width = fmt.shape.width
+        down = step & ~up
+        total = Signal(width)
+        m.d.comb += total.eq(self.position + Cat(step, down.replicate(width - 1)))
+        sign, total_sign = self.position[width - 1], total[width - 1]
         at_limit = Signal()
-        m.d.comb += at_limit.eq(step & Mux(up, at_max, at_min))
+        m.d.comb += at_limit.eq(Mux(down, sign & ~total_sign, ~sign & total_sign))
 
         position_next = Signal(fmt.shape)
         with m.If(self.load):
             m.d.comb += position_next.eq(self.load_value)
-        with m.Elif(step & ~at_limit):
-            m.d.comb += position_next.eq(Mux(up, self.position + 1, self.position - 1))
-        with m.Else():
+        with m.Elif(at_limit):
             m.d.comb += position_next.eq(self.position)
+        with m.Else():
+            m.d.comb += position_next.eq(total)
 
         illegal_next = a_edge & b_edge
         m.d.sync += [
@@ -220,8 +238,11 @@ class QEP(Planned, wiring.Component):
         ]
         with m.If(step):
             m.d.sync += self.dir.eq(up)
-        with m.If(illegal_next & (self.illegal_count != self.illegal_count_max)):
-            m.d.sync += self.illegal_count.eq(self.illegal_count + 1)
+        # Saturating: the increment is dropped when it carries out of the counter.
+        illegal_total = Signal(ILLEGAL_COUNT_WIDTH + 1)
+        m.d.comb += illegal_total.eq(self.illegal_count + 1)
+        with m.If(illegal_next & ~illegal_total[-1]):
+            m.d.sync += self.illegal_count.eq(illegal_total)
 
         with m.If(z & ~z_prev):
             m.d.sync += [self.index_pos.eq(position_next), self.index_seen.eq(1)]

@@ -340,3 +340,30 @@ def test_glitch_filter_bad_length(rejects):
 def test_converts_to_verilog(filter_len):
     text = verilog.convert(QEP(filter_len=filter_len), name="qep")
     assert "module qep" in text
+
+
+@pytest.mark.parametrize("length", [1, 2, 4, 5, 6, 7])
+def test_glitch_filter_matches_model_either_side_of_the_shift_register_limit(length):
+    # Lengths up to SHIFT_FILTER_MAX keep their samples, longer ones count them: both
+    # must be the model's filter, on runs just shorter and just longer than the filter.
+    from hdl.qep import SHIFT_FILTER_MAX
+    assert 2 <= SHIFT_FILTER_MAX < 6
+    rng = np.random.default_rng(400 + length)
+    runs = rng.integers(1, 2 * length + 2, 400)
+    x = np.concatenate([np.full(r, k % 2) for k, r in enumerate(runs)])
+    dut = GlitchFilter(length=length)
+    out = []
+
+    async def bench(ctx):
+        for v in x:
+            ctx.set(dut.i, int(v))
+            await ctx.tick()
+            out.append(ctx.get(dut.o))
+
+    sim = Simulator(dut)
+    sim.add_clock(1 / CLK_FREQ)
+    sim.add_testbench(bench)
+    sim.run()
+    want = model.glitch_filter(x, length)
+    assert np.array_equal(np.array(out), want)
+    assert len(set(np.flatnonzero(np.diff(want)))) > 20      # the output really moves
