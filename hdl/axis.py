@@ -20,7 +20,7 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
-from .pwm import PWM
+from .pwm import PWM, Carrier, CarrierSignature, PWMChannel
 from .qep import QEP
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
                                 POSITION_FORMAT, SPEED_REF_FORMAT)
@@ -47,11 +47,15 @@ cur_scale_log2, current_loop, current_limit
     plan : AxisPlan or None
         The whole configuration at once (what :class:`hdl.top.MotionIC` passes); the
         parameters above are then not used. Every sub-block is built from its part of it.
-    shared_loops : bool
-        Leave the loops' datapaths out: the axis then drives one port per loop
-        (``pos_link``, ``spd_link``, ``cur_link``, each :func:`hdl.loops.loop_signature`
-        flipped) that the IC connects to the :class:`hdl.loops.SharedLoops` serving all its
-        axes. False (the default) gives the axis a :class:`hdl.loops.PI` per loop.
+    shared : bool
+        Leave out what the IC's axes share: the loops' datapaths and the PWM carrier. The
+        axis then drives one port per loop (``pos_link``, ``spd_link``, ``cur_link``, each
+        :func:`hdl.loops.loop_signature` flipped) that the IC connects to the
+        :class:`hdl.loops.SharedLoops` serving all its axes, and takes its carrier on the
+        port ``carrier`` (:class:`hdl.pwm.CarrierSignature` flipped) from the one
+        :class:`hdl.pwm.Carrier`; its PWM is a :class:`hdl.pwm.PWMChannel`. False (the
+        default) gives the axis a :class:`hdl.loops.PI` per loop and a whole
+        :class:`hdl.pwm.PWM`.
 
     Members
     -------
@@ -89,17 +93,17 @@ cur_scale_log2, current_loop, current_limit
 
     def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, pwm_freq=18e3, dead_time=64, qep_filter=4,
                  speed_width=16, pos_scale_log2=-7, spd_scale_log2=5, cur_scale_log2=0,
-                 current_loop=False, current_limit=1800, plan=None, shared_loops=False):
+                 current_loop=False, current_limit=1800, plan=None, shared=False):
         self._plan = plan = plan_of(
             AxisPlan, plan, clk_freq, pwm_freq=pwm_freq, dead_time=dead_time,
             qep_filter=qep_filter, speed_width=speed_width, pos_scale_log2=pos_scale_log2,
             spd_scale_log2=spd_scale_log2, cur_scale_log2=cur_scale_log2,
             current_loop=current_loop, current_limit=current_limit)
         speed_width, current_loop = plan.speed_width, plan.current_loop
-        self._pwm = PWM(plan=plan.pwm)
+        self._pwm = PWMChannel(plan=plan.pwm) if shared else PWM(plan=plan.pwm)
         self._qep = QEP(plan=plan.qep)
         self._speed = SpeedEstimator(plan=plan.speed_estimator)
-        self._shared = shared = bool(shared_loops)
+        self._shared = shared = bool(shared)
         if shared:
             # The loops' facts (shift, limits, latency) still read as the axis's own.
             self._pos_loop, self._spd_loop = plan.pos_loop, plan.spd_loop
@@ -136,6 +140,7 @@ cur_scale_log2, current_loop, current_limit
                 "cur_sample": Out(CURRENT_FORMAT.shape), "cur_ref": Out(CURRENT_FORMAT.shape),
             })
         if shared:
+            ports["carrier"] = In(CarrierSignature(plan.pwm))
             ports["pos_link"] = In(loop_signature(plan.pos_loop))
             ports["spd_link"] = In(loop_signature(plan.spd_loop))
             if current_loop:
@@ -143,8 +148,9 @@ cur_scale_log2, current_loop, current_limit
         super().__init__(ports)
 
     @property
-    def shared_loops(self):
-        """Whether the loops' datapaths are outside the axis (see ``shared_loops``)."""
+    def shared(self):
+        """Whether the loops' datapaths and the carrier are outside the axis (see
+        ``shared``)."""
         return self._shared
 
     # Derived facts, read by the bus, the firmware model and the tests.
@@ -183,6 +189,11 @@ cur_scale_log2, current_loop, current_limit
             m.submodules.pos_loop = pos_loop = self._pos_loop
             m.submodules.spd_loop = spd_loop = self._spd_loop
         m.submodules.pwm = pwm = self._pwm
+        if self._shared:
+            wiring.connect(m, wiring.flipped(self.carrier), pwm.carrier)
+            carrier_sync = self.carrier.sync
+        else:
+            carrier_sync = pwm.sync
 
         fault = Signal(len(AXIS_FAULTS))
         tripped = Signal()
@@ -242,8 +253,8 @@ cur_scale_log2, current_loop, current_limit
                 m.submodules.cur_loop = cur_loop = self._cur_loop
             cur_sample = Signal(CURRENT_FORMAT.shape)
             take = Signal()
-            m.d.sync += take.eq(pwm.sync)
-            with m.If(pwm.sync):
+            m.d.sync += take.eq(carrier_sync)
+            with m.If(carrier_sync):
                 m.d.sync += cur_sample.eq(self.current)
             m.d.comb += [
                 cur_loop.setpoint.eq(spd_loop.out), cur_loop.feedback.eq(cur_sample),
@@ -285,7 +296,8 @@ cur_scale_log2, current_loop, current_limit
 
 class AxisGroup(Elaboratable):
     """``n`` axes of one plan and, for the shared servo, the loop datapaths they take in turn
-    (:class:`hdl.loops.SharedLoops`, one per loop type): the servo part of the IC, whose
+    (:class:`hdl.loops.SharedLoops`, one per loop type) and the one PWM carrier
+    (:class:`hdl.pwm.Carrier`) they all compare with: the servo part of the IC, whose
     ports are the axes' own. Axis ``k``'s loops sample and answer ``k`` cycles after a tick
     common to all axes (:meth:`description.plan.ICPlan.loop_offset`).
 
@@ -306,8 +318,10 @@ class AxisGroup(Elaboratable):
             raise ValueError(f"n must be an integer >= 1, not {n!r}")
         self.plan = plan
         self.shared = bool(shared)
-        self.axes = [Axis(plan=plan, shared_loops=self.shared) for _ in range(n)]
+        self.axes = [Axis(plan=plan, shared=self.shared) for _ in range(n)]
         self.engines = {}
+        #: The one PWM carrier of the shared servo (None: every axis has its own).
+        self.carrier = Carrier(plan=plan.pwm) if self.shared else None
         if self.shared:
             loops = {"pos": plan.pos_loop, "spd": plan.spd_loop}
             if plan.current_loop:
@@ -316,6 +330,10 @@ class AxisGroup(Elaboratable):
 
     def elaborate(self, platform):
         m = Module()
+        if self.carrier is not None:
+            m.submodules.carrier = self.carrier
+            for axis in self.axes:
+                wiring.connect(m, self.carrier, axis.carrier)
         for name, engine in self.engines.items():
             m.submodules[f"{name}_loops"] = engine
             for k, axis in enumerate(self.axes):

@@ -210,7 +210,7 @@ CATALOGUE = {block.name: block for block in (
     Block("servo_per_axis", "the IC without its IK unit, a loop datapath per axis",
           _servo("per_axis"), synth=True, on_request=True),
     Block("axis", "axis 0 (with the shared servo, its loops outside)",
-          lambda build: (Axis(plan=build.plan.axis, shared_loops=build.plan.servo == "shared"),
+          lambda build: (Axis(plan=build.plan.axis, shared=build.plan.servo == "shared"),
                          build.plan.axis.parameters),
           verilog=True, synth=True),
     Block("qep", "quadrature decoder of axis 0",

@@ -34,7 +34,7 @@ def test_verilog_blocks_are_built_from_the_ics_plan(kwargs, extra, servo):
 
 def by_name_shared(designs):
     """Whether the written axis leaves its loops outside, as the shared servo's does."""
-    return {d.name: d.elaboratable for d in designs}["axis"].shared_loops
+    return {d.name: d.elaboratable for d in designs}["axis"].shared
 
 
 def test_synth_blocks_are_built_fresh_from_their_build():

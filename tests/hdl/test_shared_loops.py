@@ -235,7 +235,7 @@ def test_shared_current_loops_bit_exact_on_every_axis():
             for axis, current in zip(axes, currents):
                 ctx.set(axis.current, current)
             for _ in range(plan.pwm.period):
-                if ctx.get(axes[0].pwm.sync):
+                if ctx.get(group.carrier.sync):
                     break
                 await ctx.tick()
             else:
