@@ -4,8 +4,10 @@ Layers, bottom to top: ``description`` (robot files, formats, plans, register ma
 project package; ``hdl`` imports only ``description``; ``reference`` (float kinematics and
 cascade) and ``plant`` import only ``description``; ``firmware_model`` (the Nios side)
 imports ``description`` and ``reference``, and reaches the IC through the register-map
-description only; ``cosim`` sits on top and nothing imports it. No two modules import each
-other, directly or around a loop, counting imports inside functions too.
+description only; ``cosim`` sits on top and nothing imports it; ``verification`` (cocotb
+components for testbenches of the generated Verilog) is a top layer beside it that imports
+only ``description``. No two modules import each other, directly or around a loop, counting
+imports inside functions too.
 """
 
 import ast
@@ -15,7 +17,8 @@ from pathlib import Path
 import pytest
 
 
-PACKAGES = ("description", "hdl", "reference", "plant", "firmware_model", "cosim")
+PACKAGES = ("description", "hdl", "reference", "plant", "firmware_model", "cosim",
+            "verification")
 
 #: What each package may import of the project (besides itself).
 ALLOWED = {
@@ -25,6 +28,7 @@ ALLOWED = {
     "plant": {"description"},
     "firmware_model": {"description", "reference"},
     "cosim": {"description", "hdl", "reference", "plant", "firmware_model"},
+    "verification": {"description"},
 }
 
 
@@ -138,8 +142,9 @@ def test_no_package_imports_upward(graph):
 
 
 def test_the_firmware_and_the_references_need_no_amaranth():
-    """The Nios side and the float references import no gateware, so no Amaranth."""
-    for package in ("description", "reference", "firmware_model", "plant"):
+    """The Nios side, the float references and the testbench library import no gateware,
+    so no Amaranth."""
+    for package in ("description", "reference", "firmware_model", "plant", "verification"):
         for path in _package_dir(package).rglob("*.py"):
             tree = ast.parse(path.read_text())
             for node in ast.walk(tree):

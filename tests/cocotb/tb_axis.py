@@ -6,12 +6,13 @@ import os
 
 import cocotb
 from cocotb.clock import Clock
-from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
+from cocotb.triggers import FallingEdge
 
 from hdl.models.axis import expected, random_program
 from hdl.models.qep import GRAY_UP
 from hdl.axis import Axis
 from hdl.loops import GAIN_FORMAT
+from verification import GateMonitor
 
 
 CLOCK_NS = 20
@@ -22,15 +23,6 @@ class Shape:
 
     def __init__(self):
         self.axis = Axis(qep_filter=int(os.environ["AXIS_QEP_FILTER"]))
-
-
-async def watch_gates(dut, violations):
-    while True:
-        await RisingEdge(dut.clk)
-        await ReadOnly()
-        bits = int(dut.gates.value)
-        if (bits & 3) == 3 or (bits >> 2 & 3) == 3:
-            violations.append(bits)
 
 
 async def cycles(dut, n):
@@ -53,8 +45,7 @@ async def cascade_matches_model(dut):
     dut.rst.value = 1
     await cycles(dut, 3)
     dut.rst.value = 0
-    violations = []
-    cocotb.start_soon(watch_gates(dut, violations))
+    gates = GateMonitor(dut.gates, period_ns=CLOCK_NS).start()
 
     count = 0
     dwell = axis.qep.filter_len + 2
@@ -81,4 +72,5 @@ async def cascade_matches_model(dut):
                dut.duty.value.to_signed())
         w = want[k]
         assert got == (w.speed, w.speed_ref, w.duty), f"period {k}: {got} != {w}, {step}"
-    assert not violations, f"shoot-through seen: {violations[:4]}"
+    assert gates.shoot_through == 0, \
+        f"shoot-through seen at cycles {[leg.shoot_through[:4] for leg in gates.legs]}"

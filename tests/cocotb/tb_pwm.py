@@ -9,13 +9,10 @@ from cocotb.clock import Clock
 from cocotb.triggers import FallingEdge, RisingEdge
 
 from hdl.models.pwm import PWMModel, on_cycles, simulate
+from verification import GateTrace
 
 
 CLOCK_NS = 20
-
-
-def legs(bits):
-    return (bits & 1, bits >> 1 & 1), (bits >> 2 & 1, bits >> 3 & 1)
 
 
 @cocotb.test()
@@ -64,23 +61,16 @@ async def gates_match_model_and_rules(dut):
     bad = [k for k in range(n) if gates[k] != want.gates[k] or syncs[k] != want.sync[k]]
     assert not bad, f"{len(bad)} cycles differ from the model, first at {bad[:5]}"
 
+    trace = GateTrace.of(gates)
     # No shoot-through, ever.
-    for k, bits in enumerate(gates):
-        for hi, lo in legs(bits):
-            assert not (hi and lo), f"both switches of a leg on in cycle {k}"
+    for leg in trace.legs:
+        assert not leg.shoot_through, \
+            f"both switches of leg {leg.name} on in cycle {leg.shoot_through[0]}"
     # Dead band on every edge of both legs: from one switch off to the other on.
-    for leg in (0, 1):
-        last_off = {0: None, 1: None}
-        prev = legs(gates[0])[leg]
-        for k in range(1, n):
-            cur = legs(gates[k])[leg]
-            for sw in (0, 1):
-                if prev[sw] and not cur[sw]:
-                    last_off[sw] = k
-                if cur[sw] and not prev[sw] and last_off[1 - sw] is not None:
-                    assert k - last_off[1 - sw] >= dead, \
-                        f"dead band {k - last_off[1 - sw]} < {dead} on leg {leg} at cycle {k}"
-            prev = cur
+    for leg in trace.legs:
+        assert leg.dead_bands, f"leg {leg.name} never commutated"
+        for k, band, switch in leg.dead_bands:
+            assert band >= dead, f"dead band {band} < {dead} on leg {leg.name} at cycle {k}"
     # Carrier frequency from the sync pulses.
     starts = [k for k, s in enumerate(syncs) if s]
     assert {b - a for a, b in zip(starts, starts[1:])} == {period}

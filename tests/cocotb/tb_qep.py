@@ -7,7 +7,7 @@ from cocotb.clock import Clock
 from cocotb.triggers import FallingEdge, ReadOnly, RisingEdge
 
 from hdl.models.qep import simulate
-from stimulus import encoder_walk
+from verification import encoder_walk
 
 
 CLOCK_NS = 20
