@@ -20,7 +20,7 @@ raises :exc:`AssertionError` naming the axis, leg, switch and cycle of the first
 from dataclasses import dataclass, field
 
 import cocotb
-from cocotb.simtime import get_sim_time
+from cocotb.simtime import convert, get_sim_time
 from cocotb.triggers import ReadOnly
 
 
@@ -249,7 +249,7 @@ class GateMonitor:
     gates : cocotb handle
         The gates port (``dut.gates``: four bits per axis).
     period_ns : float
-        The clock period, ns.
+        The clock period, ns (a whole number of simulator steps).
     axis : int
         The axis to watch.
 
@@ -272,6 +272,7 @@ class GateMonitor:
         self.trace = GateTrace(axis)
         self._task = None
         self._t0 = None
+        self._period_steps = None
 
     def start(self):
         """Start watching (a background task); returns the monitor."""
@@ -292,10 +293,15 @@ class GateMonitor:
         self.trace.sample(self._now(), self._read())
 
     def _now(self):
-        t = get_sim_time(unit="ns")
+        # Whole cycles since the first sample, in integer simulator steps: gates change on
+        # rising edges only, so every change lands in the cycle of its edge whatever the
+        # phase of the first sample (a rounded float time would tie at half cycles).
+        if self._period_steps is None:
+            self._period_steps = int(convert(self.period_ns, "ns", to="step"))
+        t = int(get_sim_time(unit="step"))
         if self._t0 is None:
             self._t0 = t
-        return round((t - self._t0) / self.period_ns)
+        return (t - self._t0) // self._period_steps
 
     def _read(self):
         value = self.gates.value
