@@ -133,10 +133,3 @@ class AvalonMaster:
     async def read_fields(self, name):
         """Read a bit-field register: ``{field: value}``."""
         return self.regs.fields(name, await self.read(self.regs[name].address))
-
-    async def modify_reg(self, name, **fields):
-        """Read ``name``, change the fields given, write it back; returns the word written."""
-        current = await self.read_fields(name)
-        current.update(fields)
-        await self.write_reg(name, **current)
-        return self.regs.encode(name, **current)
