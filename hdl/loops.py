@@ -26,6 +26,7 @@ The same arithmetic is modelled bit for bit in :mod:`hdl.models.loops`.
 
 from amaranth.hdl import Array, Cat, Module, Signal, Mux, signed
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from description.formats import GAIN_FORMAT
@@ -288,8 +289,10 @@ class SharedLoops(Planned, wiring.Component):
         m.submodules.core = core = PI(plan=plan, external_state=True)
         ch = self.ch
         latency = plan.latency
-        # Per-loop state: the integrator (PI only) and the shown output and flags.
-        accs = [Signal(signed(core.accumulator_width), name=f"acc{k}") for k in range(n)]
+        # Per-loop state: the shown output and flags in registers, the integrators (PI only)
+        # in a memory (block RAM: no multiplexer). A reset cannot clear a memory word, so a
+        # loop's ``cleared`` bit stands for a zero integrator until its next result is
+        # written; all are set by the IC's reset.
         outs = [Signal(signed(plan.out_width), name=f"out{k}") for k in range(n)]
         pending = Signal(n)    # strobed, not taken yet
 
@@ -326,12 +329,23 @@ class SharedLoops(Planned, wiring.Component):
             core.kp.eq(pick([c.kp for c in ch], stage_index[1])),
         ]
         if plan.integral:
+            m.submodules.integrators = memory = Memory(
+                shape=signed(core.accumulator_width), depth=n, init=[])
+            read, write = memory.read_port(), memory.write_port()
+            cleared = Signal(n, init=(1 << n) - 1)
+            read_cleared = Signal()
+            # Addressed in the cycle after the take (the cycle the gains are read), the word
+            # is out one cycle later, when the core adds the integral increment to it.
+            m.d.comb += [read.addr.eq(stage_index[1]), read.en.eq(1)]
+            m.d.sync += read_cleared.eq(cleared.bit_select(stage_index[1], 1))
             m.d.comb += [
                 core.ki.eq(pick([c.ki for c in ch], stage_index[1])),
-                core.acc_in.eq(pick(accs, stage_index[2])),
+                core.acc_in.eq(Mux(read_cleared, 0, read.data)),
             ]
 
         done = stage_index[latency - 1]
+        if plan.integral:
+            m.d.comb += [write.addr.eq(done), write.data.eq(core.next_acc)]
         for k in range(n):
             c = ch[k]
             taken = issue & (index == k)
@@ -345,10 +359,11 @@ class SharedLoops(Planned, wiring.Component):
             with m.If(result):
                 m.d.sync += outs[k].eq(core.next_out)
                 if plan.integral:
-                    m.d.sync += accs[k].eq(core.next_acc)
+                    m.d.comb += write.en.eq(1)
+                    m.d.sync += cleared[k].eq(0)
             with m.If(c.reset):
                 m.d.sync += [outs[k].eq(0), pending[k].eq(0)]
                 if plan.integral:
-                    m.d.sync += accs[k].eq(0)
+                    m.d.sync += cleared[k].eq(1)
             m.d.comb += c.out.eq(outs[k])
         return m

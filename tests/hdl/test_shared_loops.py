@@ -254,3 +254,58 @@ def test_shared_current_loops_bit_exact_on_every_axis():
     sim.run()
     assert any(s.sat for s in seen) and any(not s.sat for s in seen)
     assert len({s.out for s in seen}) > 20
+
+
+def test_integrators_are_zero_after_the_ics_reset():
+    """The integrators live in a memory, which a reset does not clear: a loop must still
+    start from a zero integrator after the IC's reset, and after its own loop reset."""
+    from amaranth.hdl import ClockDomain
+
+    plan, n = PLANS["pi"], 3
+    dut = SharedLoops(plan=plan, n=n)
+    sync = ClockDomain("sync")
+
+    class Top(Elaboratable):
+        def elaborate(self, platform):
+            m = Module()
+            m.domains.sync = sync
+            m.submodules.dut = dut
+            return m
+
+    wait = plan.latency + n + 1
+
+    async def strobe_all(ctx, error):
+        for ch in dut.ch:
+            ctx.set(ch.setpoint, error)
+            ctx.set(ch.feedback, 0)
+            ctx.set(ch.strobe, 1)
+        await ctx.tick()
+        for ch in dut.ch:
+            ctx.set(ch.strobe, 0)
+        await ctx.tick().repeat(wait)
+        return [ctx.get(ch.out) for ch in dut.ch]
+
+    async def bench(ctx):
+        for ch in dut.ch:
+            ctx.set(ch.kp, 0)
+            ctx.set(ch.ki, GAIN_FORMAT.max_raw >> 4)
+        for _ in range(3):
+            charged = await strobe_all(ctx, 4 << 8)
+        assert all(out > 0 for out in charged), charged
+        ctx.set(sync.rst, 1)
+        await ctx.tick()
+        ctx.set(sync.rst, 0)
+        await ctx.tick()
+        assert await strobe_all(ctx, 0) == [0] * n
+        charged = await strobe_all(ctx, 4 << 8)
+        assert all(out > 0 for out in charged)
+        ctx.set(dut.ch[1].reset, 1)
+        await ctx.tick()
+        ctx.set(dut.ch[1].reset, 0)
+        outs = await strobe_all(ctx, 0)
+        assert outs[1] == 0 and outs[0] == outs[2] == charged[0]
+
+    sim = Simulator(Top())
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
