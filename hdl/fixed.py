@@ -5,7 +5,7 @@ bit-true models and the firmware read without Amaranth; this module re-exports t
 the same operations on Amaranth values. The tests compare the two bit for bit.
 """
 
-from amaranth.hdl import Mux, Value
+from amaranth.hdl import Const, Mux, Value
 
 from description.fixed import QFormat, Q, UQ, Rounding, saturate_int, shift_round
 
@@ -39,10 +39,28 @@ def hdl_saturate(value, fmt):
 
     ``clamped`` has ``fmt.shape``; ``overflow`` is a 1-bit value, high in the cycle the
     input is out of range. Callers latch it into a sticky flag.
+
+    A format's range is the whole range of its width, so the tests are on bits, not
+    comparisons with the limits: a signed value fits ``w`` signed bits when its bits from
+    ``w - 1`` up are all equal to its sign, ``w`` unsigned bits when its bits from ``w`` up
+    are all zero (and, if signed, it is not negative). That is a few LUTs where two
+    comparators of the input's full width would be carry chains.
     """
     value = Value.cast(value)
-    high = value > fmt.max_raw
-    low = value < fmt.min_raw
+    width, signed_in = len(value), value.shape().signed
+    sign = value[-1] if signed_in else Const(0, 1)
+    keep = fmt.width - 1 if fmt.signed else fmt.width
+    if width <= keep:
+        # Every input fits (a signed input into an unsigned format can still be negative).
+        high = Const(0, 1)
+        low = sign if signed_in and not fmt.signed else Const(0, 1)
+    else:
+        upper = value[keep:]
+        if signed_in:
+            high = ~sign & upper.any()
+            low = sign & ~upper.all() if fmt.signed else sign
+        else:
+            high, low = upper.any(), Const(0, 1)
     clamped = Mux(high, fmt.max_raw, Mux(low, fmt.min_raw, value))
     clamped = clamped[:fmt.width]
     return (clamped.as_signed() if fmt.signed else clamped), high | low

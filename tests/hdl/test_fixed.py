@@ -45,6 +45,34 @@ def test_gateware_twins_bit_exact(rounding, shift):
     sim.run()
 
 
+@pytest.mark.parametrize("in_signed", [True, False])
+@pytest.mark.parametrize("fmt", [Q(3, 4), UQ(3, 4), Q(0, 1), UQ(1, 0), Q(7, 0), UQ(9, 0)],
+                         ids=str)
+@pytest.mark.parametrize("width", [1, 2, 6, 8, 9, 11])
+def test_saturate_twin_on_every_input(in_signed, fmt, width):
+    """Every value of inputs narrower, as wide as and wider than the format, of both
+    signednesses, against :func:`saturate_int`."""
+    from amaranth.hdl import Module, unsigned
+
+    x = Signal(signed(width) if in_signed else unsigned(width))
+    clamped = Signal(fmt.shape)
+    overflow = Signal()
+    sat, ovf = hdl_saturate(x, fmt)
+    m = Module()
+    m.d.comb += [clamped.eq(sat), overflow.eq(ovf)]
+    lo, hi = (-(1 << (width - 1)), 1 << (width - 1)) if in_signed else (0, 1 << width)
+
+    async def bench(ctx):
+        for value in range(lo, hi):
+            ctx.set(x, value)
+            assert (ctx.get(clamped), bool(ctx.get(overflow))) == saturate_int(value, fmt), \
+                value
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+
+
 def test_format_facts():
     fmt = Q(1, 14)
     assert (fmt.width, fmt.min, fmt.max, fmt.lsb) == (16, -2.0, 2 - 2 ** -14, 2 ** -14)
