@@ -10,9 +10,12 @@ nextpnr's report.
 Counting conventions (the result names them per block):
 
 * ``intel``: ``aluts`` = ``MISTRAL_ALUT*`` cells (LUTs and arithmetic ALUTs),
-  ``dsps`` = ``MISTRAL_MUL*`` cells, ``ffs`` = ``MISTRAL_FF`` cells;
+  ``dsps`` = ``MISTRAL_MUL*`` cells, ``ffs`` = ``MISTRAL_FF`` cells, ``mlabs`` =
+  ``MISTRAL_MLAB`` cells (LUT RAM, 32 x 1 bit each: not counted in ``aluts``), ``m10ks`` =
+  ``MISTRAL_M10K`` block RAMs;
 * ``ecp5``: ``luts`` = ``LUT4`` cells + 2 per ``CCU2C`` carry cell, ``dsps`` =
-  ``MULT18X18D`` cells, ``ffs`` = ``TRELLIS_FF`` cells.
+  ``MULT18X18D`` cells, ``ffs`` = ``TRELLIS_FF`` cells, ``lutrams`` = ``DPR16X4`` cells
+  (16 x 4 bit LUT RAM, not counted in ``luts``), ``brams`` = ``DP16KD`` block RAMs.
 
 yosys 0.23's ALM mapper puts logic in front of an adder (the add/subtract select of a
 CORDIC micro-rotation, ``b XOR s``) in an ALUT of its own, although an ALM in arithmetic
@@ -125,11 +128,15 @@ def _summary(target, cells):
             "aluts": sum(n for c, n in cells.items() if c.startswith("MISTRAL_ALUT")),
             "dsps": sum(n for c, n in cells.items() if c.startswith("MISTRAL_MUL")),
             "ffs": cells.get("MISTRAL_FF", 0),
+            "mlabs": cells.get("MISTRAL_MLAB", 0),
+            "m10ks": cells.get("MISTRAL_M10K", 0),
         }
     return {
         "luts": cells.get("LUT4", 0) + 2 * cells.get("CCU2C", 0),
         "dsps": cells.get("MULT18X18D", 0),
         "ffs": cells.get("TRELLIS_FF", 0),
+        "lutrams": cells.get("TRELLIS_DPR16X4", 0) + cells.get("DPR16X4", 0),
+        "brams": cells.get("DP16KD", 0),
     }
 
 
@@ -208,7 +215,10 @@ def synth(target="intel", pnr=False, blocks=None, *, workdir=None):
             netlist = work / f"{top}.{flow}.json"
             # Amaranth names array members like ``\counts[0]``; yosys 0.23's abc9 then
             # trips on the clash with its own bit names, so those wires are made private.
+            # Memories lose their initial values (yosys 0.23 maps no initialised memory to
+            # RAM): the IC never reads a memory word it has not written since reset.
             script = (f"read_verilog {src.name}; hierarchy -top {top}; rename -hide w:*[*; "
+                      "delete t:$meminit*; "
                       + TARGETS[flow].format(top=top, json=netlist.name) + "; stat")
             log = work / f"{top}.{flow}.yosys.log"
             _run([yosys, "-q", "-l", str(log), "-p", script], work / f"{top}.{flow}.out", work)
