@@ -12,6 +12,7 @@ seconds, so that gravity is taken up by the integrators as on the real robot.
 
 import math
 import signal
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -33,11 +34,16 @@ from .outputs import Trace
 
 
 __all__ = ["RunOptions", "RunResult", "run_scenario", "float_plan", "FIRMWARE_LEAD",
-           "DEFAULT_QUANTUM"]
+           "DEFAULT_QUANTUM", "CALIBRATION_CYCLES", "expected_wall_message"]
 
 
 #: Cycles before a position tick by which the firmware has written the tick's setpoint.
 FIRMWARE_LEAD = 256
+#: Cycles of the closed loop timed before the expected wall time of a run on a slow engine
+#: (:data:`SLOW_ENGINES`) is printed, and the least expected time (s) worth printing.
+CALIBRATION_CYCLES, ANNOUNCE_AFTER_S = 1 << 14, 10.0
+#: Engines whose runs announce their expected wall time.
+SLOW_ENGINES = ("amaranth",)
 #: Co-simulation quantum, cycles: :data:`~cosim.engines.workload.QUANTUM_S` at the default
 #: clock.
 DEFAULT_QUANTUM = quantum_cycles(DEFAULT_CLOCK_HZ)
@@ -172,6 +178,23 @@ def _progress(total_cycles, enabled, clk_freq):
                            "{postfix}]", leave=False)
 
 
+def expected_wall_message(engine, total_cycles, done_cycles, elapsed_s, clk_freq):
+    """The line announcing a run's expected wall time, from the rate of its first
+    ``done_cycles`` cycles (``elapsed_s`` of wall time); None when it is short."""
+    rate = done_cycles / elapsed_s
+    expected = total_cycles / rate
+    if expected < ANNOUNCE_AFTER_S:
+        return None
+    minutes, seconds = divmod(round(expected), 60)
+    hours, minutes = divmod(minutes, 60)
+    wall = f"{hours} h {minutes:02d} min" if hours else f"{minutes} min {seconds:02d} s"
+    simulated = total_cycles / clk_freq
+    simulated = f"{simulated * 1e3:.1f} ms" if simulated < 1 else f"{simulated:.3f} s"
+    return (f"{engine} engine: {simulated} simulated "
+            f"({total_cycles:,} cycles) at {rate:,.0f} cycles/s (measured on the first "
+            f"{done_cycles:,}): expected wall time {wall}")
+
+
 def run_scenario(scenario, options=RunOptions(), *, trajectory=None):
     """Run ``scenario`` in closed loop; returns a :class:`RunResult`.
 
@@ -244,6 +267,9 @@ def _run_hdl(scenario, options, robot, plan, plant):
         end_cycle = int(ticks[-1]) + 1
         bar = _progress(end_cycle - cycle_start, options.progress, plan.clk_freq)
         last_bar = cycle_start
+        # A slow engine's run says how long it will take once its rate is measured.
+        announce = (engine.name in SLOW_ENGINES
+                    and end_cycle - cycle_start > 2 * CALIBRATION_CYCLES)
         k = 0
         # The cycle from which each tick's work is done, as plain ints (checked every quantum).
         due = [int(tick) - FIRMWARE_LEAD - options.quantum for tick in ticks] + [end_cycle]
@@ -274,6 +300,13 @@ def _run_hdl(scenario, options, robot, plan, plant):
                     driver.write_setpoints(trajectory.counts[min(j, len(trajectory.counts) - 1)])
                     k += 1
                 coupling.step()
+                if announce and engine.cycle - cycle_start >= CALIBRATION_CYCLES:
+                    announce = False
+                    message = expected_wall_message(
+                        engine.name, end_cycle - cycle_start, engine.cycle - cycle_start,
+                        time.perf_counter() - start, plan.clk_freq)
+                    if message:
+                        print(message, file=sys.stderr, flush=True)
                 if bar is not None and engine.cycle - last_bar >= 1 << 16:
                     bar.update(round((engine.cycle - last_bar) / plan.clk_freq, 6))
                     elapsed = time.perf_counter() - start

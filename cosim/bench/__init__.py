@@ -9,7 +9,10 @@ Figures (clock cycles per wall-clock second, the RV-M1 IC with its IK unit):
   in rounds alternating with free runs of the compiled model
   (``free_run_beside_closed_loop``); ``closed_loop_vs_free_run`` is the ratio of the two;
 * ``cocotb_icarus``: cocotb on Icarus doing the harness's per-cycle work;
-* ``amaranth``: Amaranth's simulator through the same engine interface;
+* ``amaranth``: the same whole co-simulation on Amaranth's simulator (``motion-ic run
+  --engine amaranth``), on the first :data:`AMARANTH_WINDOW_S` of ``ptp``: two position
+  ticks of the firmware, ~10^5 cycles; ``amaranth_quantum``: the engine alone on the
+  quanta of the ``quantum`` figure, for comparison;
 * ``plant_us_per_step``: one step of the plant (:mod:`cosim.bench.plant`).
 
 Every benchmark lives in this package: :mod:`cosim.bench.engines` (the engines on the
@@ -29,10 +32,14 @@ from cosim.engines.workload import EDGE_INTERVAL
 from .output import print_result
 
 
-__all__ = ["run_bench", "cocotb_rate", "closed_loop_rate", "print_result", "CLOSED_LOOP_ROUNDS"]
+__all__ = ["run_bench", "cocotb_rate", "closed_loop_rate", "print_result", "CLOSED_LOOP_ROUNDS",
+           "AMARANTH_WINDOW_S"]
 
 #: Windows of the closed loop, each between two free runs of the compiled model.
 CLOSED_LOOP_ROUNDS = 3
+#: Motion of the closed loop on the Amaranth engine, s (the run covers the position ticks
+#: this takes: 2, some 10^5 cycles).
+AMARANTH_WINDOW_S = 0.0005
 
 
 def cocotb_rate(ic, *, cycles=20000, edge_interval=EDGE_INTERVAL, sim="icarus"):
@@ -79,7 +86,8 @@ def closed_loop_rate(*, window_s=0.05, engine="verilator"):
     return result.cycles_per_s, result
 
 
-def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
+def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
+              amaranth_window_s=AMARANTH_WINDOW_S):
     """All figures and their ratios (see the module docstring)."""
     # cocotb imports cosim.bench.cocotb inside the simulator, which imports this package
     # first: the engines and the plant (Pinocchio, numba) are loaded only here, where the
@@ -106,6 +114,7 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
         closed_wall = (time.perf_counter() - start) / CLOSED_LOOP_ROUNDS
     closed = len(closed_rates) / sum(1 / rate for rate in closed_rates)
     free_beside = len(beside) / sum(1 / rate for rate in beside)
+    amaranth, amaranth_run = closed_loop_rate(window_s=amaranth_window_s, engine="amaranth")
     icarus, icarus_reason = cocotb_rate(ic, cycles=cocotb_cycles)
     plant = plant_benchmark()
     free = engines["free_run_cycles_per_s"]
@@ -119,11 +128,14 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
         "closed_loop_rounds": CLOSED_LOOP_ROUNDS,
         "closed_loop_window_s": window_s,
         "closed_loop_wall_s": round(closed_wall, 2),
-        "amaranth_cycles_per_s": engines["amaranth_cycles_per_s"],
+        "amaranth_cycles_per_s": round(amaranth),
+        "amaranth_cycles": amaranth_run.cycles,
+        "amaranth_wall_s": round(amaranth_run.wall_s, 1),
+        "amaranth_quantum_cycles_per_s": engines["amaranth_quantum_cycles_per_s"],
         "cocotb_icarus_cycles_per_s": round(icarus) if icarus else None,
         "plant_us_per_step": plant.get("us_per_step"),
         "closed_loop_vs_free_run": round(closed / free_beside, 4),
-        "closed_loop_vs_amaranth": round(closed / engines["amaranth_cycles_per_s"], 1),
+        "closed_loop_vs_amaranth": round(closed / amaranth, 1),
         "closed_loop_vs_cocotb_icarus": round(closed / icarus, 1) if icarus else None,
         "wall_s_per_simulated_s": round(ic.clk_freq / closed, 2),
     }

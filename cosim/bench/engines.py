@@ -10,8 +10,10 @@ wall-clock second:
 ``quantum``
     The compiled model as the closed loop drives it: a ``run`` of one coupling quantum
     (:data:`~cosim.engines.workload.QUANTUM_S`) with its edge schedule, called from Python.
-``amaranth``
-    Amaranth's simulator on the same quanta, for a short window.
+``amaranth_quantum``
+    Amaranth's simulator on the same quanta, for a short window: the engine alone. What a
+    scenario run gives on it, with the firmware's bus traffic and the coupling's work, is
+    the ``amaranth`` figure of ``motion-ic bench`` (:func:`cosim.bench.run_bench`).
 
 The compiled figures are taken in alternating rounds, so machine load shared by other jobs
 falls on both alike; the ratios are the figures to quote. ``motion-ic bench`` takes them
@@ -86,7 +88,7 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         Also build the model at the other levels of ``OPT_LEVELS`` and free-run each in
         the same alternating rounds.
     amaranth_seconds : float or None
-        Wall time for the Amaranth figure (default ``seconds``).
+        Wall time for the Amaranth figure (default ``seconds``); 0 leaves it out.
 
     Returns
     -------
@@ -94,8 +96,8 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         ``design``, ``n_axes``, ``clk_freq_hz``, ``opt``, ``quantum_cycles``,
         ``edge_interval``, ``verilator_construct_s`` (the first build included when the
         cache was empty), ``library``, ``free_run_cycles_per_s``,
-        ``quantum_cycles_per_s``, ``amaranth_cycles_per_s``, ``quantum_vs_free_run``,
-        ``amaranth_vs_free_run``, ``free_run_realtime`` (simulated / wall time); with
+        ``quantum_cycles_per_s``, ``amaranth_quantum_cycles_per_s``, ``quantum_vs_free_run``,
+        ``amaranth_quantum_vs_free_run``, ``free_run_realtime`` (simulated / wall time); with
         ``compare_opt``, ``free_run_cycles_per_s_by_opt``.
     """
     if ic is None:
@@ -130,9 +132,11 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
     free_rate = rates[opt]
     quantum_rate = len(quanta) / sum(1 / rate for rate in quanta)
 
-    with AmaranthEngine(ic) as slow:
-        configure(slow)
-        amaranth_rate = _quanta(slow, quantum, amaranth_seconds or seconds, edge_interval)
+    amaranth_rate = None
+    if amaranth_seconds != 0:
+        with AmaranthEngine(ic) as slow:
+            configure(slow)
+            amaranth_rate = _quanta(slow, quantum, amaranth_seconds or seconds, edge_interval)
 
     design = ic.robot.name if ic.robot is not None else f"{ic.n_axes} axes"
     result = {
@@ -141,11 +145,12 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         "verilator_construct_s": round(construct, 3), "library": str(fast.library),
         "free_run_cycles_per_s": round(free_rate),
         "quantum_cycles_per_s": round(quantum_rate),
-        "amaranth_cycles_per_s": round(amaranth_rate),
         "quantum_vs_free_run": round(quantum_rate / free_rate, 4),
-        "amaranth_vs_free_run": round(amaranth_rate / free_rate, 6),
         "free_run_realtime": round(free_rate / ic.clk_freq, 5),
     }
+    if amaranth_rate is not None:
+        result["amaranth_quantum_cycles_per_s"] = round(amaranth_rate)
+        result["amaranth_quantum_vs_free_run"] = round(amaranth_rate / free_rate, 6)
     if compare_opt:
         result["free_run_cycles_per_s_by_opt"] = {level: round(r) for level, r in rates.items()}
     return result
