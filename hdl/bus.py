@@ -16,10 +16,19 @@ at the pins, and the compiled simulation model evaluates them once per cycle).
 
 Out-of-format writes saturate and report a ``cfg`` error to the register's block; writes to
 read-only registers and any access outside the map are reported as faults, never dropped.
+
+Storage registers that only the bus writes are *mirrored*: every write also goes, as the
+32-bit word a read returns, into a memory (block RAM) addressed by the word address, and a
+read of such a register comes from that memory, so the read multiplexer does not carry them.
+The memory's read port is addressed by the pins in the read's first cycle and is
+transparent for the write port, so the timing above holds. A memory is not cleared by a
+reset: one bit per mirrored register says whether it was written since reset, and a read
+of one that was not returns its reset value (0).
 """
 
 from amaranth.hdl import Const, Mux, Signal, Value
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .fixed import hdl_saturate
@@ -64,19 +73,29 @@ class RegisterBank:
         self.regmap = regmap
         self._reads = {}
         self._writes = {}
+        self._mirrored = []
 
     def read(self, name, value):
         reg = self.regmap.register(name)
         self._reads[name] = _extend(value, reg.fmt)
 
-    def store(self, name, signal, cfg_error):
+    def store(self, name, signal, cfg_error, *, mirror=False):
         """A RW register backed by ``signal``; an out-of-format write saturates and pulses
-        ``cfg_error`` (a Signal the caller turns into a sticky fault)."""
+        ``cfg_error`` (a Signal the caller turns into a sticky fault).
+
+        With ``mirror`` the register is read from the bus's memory (see the module
+        docstring); only for a register that nothing but the bus writes, whose reset value
+        is 0."""
         reg = self.regmap.register(name)
         if reg.access is not Access.RW:
             raise ValueError(f"{name} is {reg.access.value}, not rw")
+        if mirror and getattr(signal, "init", 0):
+            raise ValueError(f"{name} has reset value {signal.init}; a mirrored register "
+                             f"must reset to 0")
         self._writes[name] = ("store", signal, cfg_error)
         self.read(name, signal)
+        if mirror:
+            self._mirrored.append(name)
 
     def action(self, name, handler):
         """A writable register whose write does more than store: ``handler(m, data)`` adds
@@ -105,12 +124,29 @@ class RegisterBank:
         m.d.comb += bus.waitrequest.eq(first_read)
         m.d.sync += pending.eq(first_read)
         hit_read = Signal()
+        mirrored = {name: k for k, name in enumerate(self._mirrored)}
+        if mirrored:
+            m.submodules.mirror = memory = Memory(shape=DATA_WIDTH,
+                                                  depth=1 << len(bus.address), init=[])
+            mirror_write = memory.write_port()
+            mirror_read = memory.read_port(transparent_for=(mirror_write,))
+            written = Signal(len(mirrored))
+            from_mirror = Signal()
+            m.d.comb += [mirror_read.addr.eq(bus.address), mirror_read.en.eq(1)]
+        plain = Signal(DATA_WIDTH)
         with m.If(bus.read & pending):
             with m.Switch(bus.address):
                 for address, mapped in self.regmap.entries.items():
                     with m.Case(address >> 2):
-                        m.d.comb += bus.readdata.eq(
-                            self._reads.get(mapped.name, Const(0, DATA_WIDTH)))
+                        if mapped.name in mirrored:
+                            m.d.comb += from_mirror.eq(written[mirrored[mapped.name]])
+                        else:
+                            m.d.comb += plain.eq(
+                                self._reads.get(mapped.name, Const(0, DATA_WIDTH)))
+        if mirrored:
+            m.d.comb += bus.readdata.eq(plain | Mux(from_mirror, mirror_read.data, 0))
+        else:
+            m.d.comb += bus.readdata.eq(plain)
         with m.Switch(bus.address):
             for address in self.regmap.entries:
                 with m.Case(address >> 2):
@@ -121,6 +157,8 @@ class RegisterBank:
         writedata = Signal.like(bus.writedata, name="write_data")
         write = Signal(name="write_strobe")
         m.d.sync += [address.eq(bus.address), writedata.eq(bus.writedata), write.eq(bus.write)]
+        if mirrored:
+            m.d.comb += mirror_write.addr.eq(address)
         data_signed = writedata.as_signed()
         hit_write = Signal()
         ro_write = Signal()
@@ -142,8 +180,13 @@ class RegisterBank:
                         m.d.sync += target.eq(clamped)
                         m.d.comb += cfg_error.eq(overflow)
                     else:
-                        m.d.sync += target.eq(writedata[:reg.width])
+                        clamped = writedata[:reg.width]
+                        m.d.sync += target.eq(clamped)
                         m.d.comb += cfg_error.eq(writedata[reg.width:].any())
+                    if kind == "store" and mapped.name in mirrored:
+                        m.d.comb += [mirror_write.data.eq(_extend(clamped, reg.fmt)),
+                                     mirror_write.en.eq(1)]
+                        m.d.sync += written[mirrored[mapped.name]].eq(1)
         bad_read = first_read & ~hit_read
         bad_write = write & ~hit_write & ~ro_write
         m.d.comb += [unmapped.eq(bad_read | bad_write), readonly.eq(ro_write)]

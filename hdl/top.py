@@ -142,7 +142,9 @@ class _ICLogic(Planned):
         for name, port in stored.items():
             reg = Signal.like(port, name=f"axis{n}_{name.lower()}")
             m.d.comb += port.eq(reg)
-            bank.store(p + name, reg, cfg)
+            # POS_CMD is also written by the IK unit's apply, so it is read from its
+            # register; the others only the bus writes, so they read from its memory.
+            bank.store(p + name, reg, cfg, mirror=name != "POS_CMD")
             storage[name] = reg
 
         def clear_faults(m, data):
@@ -193,7 +195,7 @@ class _ICLogic(Planned):
             port = getattr(ik, name.lower())
             reg = Signal.like(port, name=f"ik_{name.lower()}")
             m.d.comb += port.eq(reg)
-            bank.store("ik." + name, reg, cfg)
+            bank.store("ik." + name, reg, cfg, mirror=True)
         # The IK samples elbow with start, in the cycle of the write: take it from the data.
         m.d.comb += [ik.start.eq(start & ~ik.busy), ik.elbow.eq(request.elbow)]
 

@@ -139,3 +139,54 @@ def test_position_preset_and_loop_flags_through_bus(small_ic):
 @pytest.mark.parametrize("n_axes", [0, MAX_AXES + 1, 2.5, True])
 def test_axis_count_checked(rejects, n_axes):
     rejects(lambda: MotionIC(n_axes), r"n_axes must be an integer in \[1, 8\], not ")
+
+
+def test_mirrored_registers_read_back_and_reset_to_zero():
+    """Storage registers that only the bus writes are read from the bus's memory: a read
+    right after a write returns it (back to back, all registers of every axis), a
+    saturated write reads back saturated, and after the IC's reset, which cannot clear a
+    memory, every one reads 0 again until written."""
+    from amaranth.hdl import ClockDomain, Elaboratable, Module
+    from amaranth.sim import Simulator
+    from hdl.avalon import AvalonMaster
+
+    ic = MotionIC(2, speed_log2=8)
+    sync = ClockDomain("sync")
+
+    class Top(Elaboratable):
+        def elaborate(self, platform):
+            m = Module()
+            m.domains.sync = sync
+            m.submodules.ic = ic
+            return m
+
+    names = [f"axis{n}.{reg}" for n in range(2)
+             for reg in ("SPD_CMD", "DUTY_CMD", "KP_POS", "KP_SPD", "KI_SPD", "TRIP_MASK")]
+    values = {name: (k * 977 + 3) % 900 - 300 if "CMD" in name else (k * 977 + 3) % 1000
+              for k, name in enumerate(names)}
+    addr = ic.regmap.address
+
+    async def bench(ctx):
+        bus = AvalonMaster(ic.bus)
+        for name in names:
+            await bus.write(ctx, addr(name), values[name])
+            assert await bus.read(ctx, addr(name), signed=True) == values[name], name
+        for name in names:
+            assert await bus.read(ctx, addr(name), signed=True) == values[name], name
+        await bus.write(ctx, addr("axis1.DUTY_CMD"), 1 << 20)
+        duty_max = ic.regmap.register("axis1.DUTY_CMD").fmt.max_raw
+        assert await bus.read(ctx, addr("axis1.DUTY_CMD")) == duty_max
+        ctx.set(sync.rst, 1)
+        await ctx.tick()
+        ctx.set(sync.rst, 0)
+        await ctx.tick()
+        for name in names:
+            assert await bus.read(ctx, addr(name)) == 0, name
+        await bus.write(ctx, addr("axis0.KP_SPD"), 1234)
+        assert await bus.read(ctx, addr("axis0.KP_SPD")) == 1234
+        assert await bus.read(ctx, addr("axis1.KP_SPD")) == 0
+
+    sim = Simulator(Top())
+    sim.add_clock(1 / ic.clk_freq)
+    sim.add_testbench(bench)
+    sim.run()
