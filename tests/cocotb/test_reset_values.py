@@ -203,21 +203,23 @@ def test_testbench_reports_yosys_trigger_on_g2012(benches):
         verilog.convert(dut, name="motion_ic", missing_domain=sync_domain, emit_src=False))
     passed, _, bad, _ = _verdict(_icarus(directory, "2012", "yosys.v"))
     assert not passed
-    assert {"axis0.TRIP_MASK", "global.FAULT", "irq"} <= bad
+    # (The storage registers only the bus writes are read from a memory, and escape it.)
+    assert {"axis0.POS_CMD", "axis0.STATUS", "global.FAULT", "ik.CTRL", "irq"} <= bad
 
 
 @pytest.mark.parametrize("generation", GENERATIONS)
 def test_testbench_reports_register_without_reset(benches, generation):
-    """A copy of the IC where axis 0's TRIP_MASK has neither a reset nor an initial value
-    fails, naming that register."""
+    """A copy of the IC where axis 0's POS_CMD has neither a reset nor an initial value
+    fails, naming that register. (POS_CMD is read from its register; the storage registers
+    only the bus writes are read from the bus's memory.)"""
     directory, _ = benches("rvm1")
     text = (directory / "motion_ic.v").read_text()
-    text, declared = re.subn(r"^(  reg \[\d+:0\] trip_mask) = [^;]+;$", r"\1;", text,
+    text, declared = re.subn(r"^(  reg signed \[\d+:0\] pos_cmd) = [^;]+;$", r"\1;", text,
                              flags=re.M)
-    text, reset = re.subn(r"^    if \(rst\) trip_mask <= [^;]+;\n    else (trip_mask <=)",
+    text, reset = re.subn(r"^    if \(rst\) pos_cmd <= [^;]+;\n    else (pos_cmd <=)",
                           r"    \1", text, flags=re.M)
-    assert declared == reset == 1, "axis 0's TRIP_MASK register is no longer written so"
+    assert declared == reset == 1, "axis 0's POS_CMD register is no longer written so"
     (directory / "no_reset.v").write_text(text)
     passed, _, bad, _ = _verdict(_icarus(directory, generation, "no_reset.v"))
     assert not passed
-    assert "axis0.TRIP_MASK" in bad
+    assert "axis0.POS_CMD" in bad
