@@ -17,6 +17,9 @@ __all__ = ["main", "build_parser"]
 
 ROBOTS = ("rvm1", "scara")
 REGS_FORMATS = ("md", "json", "c")
+#: ``--clock-mhz`` choices: the system clocks the IC builds for
+#: (:data:`description.plan.CLOCKS_HZ`).
+CLOCKS_MHZ = (50, 100)
 
 
 class CLIError(MotionICError):
@@ -47,17 +50,29 @@ def cmd_verilog(args):
     from description.plan import ICPlan
     from hdl.verilog import blocks, write_all
 
-    plan = ICPlan.build(robot=args.robot, current_loop=args.current_loop)
+    plan = ICPlan.build(robot=args.robot, current_loop=args.current_loop,
+                        clk_freq=_clock_hz(args))
     n_axes = plan.n_axes
     command = " ".join(["motion-ic", "verilog", "--robot", args.robot, "-o", str(args.output)]
-                       + (["--current-loop"] if args.current_loop else []))
+                       + (["--current-loop"] if args.current_loop else [])
+                       + _clock_option(args))
     written = write_all(args.output, blocks(plan), command=command)
     if args.json:
-        print(json.dumps({"robot": args.robot, "n_axes": n_axes,
+        print(json.dumps({"robot": args.robot, "n_axes": n_axes, "clk_freq_hz": plan.clk_freq,
                           "files": [str(path) for path in written]}))
     else:
         for path in written:
             print(path)
+
+
+def _clock_hz(args):
+    """The system clock ``--clock-mhz`` names, Hz."""
+    return args.clock_mhz * 1e6
+
+
+def _clock_option(args):
+    """``--clock-mhz`` as a command records it (nothing for the default clock)."""
+    return [] if args.clock_mhz == CLOCKS_MHZ[0] else ["--clock-mhz", str(args.clock_mhz)]
 
 
 def _build_regmap(args):
@@ -121,6 +136,7 @@ def run_summary(result):
         "robot": result.scenario.robot,
         "controller": result.options.controller,
         "engine": result.engine,
+        "clk_freq_hz": result.clk_freq,
         "quantum_cycles": result.options.quantum,
         "simulated_s": round(result.cycles / result.clk_freq, 6),
         "cycles": result.cycles,
@@ -147,16 +163,16 @@ def cmd_run(args):
     from cosim.outputs import write_plots, write_trace
     from cosim.engines.workload import QUANTUM_S
     from cosim.run import RunOptions, run_scenario
-    from description.plan import DEFAULT_CLOCK_HZ
 
+    clk_freq = _clock_hz(args)
     scenario = _scenario(args.scenario)
     if args.robot is not None and args.robot != scenario.robot:
         raise CLIError(f"--robot {args.robot}: scenario {scenario.name} is written for "
                        f"{scenario.robot}")
     quantum_s = QUANTUM_S if args.quantum_us is None else args.quantum_us * 1e-6
-    quantum = round(quantum_s * DEFAULT_CLOCK_HZ)
+    quantum = round(quantum_s * clk_freq)
     options = RunOptions(engine=args.engine, controller=args.controller,
-                         quantum=quantum, settle=args.settle,
+                         quantum=quantum, settle=args.settle, clk_freq=clk_freq,
                          duration=args.duration, progress=not args.no_progress)
     if args.current_loop:
         scenario = replace(scenario, options=replace(scenario.options, current_loop=True))
@@ -222,17 +238,19 @@ def cmd_report(args):
 def cmd_bench(args):
     from cosim.bench import print_result, run_bench
 
-    result = run_bench(seconds=args.seconds, window_s=args.window)
+    result = run_bench(seconds=args.seconds, window_s=args.window, clk_freq=_clock_hz(args))
     print_result(result, as_json=args.json)
 
 
-def _synth_blocks(names):
-    """The blocks ``motion-ic synth`` sizes (all of them without ``names``)."""
-    from cosim.synth import DEFAULT_BLOCKS
+def _synth_blocks(names, clk_freq=None):
+    """The blocks ``motion-ic synth`` sizes (all of them without ``names``), built for the
+    system clock ``clk_freq`` (Hz; default 50 MHz)."""
+    from cosim.synth import DEFAULT_BLOCKS, default_blocks
 
-    available = dict(DEFAULT_BLOCKS)
+    blocks = DEFAULT_BLOCKS if clk_freq is None else default_blocks(clk_freq)
+    available = dict(blocks)
     if names is None:
-        return list(DEFAULT_BLOCKS)
+        return list(blocks)
     unknown = [n for n in names if n not in available]
     if unknown:
         raise CLIError(f"--blocks: unknown block {unknown[0]!r}; choose from "
@@ -244,7 +262,10 @@ def cmd_synth(args):
     from cosim.synth import synth
 
     names = args.blocks.split(",") if args.blocks else None
-    result = synth(args.target, pnr=args.pnr, blocks=_synth_blocks(names))
+    clk_freq = _clock_hz(args)
+    result = synth(args.target, pnr=args.pnr, blocks=_synth_blocks(names, clk_freq),
+                   target_mhz=clk_freq / 1e6)
+    result["clk_freq_hz"] = clk_freq
     if args.json:
         print(json.dumps(result))
         return
@@ -271,6 +292,9 @@ def build_parser():
     p.add_argument("--current-loop", action="store_true",
                    help="give every axis the inner PI current loop")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
+                   help="system clock the IC is built for, MHz (default 50; the loop rates, "
+                        "the PWM carrier and the dead band are the same in time at each)")
     p.set_defaults(func=cmd_verilog)
 
     p = sub.add_parser("regs", help="print the register map of a build: Markdown, JSON or C")
@@ -313,6 +337,9 @@ def build_parser():
                    help="build the IC with the inner PI current loop")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
+                   help="system clock the IC is built for, MHz (default 50; the loop rates, "
+                        "the PWM carrier and the dead band are the same in time at each)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("report", help="fixed-point gateware vs float controller report")
@@ -332,6 +359,9 @@ def build_parser():
     p.add_argument("--window", type=float, default=0.05,
                    help="simulated seconds of ptp for the closed-loop figure (default 0.05)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
+                   help="system clock the IC is built for, MHz (default 50; the loop rates, "
+                        "the PWM carrier and the dead band are the same in time at each)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("synth", help="cells per block with yosys; ECP5 Fmax with nextpnr")
@@ -342,6 +372,9 @@ def build_parser():
     p.add_argument("--blocks", default=None,
                    help="comma-separated blocks (default: all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
+                   help="system clock the IC is built for, MHz (default 50; the loop rates, "
+                        "the PWM carrier and the dead band are the same in time at each)")
     p.set_defaults(func=cmd_synth)
     return parser
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from description.errors import ConfigError
-from description.plan import DEFAULT_CLOCK_HZ, ICPlan
+from description.plan import DEFAULT_CLOCK_HZ, ClockPlan, ICPlan
 from description.regmap import AXIS_FAULTS
 from description.robot import load_robot
 from firmware_model.driver import ICDriver
@@ -53,8 +53,9 @@ class RunOptions:
         Gateware engine (None: the fastest available).
     controller : {"hdl", "float"}
         The IC's fixed-point gateware, or the float64 reference cascade.
-    quantum : int
-        Cycles per co-simulation quantum.
+    quantum : int or None
+        Cycles per co-simulation quantum; None: :data:`~cosim.engines.workload.QUANTUM_S`
+        at ``clk_freq`` (the attribute then holds that count).
     settle : float
         Seconds of holding at the first sample before the motion starts.
     duration : float or None
@@ -65,6 +66,10 @@ class RunOptions:
         Current-loop ADC full scale, A (read as +/-2047 counts).
     record_counts : bool
         Keep every quantum's leg-state counts (:attr:`RunResult.counts`; engine comparisons).
+    clk_freq : float
+        The IC's system clock, Hz, one of :data:`description.plan.CLOCKS_HZ`: the IC is
+        built for it (:meth:`description.plan.ICPlan.build`), with the same loop rates,
+        PWM carrier and dead band in time at every clock.
 
     Raises
     ------
@@ -74,14 +79,22 @@ class RunOptions:
 
     engine: str | None = None
     controller: str = "hdl"
-    quantum: int = DEFAULT_QUANTUM
+    quantum: int | None = None
     settle: float = 0.3
     duration: float | None = None
     progress: bool = True
     current_full_scale: float = 10.0
     record_counts: bool = False
+    clk_freq: float = DEFAULT_CLOCK_HZ
 
     def __post_init__(self):
+        try:
+            clock = ClockPlan(self.clk_freq)
+        except ValueError as error:
+            raise ConfigError(str(error)) from None
+        object.__setattr__(self, "clk_freq", clock.clk_freq)
+        if self.quantum is None:
+            object.__setattr__(self, "quantum", quantum_cycles(clock.clk_freq))
         if self.controller not in ("hdl", "float"):
             raise ConfigError(f"controller must be 'hdl' or 'float', not {self.controller!r}")
         if not isinstance(self.quantum, int) or not 1 <= self.quantum <= 5000:
@@ -186,7 +199,8 @@ def run_scenario(scenario, options=RunOptions(), *, trajectory=None):
     from plant.plant import Plant
 
     robot = load_robot(scenario.robot)
-    plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop)
+    plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop,
+                        clk_freq=options.clk_freq)
     plant = Plant(robot)
     if options.controller == "hdl":
         if trajectory is not None:

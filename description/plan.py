@@ -33,12 +33,17 @@ from .regmap import RegisterMap, ik_registers
 
 
 __all__ = [
-    "DEFAULT_CLOCK_HZ", "MAX_AXES", "SYNC_STAGES",
-    "PWMPlan", "LoopPlan", "QEPPlan", "SpeedPlan", "TimerPlan", "AxisPlan", "ICPlan",
+    "DEFAULT_CLOCK_HZ", "CLOCKS_HZ", "MAX_AXES", "SYNC_STAGES",
+    "ClockPlan", "PWMPlan", "LoopPlan", "QEPPlan", "SpeedPlan", "TimerPlan", "AxisPlan", "ICPlan",
 ]
 
 #: System clock of seed 003's IC, Hz: every rate of the seed divides it exactly.
 DEFAULT_CLOCK_HZ = 50e6
+
+#: System clocks the IC builds for, Hz: seed 003's 50 MHz and twice it. At each, every
+#: period of the seed (loop ticks, PWM carrier, dead band, glitch filter) is a whole number
+#: of cycles of the same length in time (:class:`ClockPlan`).
+CLOCKS_HZ = (50e6, 100e6)
 
 #: Most axes one IC carries (the register map's axis blocks).
 MAX_AXES = 8
@@ -54,6 +59,113 @@ def _is_int(value):
 def _frozen_set(obj, **values):
     for name, value in values.items():
         object.__setattr__(obj, name, value)
+
+
+# --- the clock ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ClockPlan:
+    """Everything that is counted in clock cycles, derived from the system clock in one
+    place so that the IC behaves the same in time at every clock of :data:`CLOCKS_HZ`.
+
+    Seed 003's figures are those at :data:`DEFAULT_CLOCK_HZ`; at ``clk_freq = 2**k *
+    DEFAULT_CLOCK_HZ`` (:attr:`ratio_log2` ``= k``):
+
+    * the speed loop ticks every ``2**(15 + k)`` cycles (1525.88 Hz) and the position loop
+      every two of them (762.94 Hz);
+    * the PWM carrier's half period is ``1389 * 2**k`` cycles (17,998.56 Hz) and the dead
+      band ``64 * 2**k`` cycles (1.28 us);
+    * the encoder glitch filter takes ``4 * 2**k`` samples (80 ns): it rejects the same
+      glitches and passes the same edge rate, so the count does not depend on the clock
+      (the decoder's latency in time is then shorter only by its synchroniser and decode
+      flops);
+    * the loops' gains: the speed estimate is counts per speed period, the same in time, so
+      the position loop's gain (count of error -> speed reference) does not change; a duty
+      count is ``2**-k`` times the on-time it is at 50 MHz, so a loop whose output is a
+      duty (the speed loop without the current loop, the current loop) takes ``k`` more
+      in its ``scale_log2``. The integrators are stepped once per tick, and the ticks keep
+      their rate, so the same gain registers give the same loop in time.
+
+    Cycle counts that only order events within a tick (the position tick's 8-cycle lead,
+    the pipelines' latencies) stay counts.
+
+    Parameters
+    ----------
+    clk_freq : float
+        System clock, Hz: one of :data:`CLOCKS_HZ`.
+    """
+
+    clk_freq: float = DEFAULT_CLOCK_HZ
+
+    #: The figures at :data:`DEFAULT_CLOCK_HZ`, in cycles (seed 003).
+    BASE_SPEED_LOG2 = 15
+    BASE_DEAD_TIME = 64
+    BASE_QEP_FILTER = 4
+    BASE_SPD_SCALE_LOG2 = 5
+    BASE_CUR_SCALE_LOG2 = 0
+    PWM_FREQ = 18e3
+
+    def __post_init__(self):
+        clk_freq = self.clk_freq
+        allowed = ", ".join(f"{c:g}" for c in CLOCKS_HZ)
+        if (isinstance(clk_freq, bool) or not isinstance(clk_freq, numbers.Real)
+                or not math.isfinite(clk_freq) or float(clk_freq) not in CLOCKS_HZ):
+            raise ValueError(
+                f"clk_freq must be one of {allowed} Hz (seed 003's 50 MHz times a power of "
+                f"two, at which the loop ticks, the PWM carrier, the dead band and the "
+                f"glitch filter are whole cycles of the same length in time), "
+                f"not {clk_freq!r}")
+        _frozen_set(self, clk_freq=float(clk_freq))
+        # Every derived period must be the 50 MHz one scaled exactly.
+        base = round(DEFAULT_CLOCK_HZ / (2 * self.PWM_FREQ))
+        if round(self.clk_freq / (2 * self.PWM_FREQ)) != base << self.ratio_log2:
+            raise ValueError(f"clk_freq {clk_freq!r} Hz does not give the PWM half period "
+                             f"{base} * {self.ratio} cycles; it must be one of {allowed} Hz")
+
+    @property
+    def ratio_log2(self):
+        """``k``: the clock is ``2**k`` times :data:`DEFAULT_CLOCK_HZ`."""
+        return round(math.log2(self.clk_freq / DEFAULT_CLOCK_HZ))
+
+    @property
+    def ratio(self):
+        return 1 << self.ratio_log2
+
+    @property
+    def speed_log2(self):
+        """The speed loop's period, ``2**speed_log2`` cycles."""
+        return self.BASE_SPEED_LOG2 + self.ratio_log2
+
+    @property
+    def dead_time(self):
+        """Dead band, cycles (1.28 us)."""
+        return self.BASE_DEAD_TIME * self.ratio
+
+    @property
+    def qep_filter(self):
+        """Glitch-filter length, samples of the clock (80 ns)."""
+        return self.BASE_QEP_FILTER * self.ratio
+
+    def spd_scale_log2(self, current_loop):
+        """The speed loop's gain scaling: its output is a duty, in cycles, unless it
+        commands the current loop (ADC counts)."""
+        return self.BASE_SPD_SCALE_LOG2 + (0 if current_loop else self.ratio_log2)
+
+    @property
+    def cur_scale_log2(self):
+        """The current loop's gain scaling (its output is a duty)."""
+        return self.BASE_CUR_SCALE_LOG2 + self.ratio_log2
+
+    def axis_defaults(self, current_loop):
+        """The :class:`AxisPlan` parameters that follow from the clock."""
+        return {"dead_time": self.dead_time, "qep_filter": self.qep_filter,
+                "spd_scale_log2": self.spd_scale_log2(current_loop),
+                "cur_scale_log2": self.cur_scale_log2}
+
+    @property
+    def parameters(self):
+        return {"clk_freq": self.clk_freq, "speed_log2": self.speed_log2,
+                "dead_time": self.dead_time, "qep_filter": self.qep_filter}
 
 
 # --- PWM ------------------------------------------------------------------------------------
@@ -545,7 +657,7 @@ class ICPlan:
 
     @classmethod
     def build(cls, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
-              speed_log2=15, pos_ratio=2, ik_kwargs=None, **axis_kwargs):
+              speed_log2=None, pos_ratio=2, ik_kwargs=None, **axis_kwargs):
         """Validate a configuration and derive every block's plan.
 
         Parameters
@@ -555,15 +667,19 @@ class ICPlan:
         robot : description.robot.Robot or str or None
             The robot whose IK unit the IC carries (a name loads the built-in description).
         clk_freq : float
-            System clock in Hz (50 MHz in seed 003).
+            System clock in Hz, one of :data:`CLOCKS_HZ` (50 MHz in seed 003).
         current_loop : bool
             Give every axis the inner PI current loop (seed 000's cascade).
         speed_log2, pos_ratio : int
-            Loop timing, see :class:`TimerPlan`.
+            Loop timing, see :class:`TimerPlan`; ``speed_log2`` defaults to the clock's
+            (:attr:`ClockPlan.speed_log2`: 1525.88 Hz at every clock).
         ik_kwargs : dict or None
             Precision and unrolling parameters of the IK unit.
         axis_kwargs
-            Further :class:`AxisPlan` parameters (``pwm_freq``, ``dead_time``, ...).
+            Further :class:`AxisPlan` parameters (``pwm_freq``, ``dead_time``, ...). Those
+            counted in cycles that are not given (``dead_time``, ``qep_filter``,
+            ``spd_scale_log2``, ``cur_scale_log2``) follow from the clock
+            (:meth:`ClockPlan.axis_defaults`); those given are taken as they are.
         """
         if isinstance(robot, str):
             from .robot import load_robot
@@ -577,13 +693,16 @@ class ICPlan:
             n_axes = 5
         if not _is_int(n_axes) or not 1 <= n_axes <= MAX_AXES:
             raise ValueError(f"n_axes must be an integer in [1, {MAX_AXES}], not {n_axes!r}")
-        if not clk_freq > 0:
-            raise ValueError(f"clk_freq must be > 0 Hz, not {clk_freq!r}")
+        clock = ClockPlan(clk_freq)
+        clk_freq = clock.clk_freq
         unknown = sorted(set(axis_kwargs) - set(_AXIS_FIELDS))
         if unknown:
             raise TypeError(f"unknown axis parameter {unknown[0]!r}; the axis takes "
                             f"{', '.join(_AXIS_FIELDS)}")
-        axis = AxisPlan(clk_freq, current_loop=current_loop, **axis_kwargs)
+        axis = AxisPlan(clk_freq, current_loop=current_loop,
+                        **{**clock.axis_defaults(bool(current_loop)), **axis_kwargs})
+        if speed_log2 is None:
+            speed_log2 = clock.speed_log2
         timer = TimerPlan(clk_freq, speed_log2=speed_log2, pos_ratio=pos_ratio)
         # The position loop's new speed reference must be out before the speed loop samples
         # it, one cycle after the speed tick.
@@ -603,6 +722,11 @@ class ICPlan:
     @property
     def has_ik(self):
         return self.robot is not None
+
+    @property
+    def clock(self):
+        """The :class:`ClockPlan` of :attr:`clk_freq`: what is counted in cycles."""
+        return ClockPlan(self.clk_freq)
 
     @property
     def cycle_s(self):

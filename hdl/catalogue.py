@@ -10,7 +10,7 @@ is built that is not then converted.
 
 from dataclasses import dataclass
 
-from description.plan import ICPlan
+from description.plan import DEFAULT_CLOCK_HZ, ICPlan
 
 from .axis import Axis
 from .cordic import Cordic
@@ -35,11 +35,14 @@ class Build:
         Robot whose joints size the IC and whose IK unit it carries; None: no IK unit.
     current_loop : bool
         Every axis has the inner PI current loop.
+    clk_freq : float
+        System clock, Hz (:data:`description.plan.CLOCKS_HZ`).
     """
 
-    def __init__(self, robot="rvm1", *, current_loop=False):
+    def __init__(self, robot="rvm1", *, current_loop=False, clk_freq=DEFAULT_CLOCK_HZ):
         self.robot = robot
         self.current_loop = bool(current_loop)
+        self.clk_freq = clk_freq
         self._plan = None
 
     @classmethod
@@ -50,7 +53,7 @@ class Build:
         if not isinstance(plan, ICPlan):
             raise TypeError(f"plan must be an ICPlan or a MotionIC, not {plan!r}")
         build = cls(plan.robot.name if plan.robot is not None else None,
-                    current_loop=plan.current_loop)
+                    current_loop=plan.current_loop, clk_freq=plan.clk_freq)
         build._plan = plan
         return build
 
@@ -58,12 +61,14 @@ class Build:
     def plan(self):
         """The :class:`~description.plan.ICPlan` of this build (built once)."""
         if self._plan is None:
-            self._plan = ICPlan.build(robot=self.robot, current_loop=self.current_loop)
+            self._plan = ICPlan.build(robot=self.robot, current_loop=self.current_loop,
+                                      clk_freq=self.clk_freq)
         return self._plan
 
     def __repr__(self):
         loop = ", current_loop=True" if self.current_loop else ""
-        return f"hdl.top.MotionIC(robot={self.robot!r}{loop})"
+        clock = f", clk_freq={self.clk_freq:g}" if self.clk_freq != DEFAULT_CLOCK_HZ else ""
+        return f"hdl.top.MotionIC(robot={self.robot!r}{loop}{clock})"
 
 
 @dataclass(frozen=True)
@@ -99,7 +104,7 @@ class Block:
         """The build this block is taken from when ``build`` is asked for."""
         if self.robot is None or self.robot == build.robot:
             return build
-        return Build(self.robot, current_loop=build.current_loop)
+        return Build(self.robot, current_loop=build.current_loop, clk_freq=build.clk_freq)
 
 
 def _pi(pick):
@@ -196,11 +201,13 @@ def made(build, names):
 class _Factory:
     """Builds one block in a fresh build on each call; its repr says which."""
 
-    def __init__(self, block, robot, current_loop):
+    def __init__(self, block, robot, current_loop, clk_freq=DEFAULT_CLOCK_HZ):
         self._block, self._robot, self._current_loop = block, robot, current_loop
+        self._clk_freq = clk_freq
 
     def _build(self):
-        return self._block.build_for(Build(self._robot, current_loop=self._current_loop))
+        return self._block.build_for(Build(self._robot, current_loop=self._current_loop,
+                                           clk_freq=self._clk_freq))
 
     def __call__(self):
         build = self._build()
@@ -213,7 +220,8 @@ class _Factory:
         return f"{self._build()!r}: {self._block.doc}"
 
 
-def factories(names, *, robot="rvm1", current_loop=False):
+def factories(names, *, robot="rvm1", current_loop=False, clk_freq=DEFAULT_CLOCK_HZ):
     """``(name, factory)`` pairs; each factory returns the block, freshly built, of the build
-    ``robot``/``current_loop`` (what :func:`cosim.synth.synth` takes)."""
-    return [(name, _Factory(CATALOGUE[name], robot, current_loop)) for name in names]
+    ``robot``/``current_loop``/``clk_freq`` (what :func:`cosim.synth.synth` takes)."""
+    return [(name, _Factory(CATALOGUE[name], robot, current_loop, clk_freq))
+            for name in names]

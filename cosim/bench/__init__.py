@@ -67,20 +67,24 @@ def cocotb_rate(ic, *, cycles=20000, edge_interval=EDGE_INTERVAL, sim="icarus"):
     return figures["cycles"] / figures["seconds"], ""
 
 
-def closed_loop_rate(*, window_s=0.05, engine="verilator"):
-    """Cycles/s of the whole co-simulation on the first ``window_s`` of ``ptp``."""
+def closed_loop_rate(*, window_s=0.05, engine="verilator", clk_freq=None):
+    """Cycles/s of the whole co-simulation on the first ``window_s`` of ``ptp``, the IC
+    built for the system clock ``clk_freq`` (Hz; default 50 MHz)."""
     from firmware_model.scenarios import builtin_scenarios
 
     from cosim.run import RunOptions, run_scenario
 
+    clock = {} if clk_freq is None else {"clk_freq": clk_freq}
     result = run_scenario(builtin_scenarios()["ptp"],
                           RunOptions(engine=engine, settle=0.0, duration=window_s,
-                                     progress=False))
+                                     progress=False, **clock))
     return result.cycles_per_s, result
 
 
-def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
-    """All figures and their ratios (see the module docstring)."""
+def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000, clk_freq=None):
+    """All figures and their ratios (see the module docstring), of the IC built for the
+    system clock ``clk_freq`` (Hz; default 50 MHz). A cycle is then shorter, so the
+    wall time per simulated second grows with the clock."""
     # cocotb imports cosim.bench.cocotb inside the simulator, which imports this package
     # first: the engines and the plant (Pinocchio, numba) are loaded only here, where the
     # figures are taken.
@@ -91,7 +95,10 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
     from .engines import free_run_rate, run_benchmark as engine_benchmark
     from .plant import run_benchmark as plant_benchmark
 
-    ic = MotionIC(robot="rvm1")
+    from description.plan import DEFAULT_CLOCK_HZ, ICPlan
+
+    # Built from the plan, which derives the loop timer from the clock.
+    ic = MotionIC(plan=ICPlan.build(robot="rvm1", clk_freq=clk_freq or DEFAULT_CLOCK_HZ))
     engines = engine_benchmark(ic, seconds=seconds, amaranth_seconds=min(seconds, 5.0))
     # The closed loop against the free-running model in alternating rounds, so that the
     # machine's load falls on both alike: free, closed, free, closed, ..., free.
@@ -101,7 +108,8 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000):
         beside.append(free_run_rate(model, seconds / CLOSED_LOOP_ROUNDS))
         start = time.perf_counter()
         for _ in range(CLOSED_LOOP_ROUNDS):
-            closed_rates.append(closed_loop_rate(window_s=window_s)[0])
+            closed_rates.append(closed_loop_rate(window_s=window_s,
+                                                 clk_freq=ic.clk_freq)[0])
             beside.append(free_run_rate(model, seconds / CLOSED_LOOP_ROUNDS))
         closed_wall = (time.perf_counter() - start) / CLOSED_LOOP_ROUNDS
     closed = len(closed_rates) / sum(1 / rate for rate in closed_rates)
