@@ -107,7 +107,7 @@ class ClockPlan:
 
     def __post_init__(self):
         clk_freq = self.clk_freq
-        allowed = ", ".join(f"{c:g}" for c in CLOCKS_HZ)
+        allowed = ", ".join(f"{c / 1e6:g}e6" for c in CLOCKS_HZ)
         if (isinstance(clk_freq, bool) or not isinstance(clk_freq, numbers.Real)
                 or not math.isfinite(clk_freq) or float(clk_freq) not in CLOCKS_HZ):
             raise ValueError(
@@ -155,6 +155,16 @@ class ClockPlan:
     def cur_scale_log2(self):
         """The current loop's gain scaling (its output is a duty)."""
         return self.BASE_CUR_SCALE_LOG2 + self.ratio_log2
+
+    def ik_defaults(self):
+        """The IK unit's pipelining for this clock (:class:`hdl.ik.IKPlan` parameters):
+        the seed's three micro-rotations and root digits per cycle at 50 MHz; above it
+        one of each and the ``pipelined`` registers, so that every stage is one carry
+        chain and its decision (the arithmetic is the same, the latency in cycles
+        longer)."""
+        if self.ratio_log2 == 0:
+            return {}
+        return {"iterations_per_cycle": 1, "sqrt_steps_per_cycle": 1, "pipelined": True}
 
     def axis_defaults(self, current_loop):
         """The :class:`AxisPlan` parameters that follow from the clock."""
@@ -674,7 +684,8 @@ class ICPlan:
             Loop timing, see :class:`TimerPlan`; ``speed_log2`` defaults to the clock's
             (:attr:`ClockPlan.speed_log2`: 1525.88 Hz at every clock).
         ik_kwargs : dict or None
-            Precision and unrolling parameters of the IK unit.
+            Precision and unrolling parameters of the IK unit; those not given follow
+            from the clock (:meth:`ClockPlan.ik_defaults`).
         axis_kwargs
             Further :class:`AxisPlan` parameters (``pwm_freq``, ``dead_time``, ...). Those
             counted in cycles that are not given (``dead_time``, ``qep_filter``,
@@ -716,7 +727,7 @@ class ICPlan:
                              duty_format=axis.duty_format, ik_registers=ik_regs)
         return cls(n_axes=n_axes, clk_freq=clk_freq, current_loop=bool(current_loop),
                    robot=robot, timer=timer, axis=axis,
-                   ik_options=MappingProxyType(dict(ik_kwargs or {})),
+                   ik_options=MappingProxyType({**clock.ik_defaults(), **(ik_kwargs or {})}),
                    axis_options=MappingProxyType(dict(axis_kwargs)), regmap=regmap)
 
     @property

@@ -128,6 +128,8 @@ def _ik(build):
     plan = build.plan
     return IK(plan.robot, **plan.ik_options), {"robot": plan.robot.name,
                                                 "angle_bits": ik_plan.angle_bits,
+                                                **({"pipelined": True} if ik_plan.pipelined
+                                                   else {}),
                                                 "latency": ik_plan.latency}
 
 
@@ -139,7 +141,8 @@ def _cordic(build):
     parameters = dict(xy_width=p.xy_width, angle_bits=p.angle_bits,
                       min_magnitude=p.min_magnitude,
                       iterations_per_cycle=p.iterations_per_cycle, compensate_gain=False,
-                      z_in_frac_bits=p.z_in_frac_bits, rotate_magnitude=p.rotate_magnitude)
+                      z_in_frac_bits=p.z_in_frac_bits, rotate_magnitude=p.rotate_magnitude,
+                      **({"pre_register": True} if p.pre_register else {}))
     return Cordic(**parameters), parameters
 
 

@@ -54,7 +54,9 @@ __all__ = ["CordicMode", "CordicPlan", "Cordic", "SqrtPlan", "Sqrt", "FIRST_STAG
 
 #: Micro-rotations in the first pipeline stage, behind the input multiplexer and the
 #: pre-rotation (two carry chains already): more puts that stage on the critical path
-#: (ECP5: 25.8 ns against 17.3 ns for three iterations alone).
+#: (ECP5: 25.8 ns against 17.3 ns for three iterations alone). With
+#: :attr:`CordicPlan.pre_register` the pre-rotation has a stage of its own and the first
+#: stage takes ``iterations_per_cycle`` like the others.
 FIRST_STAGE_ITERATIONS = 1
 
 
@@ -99,6 +101,10 @@ class CordicPlan:
         ``2**xy_width`` (0: the unit only vectors). The y word then needs no more bits
         than that and the vectoring residue (:attr:`y_widths`); a larger rotation input
         would wrap. Default: any input.
+    pre_register : bool
+        Register the pre-rotated operation before the first micro-rotation (one cycle more
+        latency): the first stage then starts from flip-flops, not behind the caller's
+        input multiplexer and the pre-rotation's negation (the 100 MHz build).
     """
 
     xy_width: int
@@ -108,6 +114,7 @@ class CordicPlan:
     compensate_gain: bool = True
     z_in_frac_bits: int = 0
     rotate_magnitude: int = None
+    pre_register: bool = False
     iterations: int = field(init=False)
     z_guard: int = field(init=False)
     xy_guard: int = field(init=False)
@@ -133,6 +140,7 @@ class CordicPlan:
         gain = math.prod(math.sqrt(1 + 2.0 ** (-2 * i)) for i in range(n))
         shift = self.xy_width + xy_guard + 4
         set_ = object.__setattr__
+        set_(self, "pre_register", bool(self.pre_register))
         set_(self, "iterations", n)
         set_(self, "z_guard", z_guard)
         set_(self, "xy_guard", xy_guard)
@@ -274,18 +282,21 @@ class CordicPlan:
 
     @property
     def stage_iterations(self):
-        """Micro-rotations of each pipeline stage. The first stage also holds the input
-        multiplexing and the pre-rotation, so it takes at most :data:`FIRST_STAGE_ITERATIONS`
-        of them; the others take ``iterations_per_cycle`` each, the last the remainder."""
+        """Micro-rotations of each pipeline stage. Without :attr:`pre_register` the first
+        stage also holds the input multiplexing and the pre-rotation, so it takes at most
+        :data:`FIRST_STAGE_ITERATIONS` of them; the others take ``iterations_per_cycle``
+        each, the last the remainder."""
         n, k = self.iterations, self.iterations_per_cycle
-        first = min(n, FIRST_STAGE_ITERATIONS, k)
+        first = min(n, k) if self.pre_register else min(n, FIRST_STAGE_ITERATIONS, k)
         rest = [range(i, min(i + k, n)) for i in range(first, n, k)]
         return (range(first), *rest)
 
     @property
     def latency(self):
-        """Cycles from ``in_valid`` to ``out_valid``."""
-        return self.stages + (1 if self.compensate_gain else 0)
+        """Cycles from ``in_valid`` to ``out_valid``: the pre-rotation's register (with
+        :attr:`pre_register`), the micro-rotation stages and the gain compensation's."""
+        return (int(self.pre_register) + self.stages
+                + (1 if self.compensate_gain else 0))
 
     @property
     def out_gain(self):
@@ -378,7 +389,7 @@ class Cordic(wiring.Component):
     Parameters
     ----------
     xy_width, angle_bits, min_magnitude, iterations_per_cycle, compensate_gain, z_in_frac_bits,
-    rotate_magnitude
+    rotate_magnitude, pre_register
         See :class:`CordicPlan`.
 
     Members
@@ -401,13 +412,15 @@ class Cordic(wiring.Component):
     """
 
     def __init__(self, *, xy_width, angle_bits, min_magnitude=1, iterations_per_cycle=1,
-                 compensate_gain=True, z_in_frac_bits=0, rotate_magnitude=None):
+                 compensate_gain=True, z_in_frac_bits=0, rotate_magnitude=None,
+                 pre_register=False):
         self._plan = CordicPlan(xy_width=xy_width, angle_bits=angle_bits,
                                 min_magnitude=min_magnitude,
                                 iterations_per_cycle=iterations_per_cycle,
                                 compensate_gain=bool(compensate_gain),
                                 z_in_frac_bits=z_in_frac_bits,
-                                rotate_magnitude=rotate_magnitude)
+                                rotate_magnitude=rotate_magnitude,
+                                pre_register=pre_register)
         p = self._plan
         super().__init__({
             "in_valid": In(1),
@@ -489,6 +502,7 @@ class Cordic(wiring.Component):
         m.d.comb += zs.eq(self.z << (p.z_guard - p.z_in_frac_bits))
         xi, yi = self.x, self.y
         vector = self.mode == CordicMode.VECTOR
+        in_valid = self.in_valid
         top = zs[zw - 2:]
         # Signs are read from the sign bits: a comparison with zero would cost a carry chain.
         with m.If(vector & xi[-1] & ~yi[-1]):
@@ -501,6 +515,18 @@ class Cordic(wiring.Component):
             m.d.comb += [x0.eq(yi), y0.eq(-xi), z0.eq(zs + quarter)]
         with m.Else():
             m.d.comb += [x0.eq(xi), y0.eq(yi), z0.eq(zs)]
+        # With pre_register the pre-rotated operation is registered: the first
+        # micro-rotation's decision and carry chains then start from flip-flops, not
+        # behind the pre-rotation's negation and the caller's input multiplexer.
+        if p.pre_register:
+            x0r = Signal(signed(iw - g), name="x0_r")
+            y0r = Signal(signed(iw - g), name="y0_r")
+            z0r = Signal(signed(zw), name="z0_r")
+            vr = Signal(name="vec_in")
+            valr = Signal(name="valid_in")
+            m.d.sync += [x0r.eq(x0), y0r.eq(y0), z0r.eq(z0), vr.eq(vector),
+                         valr.eq(in_valid)]
+            x0, y0, z0, vector, in_valid = x0r, y0r, z0r, vr, valr
 
         # The first micro-rotations hold y as ``y ^ C``, complemented when the rotation it
         # is about to take is counter-clockwise (``c``): x's update then adds it as it is,
@@ -519,7 +545,7 @@ class Cordic(wiring.Component):
                      cw.eq(Mux(vector, ~y0[yb2 - g], z0[zb2]))]
         yh = Signal(signed(iw - g), name="yh0")
         m.d.comb += yh.eq(y0 ^ c.replicate(iw - g))
-        x, yw, z, vec, valid = x0, yh, z0, vector, self.in_valid
+        x, yw, z, vec, valid = x0, yh, z0, vector, in_valid
         lx = ly = g
         yws = p.y_widths
         # z = zh * 2**lz + z, zh frozen (:attr:`CordicPlan.z_splits`); the output's

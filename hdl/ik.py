@@ -67,7 +67,8 @@ from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
 from .fixed import Q
 
 
-__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK", "ik_signature"]
+__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "DEFAULT_ITERATIONS_PER_CYCLE",
+           "DEFAULT_SQRT_STEPS_PER_CYCLE", "IKPlan", "IK", "ik_signature"]
 
 #: Internal angle precision (BAM bits) of the IK unit. Near the RV-M1's stretched arm the
 #: elbow's error grows as 1/sin(elbow) times the wrist point's rounding, which the tool
@@ -75,6 +76,12 @@ __all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK
 #: a few poses in 10**5 (elbow < 0.015 deg) in 41 cycles; 24 bits take 38 cycles and about
 #: 450 ALUTs less, with ten times as many such poses (elbow up to 0.13 deg).
 DEFAULT_ANGLE_BITS = 26
+
+#: CORDIC micro-rotations and square-root digits per clock of the 50 MHz build (seed
+#: 003's clock: 41 cycles for the RV-M1). The 100 MHz build
+#: (:meth:`description.plan.ClockPlan.ik_defaults`) takes fewer and ``pipelined``.
+DEFAULT_ITERATIONS_PER_CYCLE = 3
+DEFAULT_SQRT_STEPS_PER_CYCLE = 3
 
 #: Resolution of the elbow-triangle quantities C and S relative to ``2ab``, in bits beyond
 #: ``angle_bits``: C's rounding then moves the elbow angle by at most
@@ -142,8 +149,10 @@ def _below(v, c):
     return less
 
 
-def _times_const(m, v, const, shift, name):
-    """``(v * const) >> shift`` for a positive constant wider than a DSP input.
+def _times_const(m, v, const, shift, name, domain="comb"):
+    """``(v * const) >> shift`` for a positive constant wider than a DSP input. With
+    ``domain="sync"`` it is one cycle late: the products are registered (every cycle) and
+    joined behind the register.
 
     The constant's trailing zeros (up to ``shift``) are dropped and the rest split as
     ``ch 2**s + cl`` with ``cl`` filling an unsigned DSP input: two products, and the
@@ -153,15 +162,19 @@ def _times_const(m, v, const, shift, name):
     const, shift = const >> zeros, shift - zeros
     split = DSP_WIDTH - 1
     if const >> split == 0:
-        return (v * const) >> shift
+        prod = Signal(signed(len(v) + const.bit_length() + 1), name=f"{name}_prod")
+        m.d[domain] += prod.eq(v * const)
+        return prod >> shift
     low = Signal(signed(len(v) + split + 1), name=f"{name}_lo")
     high = Signal(signed(len(v) + const.bit_length() - split + 1), name=f"{name}_hi")
-    m.d.comb += [low.eq(v * (const & ((1 << split) - 1))), high.eq(v * (const >> split))]
+    m.d[domain] += [low.eq(v * (const & ((1 << split) - 1))), high.eq(v * (const >> split))]
     return (Cat(low[:split], (low >> split) + high).as_signed()) >> shift
 
 
-def _square(m, v, name):
-    """``v * v`` (unsigned) from three partial products of the halves of ``v``.
+def _square(m, v, name, domain="comb"):
+    """``v * v`` (unsigned) from three partial products of the halves of ``v``. With
+    ``domain="sync"`` it is one cycle late: the partial products are registered (every
+    cycle), the sum is behind them.
 
     With ``v = h 2**k + l`` (``l`` the unsigned low half, one bit shorter so that it
     takes an 18-bit signed multiplier input as it is), ``v**2 = h**2 2**2k +
@@ -172,7 +185,9 @@ def _square(m, v, name):
     """
     n = len(v)
     if n <= DSP_WIDTH:
-        return v * v
+        sq = Signal(2 * n, name=f"{name}_sq")
+        m.d[domain] += sq.eq(v * v)
+        return sq
     k = (n - 1) // 2
     h, l = v[k:].as_signed(), v[:k]
     hh = Signal(2 * (n - k), name=f"{name}_hh")
@@ -180,10 +195,12 @@ def _square(m, v, name):
     ll = Signal(2 * k, name=f"{name}_ll")
     low = Signal(k, name=f"{name}_lo")        # bits k+1 ... 2k of the square, and a carry
     cross = Signal(signed(2 * (n - k)), name=f"{name}_cross")
-    m.d.comb += [
+    m.d[domain] += [
         hh.eq(h * h),
         hl.eq(h * l),
         ll.eq(l * l),
+    ]
+    m.d.comb += [
         low.eq(ll[k + 1:] + hl[:k - 1]),
         cross.eq(hl >> (k - 1)),
     ]
@@ -216,10 +233,17 @@ class IKPlan:
         CORDIC micro-rotations per pipeline stage, 1 ... 8.
     sqrt_steps_per_cycle : int
         Square-root digits per clock, 1 ... 8.
+    pipelined : bool
+        Register stages for a faster clock (the 100 MHz build), each a cycle more of
+        latency where it is on the schedule's path: the CORDIC's pre-rotation
+        (:attr:`hdl.cordic.CordicPlan.pre_register`), the DSP partial products of the
+        squares, of ``K (z - h)`` and of the counts (:attr:`product_stages`), and the root
+        signed by the elbow. The arithmetic is the same.
     """
 
-    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS, iterations_per_cycle=3,
-                 sqrt_steps_per_cycle=3):
+    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS,
+                 iterations_per_cycle=DEFAULT_ITERATIONS_PER_CYCLE,
+                 sqrt_steps_per_cycle=DEFAULT_SQRT_STEPS_PER_CYCLE, pipelined=False):
         if getattr(robot, "kinematics", None) not in ("rvm1", "scara"):
             raise ValueError(f"robot must be a Robot with rvm1 or scara kinematics, "
                              f"not {robot!r}")
@@ -231,6 +255,7 @@ class IKPlan:
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 8:
                 raise ValueError(f"{name} must be an integer in [1, 8], not {v!r}")
         self.robot = robot
+        self.pipelined = bool(pipelined)
         self.kinematics = robot.kinematics
         self.angle_bits = angle_bits
         self.dof = robot.dof
@@ -256,7 +281,7 @@ class IKPlan:
         self.xy_width = int_bits + f + 1
         request = dict(xy_width=self.xy_width, angle_bits=angle_bits,
                        min_magnitude=min_magnitude, iterations_per_cycle=iterations_per_cycle,
-                       compensate_gain=False)
+                       compensate_gain=False, pre_register=self.pipelined)
         # The tool vector is rotated by the pitch at the CORDIC's full internal angle
         # resolution: rounding the pitch to angle_bits would move the wrist point by
         # Lt * LSB / 2, which the elbow triangle amplifies near the stretched arm.
@@ -356,15 +381,33 @@ class IKPlan:
             s["v_base"] = 1            # (x, y) -> phi
             s["square"] = 1
             s["phi"] = s["v_base"] + lc
-        s["c"] = s["square"] + 1
+        # A square is registered product_stages cycles after its operand.
+        ps = self.product_stages
+        s["c"] = s["square"] + ps
         s["factors"] = s["c"] + 1
-        s["sqrt"] = s["factors"] + 1
-        s["v_elbow"] = s["sqrt"] + ls
+        s["sqrt"] = s["c"] + 1 + ps            # C**2, from C registered at "c"
+        # Pipelined, the root is registered (signed by the elbow) after the recurrence.
+        s["v_elbow"] = s["sqrt"] + ls + int(self.pipelined)
         s["v_shoulder"] = max(s["v_elbow"] + 1, s["phi"] + 1)
         s["elbow"] = s["v_elbow"] + lc
         s["shoulder"] = s["v_shoulder"] + lc
-        s["counts"] = s["shoulder"] + 1
+        # The counts are registered product_stages cycles after the joint angles.
+        s["counts"] = s["shoulder"] + ps
         self.schedule = s
+
+    @property
+    def product_stages(self):
+        """Registers from the operand of a wide product to its result: 1, or 2 when
+        :attr:`pipelined` (the DSP partial products are registered, then summed)."""
+        return 2 if self.pipelined else 1
+
+    @property
+    def parameters(self):
+        """The construction parameters (Verilog headers, reports)."""
+        return {"robot": self.robot.name, "angle_bits": self.angle_bits,
+                "iterations_per_cycle": self.cordic.iterations_per_cycle,
+                "sqrt_steps_per_cycle": self.sqrt.steps_per_cycle,
+                "pipelined": self.pipelined}
 
     @property
     def latency(self):
@@ -483,13 +526,14 @@ class IK(wiring.Component):
         Bit ``i``: joint ``i`` is outside its range.
     """
 
-    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS, iterations_per_cycle=3,
-                 sqrt_steps_per_cycle=3):
+    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS,
+                 iterations_per_cycle=DEFAULT_ITERATIONS_PER_CYCLE,
+                 sqrt_steps_per_cycle=DEFAULT_SQRT_STEPS_PER_CYCLE, pipelined=False):
         if isinstance(robot, str):
             robot = load_robot(robot)
         self._plan = IKPlan(robot, angle_bits=angle_bits,
                             iterations_per_cycle=iterations_per_cycle,
-                            sqrt_steps_per_cycle=sqrt_steps_per_cycle)
+                            sqrt_steps_per_cycle=sqrt_steps_per_cycle, pipelined=pipelined)
         super().__init__(ik_signature(self._plan))
 
     @property
@@ -509,13 +553,15 @@ class IK(wiring.Component):
         m = Module()
         p = self._plan
         s = p.schedule
+        dom = "sync" if p.pipelined else "comb"    # where the products' partials are held
         ab = p.angle_bits
         cp = p.cordic
         xw = p.xy_width
         m.submodules.cordic = cordic = Cordic(
             xy_width=xw, angle_bits=ab, min_magnitude=cp.min_magnitude,
             iterations_per_cycle=cp.iterations_per_cycle, compensate_gain=False,
-            z_in_frac_bits=cp.z_in_frac_bits, rotate_magnitude=cp.rotate_magnitude)
+            z_in_frac_bits=cp.z_in_frac_bits, rotate_magnitude=cp.rotate_magnitude,
+            pre_register=cp.pre_register)
         zf = cp.z_in_frac_bits
         m.submodules.sqrt = sqrt = Sqrt(width=p.sqrt.width,
                                         steps_per_cycle=p.sqrt.steps_per_cycle)
@@ -574,7 +620,7 @@ class IK(wiring.Component):
         two_ab, two_aa = p.two_ab, p.two_aa
         root = sqrt.root
         s_arm = Signal(signed(xw))
-        m.d.comb += s_arm.eq(Mux(elbow, -(root >> p.arm_shift), root >> p.arm_shift))
+        m.d["sync" if p.pipelined else "comb"] += s_arm.eq(Mux(elbow, -(root >> p.arm_shift), root >> p.arm_shift))
         c_arm = wrap_xy(c_reg >> p.arm_shift)
         cb_reg = Signal(signed(p.c_width + 1))      # C + 2a^2, registered with the factors
         b_arm = wrap_xy(cb_reg >> p.arm_shift)
@@ -599,8 +645,8 @@ class IK(wiring.Component):
         if p.kinematics == "rvm1":
             g = cp.xy_guard
             zk = Signal(signed(p.zk_width))
-            zk_next = _times_const(m, z, p.k_const, p.k_shift - g, "zk")
-            with m.If(t == s["v_base"]):
+            zk_next = _times_const(m, z, p.k_const, p.k_shift - g, "zk", domain=dom)
+            with m.If(t == s["v_base"] + int(p.pipelined)):
                 m.d.sync += zk.eq(zk_next)
             rk = Signal(signed(p.rk_width))
             with m.If(t == s["v_base"] + cp.latency):
@@ -628,8 +674,8 @@ class IK(wiring.Component):
         # multiplier between them behind input multiplexers.
         sq_u = Signal(unsigned(p.sum_width))
         sq_v = Signal(unsigned(p.sum_width))
-        m.d.sync += [sq_u.eq(_square(m, su, "su")[p.c_shift:]),
-                     sq_v.eq(_square(m, sv, "sv")[p.c_shift:])]
+        m.d.sync += [sq_u.eq(_square(m, su, "su", dom)[p.c_shift:]),
+                     sq_v.eq(_square(m, sv, "sv", dom)[p.c_shift:])]
         with m.If(t == s["c"]):
             m.d.sync += c_reg.eq(sq_u + sq_v - p.c_offset)
         # S**2 = (2ab - C)(2ab + C) = (2ab)**2 - C**2: one square instead of a product.
@@ -640,7 +686,7 @@ class IK(wiring.Component):
         c_sq = Signal(2 * aw)
         top = c_reg[aw - 1:]
         m.d.sync += [c_fits.eq((top == 0) | (top == (1 << len(top)) - 1)),
-                     c_sq.eq(_square(m, c_reg[:aw].as_signed(), "c"))]
+                     c_sq.eq(_square(m, c_reg[:aw].as_signed(), "c", dom))]
         with m.If(t == s["factors"]):
             m.d.sync += cb_reg.eq(c_reg + two_aa)
         s_sq = Signal(signed(2 * aw))
@@ -669,13 +715,22 @@ class IK(wiring.Component):
                                                         ANGLE_IO_BITS - ab, ab))]
 
         # -- counts, limits, flags -------------------------------------------------------------
+        # Pipelined, each joint's counts product is registered every cycle; the joint is
+        # final the cycle before that register is read.
+        prods = []
+        for i, (j, qi) in enumerate(zip(p.joints, q)):
+            pos = qi if j.revolute else prism
+            prod = Signal(signed(len(pos) + j.counts_mul.bit_length() + 1),
+                          name=f"counts_prod{i}")
+            m.d[dom] += prod.eq(pos * j.counts_mul)
+            prods.append(prod)
         with m.If(t == s["counts"]):
             m.d.sync += [self.busy.eq(0), self.done.eq(1),
                          self.out_of_reach.eq(far | near_axis | ~arm_ok)]
             limits = []
             for i, (j, qi) in enumerate(zip(p.joints, q)):
                 pos = qi if j.revolute else prism
-                counts = _round_shift(pos * j.counts_mul, j.counts_shift)
+                counts = _round_shift(prods[i], j.counts_shift)
                 out_pos = (qi << (ANGLE_IO_BITS - ab)) if j.revolute else pos
                 # (A range covering the whole turn compares with constants out of range: no
                 # logic at all.)
