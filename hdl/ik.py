@@ -149,10 +149,102 @@ def _below(v, c):
     return less
 
 
+#: Bits of an unsigned limb of a pipelined product: it takes an 18-bit signed multiplier
+#: input (ECP5 MULT18X18D) as it is.
+LIMB_BITS = 17
+
+
+def _limb_ranges(width, signed_top):
+    """``(lo, hi)`` bit ranges of the limbs of a ``width``-bit word: unsigned
+    :data:`LIMB_BITS`-bit limbs, and, for a signed word, a top limb of up to 18 bits."""
+    top = LIMB_BITS + 1 if signed_top else LIMB_BITS
+    n = 1 if width <= top else 1 + -(-(width - top) // LIMB_BITS)
+    return [(LIMB_BITS * i, width if i == n - 1 else LIMB_BITS * (i + 1)) for i in range(n)]
+
+
+def product_stages(width, const):
+    """Registers of :func:`_pipelined_product` of a ``width``-bit signed word and a positive
+    constant: the partial products, then one per level of the adder tree."""
+    n = len(_limb_ranges(width, True)) * len(_const_limbs(const))
+    return 1 + (n - 1).bit_length()
+
+
+def _const_limbs(const):
+    """``(lo, value)`` of the non-zero :data:`LIMB_BITS`-bit limbs of a positive constant."""
+    limbs = []
+    for lo, hi in _limb_ranges(const.bit_length(), False):
+        c = (const >> lo) & ((1 << (hi - lo)) - 1)
+        if c:
+            limbs.append((lo, c))
+    return limbs
+
+
+def _pipelined_product(m, v, const, name):
+    """``v * const`` (``v`` signed, ``const`` a positive integer), exact, from one multiplier
+    per pair of limbs; every partial product is registered, then summed pairwise, one
+    register per level, so that each stage is one multiplier or one carry chain. The
+    result is :func:`product_stages` cycles late and is computed every cycle."""
+    terms = []
+    for i, (lo, hi) in enumerate(_limb_ranges(len(v), True)):
+        part = v[lo:hi].as_signed() if hi == len(v) else v[lo:hi]
+        for j, (clo, c) in enumerate(_const_limbs(const)):
+            expr = part * c
+            r = Signal(expr.shape(), name=f"{name}_p{i}{j}")
+            m.d.sync += r.eq(expr)
+            terms.append((lo + clo, r))
+    return _tree_sum(m, terms, name)
+
+
+def square_stages(width):
+    """Registers of the pipelined :func:`_square` of a ``width``-bit signed word."""
+    n = len(_limb_ranges(width, True))
+    return 1 + (n * (n + 1) // 2 - 1).bit_length()
+
+
+def _pipelined_square(m, v, name):
+    """``v * v``, exact, from the products of pairs of limbs (each cross product once, doubled
+    by its shift), registered and summed pairwise like :func:`_pipelined_product`;
+    :func:`square_stages` cycles late."""
+    limbs = []
+    for lo, hi in _limb_ranges(len(v), True):
+        limbs.append((lo, v[lo:hi].as_signed() if hi == len(v) else v[lo:hi]))
+    terms = []
+    for i, (lo_i, a) in enumerate(limbs):
+        for j, (lo_j, b) in enumerate(limbs[i:], start=i):
+            expr = a * b
+            r = Signal(expr.shape(), name=f"{name}_p{i}{j}")
+            m.d.sync += r.eq(expr)
+            terms.append((lo_i + lo_j + (i != j), r))
+    return _tree_sum(m, terms, name)
+
+
+def _tree_sum(m, terms, name):
+    """The sum of ``(shift, signal)`` terms, ``signal * 2**shift``, added pairwise with one
+    register per level."""
+    level = 0
+    while len(terms) > 1:
+        terms.sort(key=lambda t: t[0])
+        paired = []
+        for k in range(0, len(terms) - 1, 2):
+            (sa, a), (sb, b) = terms[k], terms[k + 1]
+            expr = a + (b << (sb - sa))
+            r = Signal(expr.shape(), name=f"{name}_s{level}_{k // 2}")
+            m.d.sync += r.eq(expr)
+            paired.append((sa, r))
+        if len(terms) % 2:
+            sa, a = terms[-1]
+            r = Signal(a.shape(), name=f"{name}_s{level}_{len(terms) // 2}")
+            m.d.sync += r.eq(a)
+            paired.append((sa, r))
+        terms, level = paired, level + 1
+    shift, value = terms[0]
+    return value << shift
+
+
 def _times_const(m, v, const, shift, name, domain="comb"):
     """``(v * const) >> shift`` for a positive constant wider than a DSP input. With
-    ``domain="sync"`` it is one cycle late: the products are registered (every cycle) and
-    joined behind the register.
+    ``domain="sync"`` it is :func:`product_stages` cycles late
+    (:func:`_pipelined_product`).
 
     The constant's trailing zeros (up to ``shift``) are dropped and the rest split as
     ``ch 2**s + cl`` with ``cl`` filling an unsigned DSP input: two products, and the
@@ -160,21 +252,20 @@ def _times_const(m, v, const, shift, name, domain="comb"):
     """
     zeros = min((const & -const).bit_length() - 1, shift)
     const, shift = const >> zeros, shift - zeros
+    if domain == "sync":
+        return _pipelined_product(m, v, const, name) >> shift
     split = DSP_WIDTH - 1
     if const >> split == 0:
-        prod = Signal(signed(len(v) + const.bit_length() + 1), name=f"{name}_prod")
-        m.d[domain] += prod.eq(v * const)
-        return prod >> shift
+        return (v * const) >> shift
     low = Signal(signed(len(v) + split + 1), name=f"{name}_lo")
     high = Signal(signed(len(v) + const.bit_length() - split + 1), name=f"{name}_hi")
-    m.d[domain] += [low.eq(v * (const & ((1 << split) - 1))), high.eq(v * (const >> split))]
+    m.d.comb += [low.eq(v * (const & ((1 << split) - 1))), high.eq(v * (const >> split))]
     return (Cat(low[:split], (low >> split) + high).as_signed()) >> shift
 
 
 def _square(m, v, name, domain="comb"):
     """``v * v`` (unsigned) from three partial products of the halves of ``v``. With
-    ``domain="sync"`` it is one cycle late: the partial products are registered (every
-    cycle), the sum is behind them.
+    ``domain="sync"`` it is :func:`square_stages` cycles late (:func:`_pipelined_square`).
 
     With ``v = h 2**k + l`` (``l`` the unsigned low half, one bit shorter so that it
     takes an 18-bit signed multiplier input as it is), ``v**2 = h**2 2**2k +
@@ -183,11 +274,11 @@ def _square(m, v, name, domain="comb"):
     their operands do: the sum's carry into the high half is the one bit that the high
     sum takes in.
     """
+    if domain == "sync":
+        return _pipelined_square(m, v, name)
     n = len(v)
     if n <= DSP_WIDTH:
-        sq = Signal(2 * n, name=f"{name}_sq")
-        m.d[domain] += sq.eq(v * v)
-        return sq
+        return v * v
     k = (n - 1) // 2
     h, l = v[k:].as_signed(), v[:k]
     hh = Signal(2 * (n - k), name=f"{name}_hh")
@@ -195,12 +286,10 @@ def _square(m, v, name, domain="comb"):
     ll = Signal(2 * k, name=f"{name}_ll")
     low = Signal(k, name=f"{name}_lo")        # bits k+1 ... 2k of the square, and a carry
     cross = Signal(signed(2 * (n - k)), name=f"{name}_cross")
-    m.d[domain] += [
+    m.d.comb += [
         hh.eq(h * h),
         hl.eq(h * l),
         ll.eq(l * l),
-    ]
-    m.d.comb += [
         low.eq(ll[k + 1:] + hl[:k - 1]),
         cross.eq(hl >> (k - 1)),
     ]
@@ -237,7 +326,7 @@ class IKPlan:
         Register stages for a faster clock (the 100 MHz build), each a cycle more of
         latency where it is on the schedule's path: the CORDIC's pre-rotation
         (:attr:`hdl.cordic.CordicPlan.pre_register`), the DSP partial products of the
-        squares, of ``K (z - h)`` and of the counts (:attr:`product_stages`), and the root
+        squares, of ``K (z - h)`` and of the counts (:func:`product_stages`), and the root
         signed by the elbow. The arithmetic is the same.
     """
 
@@ -381,25 +470,53 @@ class IKPlan:
             s["v_base"] = 1            # (x, y) -> phi
             s["square"] = 1
             s["phi"] = s["v_base"] + lc
-        # A square is registered product_stages cycles after its operand.
-        ps = self.product_stages
-        s["c"] = s["square"] + ps
+        # A square is registered square_stages + 1 cycles after its operand.
+        s["c"] = s["square"] + max(self.square_stages) + 1
         s["factors"] = s["c"] + 1
-        s["sqrt"] = s["c"] + 1 + ps            # C**2, from C registered at "c"
+        s["sqrt"] = s["c"] + 1 + self.c_square_stages + 1     # C**2, from C set at "c"
         # Pipelined, the root is registered (signed by the elbow) after the recurrence.
         s["v_elbow"] = s["sqrt"] + ls + int(self.pipelined)
         s["v_shoulder"] = max(s["v_elbow"] + 1, s["phi"] + 1)
         s["elbow"] = s["v_elbow"] + lc
         s["shoulder"] = s["v_shoulder"] + lc
-        # The counts are registered product_stages cycles after the joint angles.
-        s["counts"] = s["shoulder"] + ps
+        # The counts are registered behind their products, from the joint angles final
+        # the cycle after "shoulder".
+        s["counts"] = s["shoulder"] + 1 + self.counts_stages
         self.schedule = s
 
     @property
-    def product_stages(self):
-        """Registers from the operand of a wide product to its result: 1, or 2 when
-        :attr:`pipelined` (the DSP partial products are registered, then summed)."""
-        return 2 if self.pipelined else 1
+    def zk_stages(self):
+        """Cycles of ``K (z - h)``'s product (RV-M1; 0 unless :attr:`pipelined`)."""
+        if not self.pipelined or self.kinematics != "rvm1":
+            return 0
+        g = self.cordic.xy_guard
+        zeros = min((self.k_const & -self.k_const).bit_length() - 1, self.k_shift - g)
+        return product_stages(self.xy_width, self.k_const >> zeros)
+
+    @property
+    def counts_stages(self):
+        """Cycles of the counts' products (0 unless :attr:`pipelined`)."""
+        if not self.pipelined:
+            return 0
+        return max(product_stages(self.angle_bits if j.revolute else LENGTH_FORMAT.width + 2,
+                                  j.counts_mul) for j in self.joints)
+
+    @property
+    def square_widths(self):
+        """Widths of the wrist point's words that are squared (u, v; SCARA x, y)."""
+        if self.kinematics == "rvm1":
+            return (self.u_width - self.square_shift, self.v_width - self.square_shift)
+        return (self.xy_width, self.xy_width)
+
+    @property
+    def square_stages(self):
+        """Cycles of the wrist point's squares (0 unless :attr:`pipelined`)."""
+        return tuple(square_stages(w) if self.pipelined else 0 for w in self.square_widths)
+
+    @property
+    def c_square_stages(self):
+        """Cycles of C's square (0 unless :attr:`pipelined`)."""
+        return square_stages(self.sqrt.width) if self.pipelined else 0
 
     @property
     def parameters(self):
@@ -646,7 +763,7 @@ class IK(wiring.Component):
             g = cp.xy_guard
             zk = Signal(signed(p.zk_width))
             zk_next = _times_const(m, z, p.k_const, p.k_shift - g, "zk", domain=dom)
-            with m.If(t == s["v_base"] + int(p.pipelined)):
+            with m.If(t == s["v_base"] + p.zk_stages):
                 m.d.sync += zk.eq(zk_next)
             rk = Signal(signed(p.rk_width))
             with m.If(t == s["v_base"] + cp.latency):
@@ -715,15 +832,13 @@ class IK(wiring.Component):
                                                         ANGLE_IO_BITS - ab, ab))]
 
         # -- counts, limits, flags -------------------------------------------------------------
-        # Pipelined, each joint's counts product is registered every cycle; the joint is
-        # final the cycle before that register is read.
+        # Pipelined, each joint's counts product is computed every cycle in counts_stages
+        # registers; the joint is final from the cycle after "shoulder" on.
         prods = []
         for i, (j, qi) in enumerate(zip(p.joints, q)):
             pos = qi if j.revolute else prism
-            prod = Signal(signed(len(pos) + j.counts_mul.bit_length() + 1),
-                          name=f"counts_prod{i}")
-            m.d[dom] += prod.eq(pos * j.counts_mul)
-            prods.append(prod)
+            prods.append(_pipelined_product(m, pos, j.counts_mul, f"counts{i}")
+                         if p.pipelined else pos * j.counts_mul)
         with m.If(t == s["counts"]):
             m.d.sync += [self.busy.eq(0), self.done.eq(1),
                          self.out_of_reach.eq(far | near_axis | ~arm_ok)]

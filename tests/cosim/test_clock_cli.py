@@ -67,12 +67,12 @@ def test_float_run_at_100mhz_keeps_time(capsys):
     assert out["100"]["cycles"] == 2 * out["50"]["cycles"]
 
 
-#: How closely the 100 MHz IC's step follows the 50 MHz one's, encoder counts (of a step of
-#: several thousand): the loops tick at the same instants with the same gains; the duty and
-#: the dead band are finer-grained in time at 100 MHz, so the paths differ by little.
-STEP_TOLERANCE_COUNTS = 40
-#: ... and the rise times (10-90 %), ms.
-RISE_TOLERANCE_MS = 2.0
+#: How closely the 100 MHz IC's step follows the 50 MHz one's, encoder counts (of steps of
+#: 348 to 1133 counts): the loops tick at the same instants with the same gains; the duty
+#: is finer-grained in time at 100 MHz, so the paths differ by little (1 count measured).
+STEP_TOLERANCE_COUNTS = 4
+#: ... and the rise times (10-90 %), ms: within one position-loop period (1.31 ms).
+RISE_TOLERANCE_MS = 1.31
 
 
 @pytest.mark.slow
@@ -83,12 +83,14 @@ def test_closed_loop_step_at_100mhz_tracks_like_50mhz():
 
     step = builtin_scenarios()["step"]
     step = replace(step, trajectory=replace(step.trajectory, delay_s=0.01))
-    runs = {}
+    runs, faults = {}, {}
     for clk in (50e6, 100e6):
         result = run_scenario(step, RunOptions(engine="verilator", settle=0.05, duration=0.16,
                                                progress=False, clk_freq=clk))
-        assert result.clk_freq == clk and not result.faults
-        runs[clk] = result.trace.arrays()
+        assert result.clk_freq == clk and not result.interrupted
+        runs[clk], faults[clk] = result.trace.arrays(), dict(result.faults)
+    # The same saturations on the step's edge, at the same ticks.
+    assert faults[50e6] == faults[100e6]
     slow, fast = runs[50e6], runs[100e6]
     assert np.array_equal(slow["t"], fast["t"])
     assert np.array_equal(slow["cmd"], fast["cmd"])

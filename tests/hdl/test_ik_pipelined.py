@@ -87,3 +87,35 @@ def test_pre_registered_cordic_equals_model():
     for (mode, x, y, z), (_, ox, oy, oz) in zip(ops, seen):
         r = cordic_model(p, mode, x, y, z)
         assert (ox, oy, oz) == (r.x, r.y, r.z)
+
+
+@pytest.mark.parametrize("width, const", [(26, 300_000), (26, 99_999), (34, 200),
+                                          (27, (1 << 36) + 12345), (12, 5)])
+def test_pipelined_product_is_exact_and_as_late_as_planned(width, const):
+    import numpy as np
+    from amaranth.hdl import Module, Signal, signed
+    from amaranth.sim import Simulator
+    from hdl.ik import _pipelined_product, product_stages
+
+    m = Module()
+    v = Signal(signed(width))
+    out = _pipelined_product(m, v, const, "t")
+    stages = product_stages(width, const)
+    rng = np.random.default_rng(width)
+    values = [-(1 << (width - 1)), (1 << (width - 1)) - 1, 0, -1] + \
+        [int(x) for x in rng.integers(-(1 << (width - 1)), 1 << (width - 1), size=30)]
+    got = []
+
+    async def bench(ctx):
+        for cycle in range(len(values) + stages):
+            if cycle < len(values):
+                ctx.set(v, values[cycle])
+            await ctx.tick()
+            if cycle + 1 >= stages:
+                got.append(ctx.get(out))
+
+    sim = Simulator(m)
+    sim.add_clock(1e-8)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got[:len(values)] == [x * const for x in values]
