@@ -746,17 +746,35 @@ class IK(wiring.Component):
         q = [Signal(signed(ab), name=f"q{i + 1}") for i in range(p.dof)]
         prism = Signal(signed(LENGTH_FORMAT.width + 2))   # SCARA J3, Q.16 mm
 
-        with m.If(t == s["v_base"]):
+        def slot(name):
+            # The issue slot's cycle; pipelined, a flag registered the cycle before (t's
+            # next value is that step's), so no comparator is in front of the CORDIC's input
+            # multiplexer.
+            if not p.pipelined:
+                return t == s[name]
+            flag = Signal(name=f"at_{name}")
+            m.d.sync += flag.eq(Mux(self.busy, t == s[name] - 1,
+                                    self.start & (s[name] == 1)))
+            return flag
+
+        if p.pipelined and p.kinematics == "scara":
+            # -e S, registered beside e S.
+            s_arm_neg = Signal(signed(xw))
+            m.d.sync += s_arm_neg.eq(Mux(elbow, root >> p.arm_shift, -(root >> p.arm_shift)))
+        else:
+            s_arm_neg = -s_arm
+
+        with m.If(slot("v_base")):
             issue(CordicMode.VECTOR, xc, yc)
         if p.kinematics == "rvm1":
-            with m.If(t == s["r_tool"]):
+            with m.If(slot("r_tool")):
                 issue(CordicMode.ROTATE, p.tool_raw, 0, pitch_fine, fine=True)
         # RV-M1: elbow = atan2(e S, C), shoulder = phi + atan2(e S, C + 2a^2);
         # SCARA: elbow = atan2(e S, C), shoulder = phi + atan2(-e S, C + 2a^2).
-        with m.If(t == s["v_elbow"]):
+        with m.If(slot("v_elbow")):
             issue(CordicMode.VECTOR, c_arm, s_arm)
-        with m.If(t == s["v_shoulder"]):
-            issue(CordicMode.VECTOR, b_arm, s_arm if p.kinematics == "rvm1" else -s_arm, phi)
+        with m.If(slot("v_shoulder")):
+            issue(CordicMode.VECTOR, b_arm, s_arm if p.kinematics == "rvm1" else s_arm_neg, phi)
 
         # -- wrist point and its square ------------------------------------------------------
         if p.kinematics == "rvm1":
@@ -774,7 +792,7 @@ class IK(wiring.Component):
             with m.If(t == s["wrist"]):
                 m.d.sync += [u.eq(rk - cordic.out_x), v.eq(zk - cordic.out_y),
                              near_axis.eq(_below(rk, p.axis_raw))]
-            with m.If(t == s["v_wrist"]):
+            with m.If(slot("v_wrist")):
                 issue(CordicMode.VECTOR, wrap_xy(u >> p.wrist_cordic_shift),
                       wrap_xy(v >> p.wrist_cordic_shift))
             su, sv = u[p.square_shift:].as_signed(), v[p.square_shift:].as_signed()
