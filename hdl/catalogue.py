@@ -10,7 +10,7 @@ is built that is not then converted.
 
 from dataclasses import dataclass
 
-from description.plan import ICPlan
+from description.plan import DEFAULT_CLOCK_HZ, ICPlan
 
 from .axis import Axis
 from .cordic import Cordic
@@ -38,12 +38,16 @@ class Build:
         Every axis has the inner PI current loop.
     ik_variant : {"pipelined", "folded"}
         The IK unit the IC carries (:attr:`description.plan.ICPlan.ik_variant`).
+    clk_freq : float
+        System clock, Hz (:data:`description.plan.CLOCKS_HZ`).
     """
 
-    def __init__(self, robot="rvm1", *, current_loop=False, ik_variant="pipelined"):
+    def __init__(self, robot="rvm1", *, current_loop=False, ik_variant="pipelined",
+                 clk_freq=DEFAULT_CLOCK_HZ):
         self.robot = robot
         self.current_loop = bool(current_loop)
         self.ik_variant = ik_variant
+        self.clk_freq = clk_freq
         self._plan = None
 
     @classmethod
@@ -54,7 +58,8 @@ class Build:
         if not isinstance(plan, ICPlan):
             raise TypeError(f"plan must be an ICPlan or a MotionIC, not {plan!r}")
         build = cls(plan.robot.name if plan.robot is not None else None,
-                    current_loop=plan.current_loop, ik_variant=plan.ik_variant)
+                    current_loop=plan.current_loop, ik_variant=plan.ik_variant,
+                    clk_freq=plan.clk_freq)
         build._plan = plan
         return build
 
@@ -63,14 +68,15 @@ class Build:
         """The :class:`~description.plan.ICPlan` of this build (built once)."""
         if self._plan is None:
             self._plan = ICPlan.build(robot=self.robot, current_loop=self.current_loop,
-                                      ik_variant=self.ik_variant)
+                                      ik_variant=self.ik_variant, clk_freq=self.clk_freq)
         return self._plan
 
     def __repr__(self):
         loop = ", current_loop=True" if self.current_loop else ""
         if self.ik_variant != "pipelined":
             loop += f", ik_variant={self.ik_variant!r}"
-        return f"hdl.top.MotionIC(robot={self.robot!r}{loop})"
+        clock = f", clk_freq={self.clk_freq:g}" if self.clk_freq != DEFAULT_CLOCK_HZ else ""
+        return f"hdl.top.MotionIC(robot={self.robot!r}{loop}{clock})"
 
 
 @dataclass(frozen=True)
@@ -116,7 +122,8 @@ class Block:
         variant = build.ik_variant if self.ik_variant is None else self.ik_variant
         if (robot, variant) == (build.robot, build.ik_variant):
             return build
-        return Build(robot, current_loop=build.current_loop, ik_variant=variant)
+        return Build(robot, current_loop=build.current_loop, ik_variant=variant,
+                     clk_freq=build.clk_freq)
 
 
 def _pi(pick):
@@ -164,6 +171,7 @@ def _ik(build):
     plan = build.plan
     unit = ik_unit(plan.robot, plan.ik_variant, **plan.ik_options)
     parameters = {"robot": plan.robot.name, "angle_bits": ik_plan.angle_bits,
+                  **({"pipelined": True} if ik_plan.pipelined else {}),
                   "latency": unit.latency}
     if plan.ik_variant != "pipelined":
         parameters["ik_variant"] = plan.ik_variant
@@ -178,7 +186,8 @@ def _cordic(build):
     parameters = dict(xy_width=p.xy_width, angle_bits=p.angle_bits,
                       min_magnitude=p.min_magnitude,
                       iterations_per_cycle=p.iterations_per_cycle, compensate_gain=False,
-                      z_in_frac_bits=p.z_in_frac_bits, rotate_magnitude=p.rotate_magnitude)
+                      z_in_frac_bits=p.z_in_frac_bits, rotate_magnitude=p.rotate_magnitude,
+                      **({"pre_register": True} if p.pre_register else {}))
     return Cordic(**parameters), parameters
 
 
@@ -265,13 +274,16 @@ def made(build, names):
 class _Factory:
     """Builds one block in a fresh build on each call; its repr says which."""
 
-    def __init__(self, block, robot, current_loop, ik_variant="pipelined"):
+    def __init__(self, block, robot, current_loop, ik_variant="pipelined",
+                 clk_freq=DEFAULT_CLOCK_HZ):
         self._block, self._robot, self._current_loop = block, robot, current_loop
         self._ik_variant = ik_variant
+        self._clk_freq = clk_freq
 
     def _build(self):
         return self._block.build_for(Build(self._robot, current_loop=self._current_loop,
-                                           ik_variant=self._ik_variant))
+                                           ik_variant=self._ik_variant,
+                                           clk_freq=self._clk_freq))
 
     def __call__(self):
         build = self._build()
@@ -284,8 +296,10 @@ class _Factory:
         return f"{self._build()!r}: {self._block.doc}"
 
 
-def factories(names, *, robot="rvm1", current_loop=False, ik_variant="pipelined"):
+def factories(names, *, robot="rvm1", current_loop=False, ik_variant="pipelined",
+              clk_freq=DEFAULT_CLOCK_HZ):
     """``(name, factory)`` pairs; each factory returns the block, freshly built, of the build
-    ``robot``/``current_loop``/``ik_variant`` (what :func:`cosim.synth.synth` takes)."""
-    return [(name, _Factory(CATALOGUE[name], robot, current_loop, ik_variant))
+    ``robot``/``current_loop``/``ik_variant``/``clk_freq`` (what
+    :func:`cosim.synth.synth` takes)."""
+    return [(name, _Factory(CATALOGUE[name], robot, current_loop, ik_variant, clk_freq))
             for name in names]

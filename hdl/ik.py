@@ -67,7 +67,8 @@ from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
 from .fixed import Q
 
 
-__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK", "ik_signature"]
+__all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "DEFAULT_ITERATIONS_PER_CYCLE",
+           "DEFAULT_SQRT_STEPS_PER_CYCLE", "IKPlan", "IK", "ik_signature"]
 
 #: Internal angle precision (BAM bits) of the IK unit. Near the RV-M1's stretched arm the
 #: elbow's error grows as 1/sin(elbow) times the wrist point's rounding, which the tool
@@ -75,6 +76,12 @@ __all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "IKPlan", "IK
 #: a few poses in 10**5 (elbow < 0.015 deg) in 41 cycles; 24 bits take 38 cycles and about
 #: 450 ALUTs less, with ten times as many such poses (elbow up to 0.13 deg).
 DEFAULT_ANGLE_BITS = 26
+
+#: CORDIC micro-rotations and square-root digits per clock of the 50 MHz build (seed
+#: 003's clock: 41 cycles for the RV-M1). The 100 MHz build
+#: (:meth:`description.plan.ClockPlan.ik_defaults`) takes fewer and ``pipelined``.
+DEFAULT_ITERATIONS_PER_CYCLE = 3
+DEFAULT_SQRT_STEPS_PER_CYCLE = 3
 
 #: Resolution of the elbow-triangle quantities C and S relative to ``2ab``, in bits beyond
 #: ``angle_bits``: C's rounding then moves the elbow angle by at most
@@ -142,8 +149,102 @@ def _below(v, c):
     return less
 
 
-def _times_const(m, v, const, shift, name):
-    """``(v * const) >> shift`` for a positive constant wider than a DSP input.
+#: Bits of an unsigned limb of a pipelined product: it takes an 18-bit signed multiplier
+#: input (ECP5 MULT18X18D) as it is.
+LIMB_BITS = 17
+
+
+def _limb_ranges(width, signed_top):
+    """``(lo, hi)`` bit ranges of the limbs of a ``width``-bit word: unsigned
+    :data:`LIMB_BITS`-bit limbs, and, for a signed word, a top limb of up to 18 bits."""
+    top = LIMB_BITS + 1 if signed_top else LIMB_BITS
+    n = 1 if width <= top else 1 + -(-(width - top) // LIMB_BITS)
+    return [(LIMB_BITS * i, width if i == n - 1 else LIMB_BITS * (i + 1)) for i in range(n)]
+
+
+def product_stages(width, const):
+    """Registers of :func:`_pipelined_product` of a ``width``-bit signed word and a positive
+    constant: the partial products, then one per level of the adder tree."""
+    n = len(_limb_ranges(width, True)) * len(_const_limbs(const))
+    return 1 + (n - 1).bit_length()
+
+
+def _const_limbs(const):
+    """``(lo, value)`` of the non-zero :data:`LIMB_BITS`-bit limbs of a positive constant."""
+    limbs = []
+    for lo, hi in _limb_ranges(const.bit_length(), False):
+        c = (const >> lo) & ((1 << (hi - lo)) - 1)
+        if c:
+            limbs.append((lo, c))
+    return limbs
+
+
+def _pipelined_product(m, v, const, name):
+    """``v * const`` (``v`` signed, ``const`` a positive integer), exact, from one multiplier
+    per pair of limbs; every partial product is registered, then summed pairwise, one
+    register per level, so that each stage is one multiplier or one carry chain. The
+    result is :func:`product_stages` cycles late and is computed every cycle."""
+    terms = []
+    for i, (lo, hi) in enumerate(_limb_ranges(len(v), True)):
+        part = v[lo:hi].as_signed() if hi == len(v) else v[lo:hi]
+        for j, (clo, c) in enumerate(_const_limbs(const)):
+            expr = part * c
+            r = Signal(expr.shape(), name=f"{name}_p{i}{j}")
+            m.d.sync += r.eq(expr)
+            terms.append((lo + clo, r))
+    return _tree_sum(m, terms, name)
+
+
+def square_stages(width):
+    """Registers of the pipelined :func:`_square` of a ``width``-bit signed word."""
+    n = len(_limb_ranges(width, True))
+    return 1 + (n * (n + 1) // 2 - 1).bit_length()
+
+
+def _pipelined_square(m, v, name):
+    """``v * v``, exact, from the products of pairs of limbs (each cross product once, doubled
+    by its shift), registered and summed pairwise like :func:`_pipelined_product`;
+    :func:`square_stages` cycles late."""
+    limbs = []
+    for lo, hi in _limb_ranges(len(v), True):
+        limbs.append((lo, v[lo:hi].as_signed() if hi == len(v) else v[lo:hi]))
+    terms = []
+    for i, (lo_i, a) in enumerate(limbs):
+        for j, (lo_j, b) in enumerate(limbs[i:], start=i):
+            expr = a * b
+            r = Signal(expr.shape(), name=f"{name}_p{i}{j}")
+            m.d.sync += r.eq(expr)
+            terms.append((lo_i + lo_j + (i != j), r))
+    return _tree_sum(m, terms, name)
+
+
+def _tree_sum(m, terms, name):
+    """The sum of ``(shift, signal)`` terms, ``signal * 2**shift``, added pairwise with one
+    register per level."""
+    level = 0
+    while len(terms) > 1:
+        terms.sort(key=lambda t: t[0])
+        paired = []
+        for k in range(0, len(terms) - 1, 2):
+            (sa, a), (sb, b) = terms[k], terms[k + 1]
+            expr = a + (b << (sb - sa))
+            r = Signal(expr.shape(), name=f"{name}_s{level}_{k // 2}")
+            m.d.sync += r.eq(expr)
+            paired.append((sa, r))
+        if len(terms) % 2:
+            sa, a = terms[-1]
+            r = Signal(a.shape(), name=f"{name}_s{level}_{len(terms) // 2}")
+            m.d.sync += r.eq(a)
+            paired.append((sa, r))
+        terms, level = paired, level + 1
+    shift, value = terms[0]
+    return value << shift
+
+
+def _times_const(m, v, const, shift, name, domain="comb"):
+    """``(v * const) >> shift`` for a positive constant wider than a DSP input. With
+    ``domain="sync"`` it is :func:`product_stages` cycles late
+    (:func:`_pipelined_product`).
 
     The constant's trailing zeros (up to ``shift``) are dropped and the rest split as
     ``ch 2**s + cl`` with ``cl`` filling an unsigned DSP input: two products, and the
@@ -151,6 +252,8 @@ def _times_const(m, v, const, shift, name):
     """
     zeros = min((const & -const).bit_length() - 1, shift)
     const, shift = const >> zeros, shift - zeros
+    if domain == "sync":
+        return _pipelined_product(m, v, const, name) >> shift
     split = DSP_WIDTH - 1
     if const >> split == 0:
         return (v * const) >> shift
@@ -160,8 +263,9 @@ def _times_const(m, v, const, shift, name):
     return (Cat(low[:split], (low >> split) + high).as_signed()) >> shift
 
 
-def _square(m, v, name):
-    """``v * v`` (unsigned) from three partial products of the halves of ``v``.
+def _square(m, v, name, domain="comb"):
+    """``v * v`` (unsigned) from three partial products of the halves of ``v``. With
+    ``domain="sync"`` it is :func:`square_stages` cycles late (:func:`_pipelined_square`).
 
     With ``v = h 2**k + l`` (``l`` the unsigned low half, one bit shorter so that it
     takes an 18-bit signed multiplier input as it is), ``v**2 = h**2 2**2k +
@@ -170,6 +274,8 @@ def _square(m, v, name):
     their operands do: the sum's carry into the high half is the one bit that the high
     sum takes in.
     """
+    if domain == "sync":
+        return _pipelined_square(m, v, name)
     n = len(v)
     if n <= DSP_WIDTH:
         return v * v
@@ -216,10 +322,17 @@ class IKPlan:
         CORDIC micro-rotations per pipeline stage, 1 ... 8.
     sqrt_steps_per_cycle : int
         Square-root digits per clock, 1 ... 8.
+    pipelined : bool
+        Register stages for a faster clock (the 100 MHz build), each a cycle more of
+        latency where it is on the schedule's path: the CORDIC's pre-rotation
+        (:attr:`hdl.cordic.CordicPlan.pre_register`), the DSP partial products of the
+        squares, of ``K (z - h)`` and of the counts (:func:`product_stages`), and the root
+        signed by the elbow. The arithmetic is the same.
     """
 
-    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS, iterations_per_cycle=3,
-                 sqrt_steps_per_cycle=3):
+    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS,
+                 iterations_per_cycle=DEFAULT_ITERATIONS_PER_CYCLE,
+                 sqrt_steps_per_cycle=DEFAULT_SQRT_STEPS_PER_CYCLE, pipelined=False):
         if getattr(robot, "kinematics", None) not in ("rvm1", "scara"):
             raise ValueError(f"robot must be a Robot with rvm1 or scara kinematics, "
                              f"not {robot!r}")
@@ -231,6 +344,7 @@ class IKPlan:
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 8:
                 raise ValueError(f"{name} must be an integer in [1, 8], not {v!r}")
         self.robot = robot
+        self.pipelined = bool(pipelined)
         self.kinematics = robot.kinematics
         self.angle_bits = angle_bits
         self.dof = robot.dof
@@ -256,7 +370,7 @@ class IKPlan:
         self.xy_width = int_bits + f + 1
         request = dict(xy_width=self.xy_width, angle_bits=angle_bits,
                        min_magnitude=min_magnitude, iterations_per_cycle=iterations_per_cycle,
-                       compensate_gain=False)
+                       compensate_gain=False, pre_register=self.pipelined)
         # The tool vector is rotated by the pitch at the CORDIC's full internal angle
         # resolution: rounding the pitch to angle_bits would move the wrist point by
         # Lt * LSB / 2, which the elbow triangle amplifies near the stretched arm.
@@ -356,15 +470,61 @@ class IKPlan:
             s["v_base"] = 1            # (x, y) -> phi
             s["square"] = 1
             s["phi"] = s["v_base"] + lc
-        s["c"] = s["square"] + 1
+        # A square is registered square_stages + 1 cycles after its operand.
+        s["c"] = s["square"] + max(self.square_stages) + 1
         s["factors"] = s["c"] + 1
-        s["sqrt"] = s["factors"] + 1
-        s["v_elbow"] = s["sqrt"] + ls
+        s["sqrt"] = s["c"] + 1 + self.c_square_stages + 1     # C**2, from C set at "c"
+        # Pipelined, the root is registered (signed by the elbow) after the recurrence.
+        s["v_elbow"] = s["sqrt"] + ls + int(self.pipelined)
         s["v_shoulder"] = max(s["v_elbow"] + 1, s["phi"] + 1)
         s["elbow"] = s["v_elbow"] + lc
         s["shoulder"] = s["v_shoulder"] + lc
-        s["counts"] = s["shoulder"] + 1
+        # The counts are registered behind their products, from the joint angles final
+        # the cycle after "shoulder".
+        s["counts"] = s["shoulder"] + 1 + self.counts_stages
         self.schedule = s
+
+    @property
+    def zk_stages(self):
+        """Cycles of ``K (z - h)``'s product (RV-M1; 0 unless :attr:`pipelined`)."""
+        if not self.pipelined or self.kinematics != "rvm1":
+            return 0
+        g = self.cordic.xy_guard
+        zeros = min((self.k_const & -self.k_const).bit_length() - 1, self.k_shift - g)
+        return product_stages(self.xy_width, self.k_const >> zeros)
+
+    @property
+    def counts_stages(self):
+        """Cycles of the counts' products (0 unless :attr:`pipelined`)."""
+        if not self.pipelined:
+            return 0
+        return max(product_stages(self.angle_bits if j.revolute else LENGTH_FORMAT.width + 2,
+                                  j.counts_mul) for j in self.joints)
+
+    @property
+    def square_widths(self):
+        """Widths of the wrist point's words that are squared (u, v; SCARA x, y)."""
+        if self.kinematics == "rvm1":
+            return (self.u_width - self.square_shift, self.v_width - self.square_shift)
+        return (self.xy_width, self.xy_width)
+
+    @property
+    def square_stages(self):
+        """Cycles of the wrist point's squares (0 unless :attr:`pipelined`)."""
+        return tuple(square_stages(w) if self.pipelined else 0 for w in self.square_widths)
+
+    @property
+    def c_square_stages(self):
+        """Cycles of C's square (0 unless :attr:`pipelined`)."""
+        return square_stages(self.sqrt.width) if self.pipelined else 0
+
+    @property
+    def parameters(self):
+        """The construction parameters (Verilog headers, reports)."""
+        return {"robot": self.robot.name, "angle_bits": self.angle_bits,
+                "iterations_per_cycle": self.cordic.iterations_per_cycle,
+                "sqrt_steps_per_cycle": self.sqrt.steps_per_cycle,
+                "pipelined": self.pipelined}
 
     @property
     def latency(self):
@@ -483,13 +643,14 @@ class IK(wiring.Component):
         Bit ``i``: joint ``i`` is outside its range.
     """
 
-    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS, iterations_per_cycle=3,
-                 sqrt_steps_per_cycle=3):
+    def __init__(self, robot, *, angle_bits=DEFAULT_ANGLE_BITS,
+                 iterations_per_cycle=DEFAULT_ITERATIONS_PER_CYCLE,
+                 sqrt_steps_per_cycle=DEFAULT_SQRT_STEPS_PER_CYCLE, pipelined=False):
         if isinstance(robot, str):
             robot = load_robot(robot)
         self._plan = IKPlan(robot, angle_bits=angle_bits,
                             iterations_per_cycle=iterations_per_cycle,
-                            sqrt_steps_per_cycle=sqrt_steps_per_cycle)
+                            sqrt_steps_per_cycle=sqrt_steps_per_cycle, pipelined=pipelined)
         super().__init__(ik_signature(self._plan))
 
     @property
@@ -509,13 +670,15 @@ class IK(wiring.Component):
         m = Module()
         p = self._plan
         s = p.schedule
+        dom = "sync" if p.pipelined else "comb"    # where the products' partials are held
         ab = p.angle_bits
         cp = p.cordic
         xw = p.xy_width
         m.submodules.cordic = cordic = Cordic(
             xy_width=xw, angle_bits=ab, min_magnitude=cp.min_magnitude,
             iterations_per_cycle=cp.iterations_per_cycle, compensate_gain=False,
-            z_in_frac_bits=cp.z_in_frac_bits, rotate_magnitude=cp.rotate_magnitude)
+            z_in_frac_bits=cp.z_in_frac_bits, rotate_magnitude=cp.rotate_magnitude,
+            pre_register=cp.pre_register)
         zf = cp.z_in_frac_bits
         m.submodules.sqrt = sqrt = Sqrt(width=p.sqrt.width,
                                         steps_per_cycle=p.sqrt.steps_per_cycle)
@@ -574,7 +737,7 @@ class IK(wiring.Component):
         two_ab, two_aa = p.two_ab, p.two_aa
         root = sqrt.root
         s_arm = Signal(signed(xw))
-        m.d.comb += s_arm.eq(Mux(elbow, -(root >> p.arm_shift), root >> p.arm_shift))
+        m.d["sync" if p.pipelined else "comb"] += s_arm.eq(Mux(elbow, -(root >> p.arm_shift), root >> p.arm_shift))
         c_arm = wrap_xy(c_reg >> p.arm_shift)
         cb_reg = Signal(signed(p.c_width + 1))      # C + 2a^2, registered with the factors
         b_arm = wrap_xy(cb_reg >> p.arm_shift)
@@ -583,24 +746,42 @@ class IK(wiring.Component):
         q = [Signal(signed(ab), name=f"q{i + 1}") for i in range(p.dof)]
         prism = Signal(signed(LENGTH_FORMAT.width + 2))   # SCARA J3, Q.16 mm
 
-        with m.If(t == s["v_base"]):
+        def slot(name):
+            # The issue slot's cycle; pipelined, a flag registered the cycle before (t's
+            # next value is that step's), so no comparator is in front of the CORDIC's input
+            # multiplexer.
+            if not p.pipelined:
+                return t == s[name]
+            flag = Signal(name=f"at_{name}")
+            m.d.sync += flag.eq(Mux(self.busy, t == s[name] - 1,
+                                    self.start & (s[name] == 1)))
+            return flag
+
+        if p.pipelined and p.kinematics == "scara":
+            # -e S, registered beside e S.
+            s_arm_neg = Signal(signed(xw))
+            m.d.sync += s_arm_neg.eq(Mux(elbow, root >> p.arm_shift, -(root >> p.arm_shift)))
+        else:
+            s_arm_neg = -s_arm
+
+        with m.If(slot("v_base")):
             issue(CordicMode.VECTOR, xc, yc)
         if p.kinematics == "rvm1":
-            with m.If(t == s["r_tool"]):
+            with m.If(slot("r_tool")):
                 issue(CordicMode.ROTATE, p.tool_raw, 0, pitch_fine, fine=True)
         # RV-M1: elbow = atan2(e S, C), shoulder = phi + atan2(e S, C + 2a^2);
         # SCARA: elbow = atan2(e S, C), shoulder = phi + atan2(-e S, C + 2a^2).
-        with m.If(t == s["v_elbow"]):
+        with m.If(slot("v_elbow")):
             issue(CordicMode.VECTOR, c_arm, s_arm)
-        with m.If(t == s["v_shoulder"]):
-            issue(CordicMode.VECTOR, b_arm, s_arm if p.kinematics == "rvm1" else -s_arm, phi)
+        with m.If(slot("v_shoulder")):
+            issue(CordicMode.VECTOR, b_arm, s_arm if p.kinematics == "rvm1" else s_arm_neg, phi)
 
         # -- wrist point and its square ------------------------------------------------------
         if p.kinematics == "rvm1":
             g = cp.xy_guard
             zk = Signal(signed(p.zk_width))
-            zk_next = _times_const(m, z, p.k_const, p.k_shift - g, "zk")
-            with m.If(t == s["v_base"]):
+            zk_next = _times_const(m, z, p.k_const, p.k_shift - g, "zk", domain=dom)
+            with m.If(t == s["v_base"] + p.zk_stages):
                 m.d.sync += zk.eq(zk_next)
             rk = Signal(signed(p.rk_width))
             with m.If(t == s["v_base"] + cp.latency):
@@ -611,7 +792,7 @@ class IK(wiring.Component):
             with m.If(t == s["wrist"]):
                 m.d.sync += [u.eq(rk - cordic.out_x), v.eq(zk - cordic.out_y),
                              near_axis.eq(_below(rk, p.axis_raw))]
-            with m.If(t == s["v_wrist"]):
+            with m.If(slot("v_wrist")):
                 issue(CordicMode.VECTOR, wrap_xy(u >> p.wrist_cordic_shift),
                       wrap_xy(v >> p.wrist_cordic_shift))
             su, sv = u[p.square_shift:].as_signed(), v[p.square_shift:].as_signed()
@@ -628,8 +809,8 @@ class IK(wiring.Component):
         # multiplier between them behind input multiplexers.
         sq_u = Signal(unsigned(p.sum_width))
         sq_v = Signal(unsigned(p.sum_width))
-        m.d.sync += [sq_u.eq(_square(m, su, "su")[p.c_shift:]),
-                     sq_v.eq(_square(m, sv, "sv")[p.c_shift:])]
+        m.d.sync += [sq_u.eq(_square(m, su, "su", dom)[p.c_shift:]),
+                     sq_v.eq(_square(m, sv, "sv", dom)[p.c_shift:])]
         with m.If(t == s["c"]):
             m.d.sync += c_reg.eq(sq_u + sq_v - p.c_offset)
         # S**2 = (2ab - C)(2ab + C) = (2ab)**2 - C**2: one square instead of a product.
@@ -640,7 +821,7 @@ class IK(wiring.Component):
         c_sq = Signal(2 * aw)
         top = c_reg[aw - 1:]
         m.d.sync += [c_fits.eq((top == 0) | (top == (1 << len(top)) - 1)),
-                     c_sq.eq(_square(m, c_reg[:aw].as_signed(), "c"))]
+                     c_sq.eq(_square(m, c_reg[:aw].as_signed(), "c", dom))]
         with m.If(t == s["factors"]):
             m.d.sync += cb_reg.eq(c_reg + two_aa)
         s_sq = Signal(signed(2 * aw))
@@ -669,13 +850,20 @@ class IK(wiring.Component):
                                                         ANGLE_IO_BITS - ab, ab))]
 
         # -- counts, limits, flags -------------------------------------------------------------
+        # Pipelined, each joint's counts product is computed every cycle in counts_stages
+        # registers; the joint is final from the cycle after "shoulder" on.
+        prods = []
+        for i, (j, qi) in enumerate(zip(p.joints, q)):
+            pos = qi if j.revolute else prism
+            prods.append(_pipelined_product(m, pos, j.counts_mul, f"counts{i}")
+                         if p.pipelined else pos * j.counts_mul)
         with m.If(t == s["counts"]):
             m.d.sync += [self.busy.eq(0), self.done.eq(1),
                          self.out_of_reach.eq(far | near_axis | ~arm_ok)]
             limits = []
             for i, (j, qi) in enumerate(zip(p.joints, q)):
                 pos = qi if j.revolute else prism
-                counts = _round_shift(pos * j.counts_mul, j.counts_shift)
+                counts = _round_shift(prods[i], j.counts_shift)
                 out_pos = (qi << (ANGLE_IO_BITS - ab)) if j.revolute else pos
                 # (A range covering the whole turn compares with constants out of range: no
                 # logic at all.)

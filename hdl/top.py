@@ -240,8 +240,9 @@ class MotionIC(_ICLogic, wiring.Component):
         outputs, longer latency, less area).
     clk_freq : float
         System clock in Hz (50 MHz in seed 003).
-    speed_log2 : int
-        Speed-loop period is ``2**speed_log2`` cycles (15: 1525.9 Hz at 50 MHz, seed 003).
+    speed_log2 : int or None
+        Speed-loop period is ``2**speed_log2`` cycles; None: the clock's (15 at 50 MHz,
+        16 at 100 MHz: 1525.9 Hz, seed 003).
     pos_ratio : int
         Speed-loop periods per position-loop period (2: 762.9 Hz).
     current_loop : bool
@@ -271,7 +272,7 @@ class MotionIC(_ICLogic, wiring.Component):
     """
 
     def __init__(self, n_axes=None, *, robot=None, clk_freq=DEFAULT_CLOCK_HZ, current_loop=False,
-                 speed_log2=15, pos_ratio=2, ik_kwargs=None, servo="shared",
+                 speed_log2=None, pos_ratio=2, ik_kwargs=None, servo="shared",
                  ik_variant="pipelined", plan=None,
                  **axis_kwargs):
         if plan is None:
