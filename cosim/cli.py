@@ -244,7 +244,7 @@ def cmd_bench(args):
     print_result(result, as_json=args.json)
 
 
-def _synth_blocks(names, ik_variant="pipelined", clk_freq=None):
+def _synth_blocks(names, clk_freq=None, ik_variant="pipelined"):
     """The blocks ``motion-ic synth`` sizes (the default ones without ``names``), from an IC
     with the IK unit ``ik_variant``, built for the system clock ``clk_freq`` (Hz; default
     50 MHz)."""
@@ -265,7 +265,7 @@ def cmd_synth(args):
 
     names = args.blocks.split(",") if args.blocks else None
     clk_freq = _clock_hz(args)
-    result = synth(args.target, pnr=args.pnr, blocks=_synth_blocks(names, args.ik, clk_freq),
+    result = synth(args.target, pnr=args.pnr, blocks=_synth_blocks(names, clk_freq, args.ik),
                    target_mhz=clk_freq / 1e6)
     result["clk_freq_hz"] = clk_freq
     if args.json:
