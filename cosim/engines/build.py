@@ -31,7 +31,7 @@ from amaranth.lib.wiring import In, Out
 
 from cosim import toolchain
 from description.plan import ICPlan
-from hdl.ik import IK
+from hdl.ik_folded import ik_unit
 from hdl.top import MotionIC, MotionICWithoutIK
 from hdl.verilog import Design, convert_with_header
 
@@ -123,7 +123,7 @@ def _build_plan(ic, *, trace, opt, split_ik=True):
     sources = {TOP: convert_with_header(Design(TOP, top, plan.parameters), command=_COMMAND)}
     ik_flags = ["-DMIC_IK=0"]
     if split:
-        ik = IK(plan.robot, **plan.ik_options)
+        ik = ik_unit(plan.robot, plan.ik_variant, **plan.ik_options)
         sources[IK_TOP] = convert_with_header(
             Design(IK_TOP, ik, {"robot": plan.robot.name}), command=_COMMAND)
         inputs, outputs = _ik_wiring(ik)
