@@ -24,6 +24,11 @@ The memory's read port is addressed by the pins in the read's first cycle and is
 transparent for the write port, so the timing above holds. A memory is not cleared by a
 reset: one bit per mirrored register says whether it was written since reset, and a read
 of one that was not returns its reset value (0).
+
+The other registers are read through a multiplexer tree selected by a code the read's
+first cycle registers from the pins' address (a dense index of the register): the second
+cycle's data is still the register's value in that cycle, but no address decoder sits
+between the pins and ``readdata``.
 """
 
 from amaranth.hdl import Const, Mux, Signal, Value
@@ -133,18 +138,47 @@ class RegisterBank:
             written = Signal(len(mirrored))
             from_mirror = Signal()
             m.d.comb += [mirror_read.addr.eq(bus.address), mirror_read.en.eq(1)]
-        plain = Signal(DATA_WIDTH)
-        with m.If(bus.read & pending):
+        # The other registers: the read's first cycle registers a dense code of the
+        # addressed one (the master holds the address through the wait state), and the
+        # second cycle selects its live value by that code through a tree of 2:1
+        # multiplexers; the code of anything else (mirrored, write-only, unmapped, no read)
+        # selects a constant 0. Leaves of one shape sit side by side, so a sign extension
+        # is shared by a whole subtree.
+        leaves = sorted(
+            ((address, self._reads[mapped.name]) for address, mapped
+             in self.regmap.entries.items()
+             if mapped.name in self._reads and mapped.name not in mirrored),
+            key=lambda leaf: (-len(leaf[1]), leaf[1].shape().signed, leaf[0]))
+        code_width = len(leaves).bit_length()       # room for the 0 leaf
+        zero_code = len(leaves)
+        code = Signal(code_width, init=zero_code, name="read_code")
+        with m.If(first_read):
             with m.Switch(bus.address):
-                for address, mapped in self.regmap.entries.items():
+                for index, (address, _) in enumerate(leaves):
                     with m.Case(address >> 2):
-                        if mapped.name in mirrored:
-                            m.d.comb += from_mirror.eq(written[mirrored[mapped.name]])
-                        else:
-                            m.d.comb += plain.eq(
-                                self._reads.get(mapped.name, Const(0, DATA_WIDTH)))
+                        m.d.sync += code.eq(index)
+                with m.Default():
+                    m.d.sync += code.eq(zero_code)
+        with m.Else():
+            m.d.sync += code.eq(zero_code)
+        values = [value for _, value in leaves]
+        values += [Const(0, 1)] * ((1 << code_width) - len(values))
+
+        def tree(values, bit):
+            if len(values) == 1:
+                return values[0]
+            half = len(values) // 2
+            low, high = tree(values[:half], bit - 1), tree(values[half:], bit - 1)
+            return Mux(code[bit], high, low)
+        plain = tree(values, code_width - 1)
         if mirrored:
-            m.d.comb += bus.readdata.eq(plain | Mux(from_mirror, mirror_read.data, 0))
+            with m.If(bus.read & pending):
+                with m.Switch(bus.address):
+                    for address, mapped in self.regmap.entries.items():
+                        if mapped.name in mirrored:
+                            with m.Case(address >> 2):
+                                m.d.comb += from_mirror.eq(written[mirrored[mapped.name]])
+            m.d.comb += bus.readdata.eq(Mux(from_mirror, mirror_read.data, plain))
         else:
             m.d.comb += bus.readdata.eq(plain)
         with m.Switch(bus.address):
