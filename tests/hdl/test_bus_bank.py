@@ -1,0 +1,78 @@
+"""RegisterBank's read path on its own: every readable register of a map, driven with
+values of every sign and width, reads back extended to the bus's 32 bits."""
+
+import random
+
+from amaranth.hdl import Module, Signal, unsigned
+from amaranth.sim import Simulator
+
+from description.plan import ICPlan
+from description.regmap import Access
+from hdl.avalon import AvalonMaster
+from hdl.bus import RegisterBank, avalon_signature
+
+
+def _bank(regmap):
+    m = Module()
+    bus = avalon_signature(regmap.address_width).flip().create()
+    bank = RegisterBank(regmap)
+    values = {}
+    for mapped in regmap.entries.values():
+        reg = mapped.register
+        if reg.access is not Access.WO:
+            shape = reg.fmt.shape if reg.fmt is not None else unsigned(reg.width)
+            values[mapped.name] = Signal(shape, name=mapped.name.replace(".", "_"))
+            bank.read(mapped.name, values[mapped.name])
+        if reg.access is not Access.RO:
+            bank.action(mapped.name, lambda m, data: None)
+    flags = Signal(), Signal(), Signal(32)
+    bank.elaborate(m, bus, unmapped=flags[0], readonly=flags[1], bad_addr=flags[2])
+    return m, bus, values
+
+
+def test_every_register_reads_its_live_value_extended():
+    regmap = ICPlan.build(robot="rvm1", current_loop=True).regmap
+    m, bus, values = _bank(regmap)
+    master = AvalonMaster(bus)
+    rng = random.Random(7)
+    seen = []
+
+    async def testbench(ctx):
+        for _ in range(3):
+            for name, signal in values.items():
+                shape = signal.shape()
+                low, high = ((-(1 << (shape.width - 1)), (1 << (shape.width - 1)) - 1)
+                             if shape.signed else (0, (1 << shape.width) - 1))
+                ctx.set(signal, rng.choice([low, high, rng.randint(low, high)]))
+            for name, signal in values.items():
+                expected = ctx.get(signal) & 0xFFFF_FFFF
+                got = await master.read(ctx, regmap.address(name))
+                seen.append((name, got == expected))
+                assert got == expected, name
+            assert ctx.get(bus.readdata) == 0      # outside a read
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert len(seen) == 3 * len(values) and all(ok for _, ok in seen)
+
+
+def test_a_value_that_changes_during_the_wait_state_reads_its_new_value():
+    regmap = ICPlan.build(1).regmap
+    m, bus, values = _bank(regmap)
+    signal = values["axis0.POSITION"]
+    result = {}
+
+    async def testbench(ctx):
+        ctx.set(signal, -5)
+        ctx.set(bus.address, regmap.address("axis0.POSITION") >> 2)
+        ctx.set(bus.read, 1)
+        await ctx.tick()                      # first cycle: waitrequest high
+        ctx.set(signal, 1234)                 # changes before the second cycle
+        result["wait"] = ctx.get(bus.waitrequest)
+        result["data"] = ctx.get(bus.readdata)
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert result == {"wait": 0, "data": 1234}
