@@ -31,7 +31,7 @@ cycle's data is still the register's value in that cycle, but no address decoder
 between the pins and ``readdata``.
 """
 
-from amaranth.hdl import Const, Mux, Signal, Value
+from amaranth.hdl import Cat, Const, Mux, Signal, Value
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -149,28 +149,56 @@ class RegisterBank:
              in self.regmap.entries.items()
              if mapped.name in self._reads and mapped.name not in mirrored),
             key=lambda leaf: (-len(leaf[1]), leaf[1].shape().signed, leaf[0]))
-        code_width = len(leaves).bit_length()       # room for the 0 leaf
-        zero_code = len(leaves)
+        leaves.append((None, Const(0, 0)))                  # what the code selects otherwise
+        code_width = (len(leaves) - 1).bit_length()
+        zero_code = len(leaves) - 1
+        # Bit b of a register narrower than b + 1 is its sign (or 0): the code also carries,
+        # per width, whether the register is at most that wide, and every bit takes the
+        # sign from one shared tree; so the tree of bit b has only the registers wider than
+        # b as leaves, the others being free to merge with their neighbours.
+        widths = sorted({len(value) for _, value in leaves} - {DATA_WIDTH})
         code = Signal(code_width, init=zero_code, name="read_code")
+        narrow = Signal(len(widths), init=(1 << len(widths)) - 1, name="read_narrow")
+
+        def narrow_flags(value):
+            return sum(1 << k for k, width in enumerate(widths) if len(value) <= width)
         with m.If(first_read):
             with m.Switch(bus.address):
-                for index, (address, _) in enumerate(leaves):
+                for index, (address, value) in enumerate(leaves[:-1]):
                     with m.Case(address >> 2):
-                        m.d.sync += code.eq(index)
+                        m.d.sync += [code.eq(index), narrow.eq(narrow_flags(value))]
                 with m.Default():
-                    m.d.sync += code.eq(zero_code)
+                    m.d.sync += [code.eq(zero_code), narrow.eq(narrow.init)]
         with m.Else():
-            m.d.sync += code.eq(zero_code)
-        values = [value for _, value in leaves]
-        values += [Const(0, 1)] * ((1 << code_width) - len(values))
+            m.d.sync += [code.eq(zero_code), narrow.eq(narrow.init)]
 
-        def tree(values, bit):
-            if len(values) == 1:
-                return values[0]
-            half = len(values) // 2
-            low, high = tree(values[:half], bit - 1), tree(values[half:], bit - 1)
+        def tree(bits, bit):
+            """Multiplexer over ``bits`` (None: any value will do) by ``code[:bit + 1]``."""
+            if len(bits) == 1:
+                return bits[0]
+            half = 1 << bit
+            low, high = tree(bits[:half], bit - 1), tree(bits[half:], bit - 1)
+            if low is None or high is None:
+                return high if low is None else low
             return Mux(code[bit], high, low)
-        plain = tree(values, code_width - 1)
+
+        def padded(bits):
+            return bits + [None] * ((1 << code_width) - len(bits))
+        sign = tree(padded([None if len(value) == DATA_WIDTH
+                            else value[-1] if value.shape().signed and len(value)
+                            else Const(0, 1) for _, value in leaves]), code_width - 1)
+        plain_bits = []
+        for b in range(DATA_WIDTH):
+            data = tree(padded([value[b] if len(value) > b else None for _, value in leaves]),
+                        code_width - 1)
+            below = [k for k, width in enumerate(widths) if width <= b]
+            if not below:
+                plain_bits.append(data)
+            elif data is None:
+                plain_bits.append(sign)
+            else:
+                plain_bits.append(Mux(narrow[below[-1]], sign, data))
+        plain = Cat(*plain_bits)
         if mirrored:
             with m.If(bus.read & pending):
                 with m.Switch(bus.address):
