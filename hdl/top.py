@@ -142,9 +142,10 @@ class _ICLogic(Planned):
         for name, port in stored.items():
             reg = Signal.like(port, name=f"axis{n}_{name.lower()}")
             m.d.comb += port.eq(reg)
-            # POS_CMD is also written by the IK unit's apply, so it is read from its
-            # register; the others only the bus writes, so they read from its memory.
-            bank.store(p + name, reg, cfg, mirror=name != "POS_CMD")
+            # With an IK unit POS_CMD is also written by its apply, so it is read from its
+            # register; the others (and POS_CMD without IK) only the bus writes, so they
+            # read from its memory.
+            bank.store(p + name, reg, cfg, mirror=name != "POS_CMD" or not self._plan.has_ik)
             storage[name] = reg
 
         def clear_faults(m, data):
