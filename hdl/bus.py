@@ -25,10 +25,10 @@ transparent for the write port, so the timing above holds. A memory is not clear
 reset: one bit per mirrored register says whether it was written since reset, and a read
 of one that was not returns its reset value (0).
 
-The other registers are read through a multiplexer tree selected by a code the read's
-first cycle registers from the pins' address (a dense index of the register): the second
-cycle's data is still the register's value in that cycle, but no address decoder sits
-between the pins and ``readdata``.
+The other registers are read through an AND-OR multiplexer whose one-hot select the
+read's first cycle registers from the pins' address: the second cycle's data is still the
+register's value in that cycle, but no address decoder sits between the pins and
+``readdata``.
 """
 
 from amaranth.hdl import Cat, Const, Mux, Signal, Value
@@ -138,66 +138,38 @@ class RegisterBank:
             written = Signal(len(mirrored))
             from_mirror = Signal()
             m.d.comb += [mirror_read.addr.eq(bus.address), mirror_read.en.eq(1)]
-        # The other registers: the read's first cycle registers a dense code of the
-        # addressed one (the master holds the address through the wait state), and the
-        # second cycle selects its live value by that code through a tree of 2:1
-        # multiplexers; the code of anything else (mirrored, write-only, unmapped, no read)
-        # selects a constant 0. Leaves of one shape sit side by side, so a sign extension
-        # is shared by a whole subtree.
+        # The other registers: the read's first cycle registers a one-hot select of the
+        # addressed one (the master holds the address through the wait state; anything
+        # else, mirrored, write-only, unmapped or no read at all, selects none), and the
+        # second cycle ORs the selected live value onto the bus, bit by bit, over the
+        # registers that have that bit (a narrow signed one: its sign).
         leaves = sorted(
-            ((address, self._reads[mapped.name]) for address, mapped
+            ((address >> 2, self._reads[mapped.name]) for address, mapped
              in self.regmap.entries.items()
              if mapped.name in self._reads and mapped.name not in mirrored),
             key=lambda leaf: (-len(leaf[1]), leaf[1].shape().signed, leaf[0]))
-        leaves.append((None, Const(0, 0)))                  # what the code selects otherwise
-        code_width = (len(leaves) - 1).bit_length()
-        zero_code = len(leaves) - 1
-        # Bit b of a register narrower than b + 1 is its sign (or 0): the code also carries,
-        # per width, whether the register is at most that wide, and every bit takes the
-        # sign from one shared tree; so the tree of bit b has only the registers wider than
-        # b as leaves, the others being free to merge with their neighbours.
-        widths = sorted({len(value) for _, value in leaves} - {DATA_WIDTH})
-        code = Signal(code_width, init=zero_code, name="read_code")
-        narrow = Signal(len(widths), init=(1 << len(widths)) - 1, name="read_narrow")
-
-        def narrow_flags(value):
-            return sum(1 << k for k, width in enumerate(widths) if len(value) <= width)
-        with m.If(first_read):
-            with m.Switch(bus.address):
-                for index, (address, value) in enumerate(leaves[:-1]):
-                    with m.Case(address >> 2):
-                        m.d.sync += [code.eq(index), narrow.eq(narrow_flags(value))]
-                with m.Default():
-                    m.d.sync += [code.eq(zero_code), narrow.eq(narrow.init)]
-        with m.Else():
-            m.d.sync += [code.eq(zero_code), narrow.eq(narrow.init)]
-
-        def tree(bits, bit):
-            """Multiplexer over ``bits`` (None: any value will do) by ``code[:bit + 1]``."""
-            if len(bits) == 1:
-                return bits[0]
-            half = 1 << bit
-            low, high = tree(bits[:half], bit - 1), tree(bits[half:], bit - 1)
-            if low is None or high is None:
-                return high if low is None else low
-            return Mux(code[bit], high, low)
-
-        def padded(bits):
-            return bits + [None] * ((1 << code_width) - len(bits))
-        sign = tree(padded([None if len(value) == DATA_WIDTH
-                            else value[-1] if value.shape().signed and len(value)
-                            else Const(0, 1) for _, value in leaves]), code_width - 1)
+        # The select is decoded as a product: the word address split into a high and a low
+        # part, each decoded once, at the split that needs the fewest decoders.
+        words = [word for word, _ in leaves]
+        split = min(range(len(bus.address) + 1),
+                    key=lambda s: len({w >> s for w in words}) + len({w % (1 << s) for w in words}))
+        high = {h: Signal(name=f"read_high_{h}") for h in sorted({w >> split for w in words})}
+        low = {l: Signal(name=f"read_low_{l}") for l in sorted({w % (1 << split) for w in words})}
+        for h, signal in high.items():
+            m.d.comb += signal.eq(first_read & (bus.address[split:] == h))
+        for l, signal in low.items():
+            m.d.comb += signal.eq(bus.address[:split] == l)
+        select = Signal(len(leaves), name="read_select")
+        m.d.sync += select.eq(Cat(high[w >> split] & low[w % (1 << split)] for w in words))
         plain_bits = []
         for b in range(DATA_WIDTH):
-            data = tree(padded([value[b] if len(value) > b else None for _, value in leaves]),
-                        code_width - 1)
-            below = [k for k, width in enumerate(widths) if width <= b]
-            if not below:
-                plain_bits.append(data)
-            elif data is None:
-                plain_bits.append(sign)
-            else:
-                plain_bits.append(Mux(narrow[below[-1]], sign, data))
+            terms = [select[index] & (value[b] if len(value) > b else value[-1])
+                     for index, (_, value) in enumerate(leaves)
+                     if len(value) > b or (value.shape().signed and len(value))]
+            bit = None
+            for term in terms:
+                bit = term if bit is None else bit | term
+            plain_bits.append(Const(0, 1) if bit is None else bit)
         plain = Cat(*plain_bits)
         if mirrored:
             with m.If(bus.read & pending):
