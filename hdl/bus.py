@@ -24,9 +24,14 @@ The memory's read port is addressed by the pins in the read's first cycle and is
 transparent for the write port, so the timing above holds. A memory is not cleared by a
 reset: one bit per mirrored register says whether it was written since reset, and a read
 of one that was not returns its reset value (0).
+
+The other registers are read through an AND-OR multiplexer whose one-hot select the
+read's first cycle registers from the pins' address: the second cycle's data is still the
+register's value in that cycle, but no address decoder sits between the pins and
+``readdata``.
 """
 
-from amaranth.hdl import Const, Mux, Signal, Value
+from amaranth.hdl import Cat, Const, Mux, Signal, Value
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -133,18 +138,47 @@ class RegisterBank:
             written = Signal(len(mirrored))
             from_mirror = Signal()
             m.d.comb += [mirror_read.addr.eq(bus.address), mirror_read.en.eq(1)]
-        plain = Signal(DATA_WIDTH)
-        with m.If(bus.read & pending):
-            with m.Switch(bus.address):
-                for address, mapped in self.regmap.entries.items():
-                    with m.Case(address >> 2):
-                        if mapped.name in mirrored:
-                            m.d.comb += from_mirror.eq(written[mirrored[mapped.name]])
-                        else:
-                            m.d.comb += plain.eq(
-                                self._reads.get(mapped.name, Const(0, DATA_WIDTH)))
+        # The other registers: the read's first cycle registers a one-hot select of the
+        # addressed one (the master holds the address through the wait state; anything
+        # else, mirrored, write-only, unmapped or no read at all, selects none), and the
+        # second cycle ORs the selected live value onto the bus, bit by bit, over the
+        # registers that have that bit (a narrow signed one: its sign).
+        leaves = sorted(
+            ((address >> 2, self._reads[mapped.name]) for address, mapped
+             in self.regmap.entries.items()
+             if mapped.name in self._reads and mapped.name not in mirrored),
+            key=lambda leaf: (-len(leaf[1]), leaf[1].shape().signed, leaf[0]))
+        # The select is decoded as a product: the word address split into a high and a low
+        # part, each decoded once, at the split that needs the fewest decoders.
+        words = [word for word, _ in leaves]
+        split = min(range(len(bus.address) + 1),
+                    key=lambda s: len({w >> s for w in words}) + len({w % (1 << s) for w in words}))
+        high = {h: Signal(name=f"read_high_{h}") for h in sorted({w >> split for w in words})}
+        low = {l: Signal(name=f"read_low_{l}") for l in sorted({w % (1 << split) for w in words})}
+        for h, signal in high.items():
+            m.d.comb += signal.eq(first_read & (bus.address[split:] == h))
+        for l, signal in low.items():
+            m.d.comb += signal.eq(bus.address[:split] == l)
+        select = Signal(len(leaves), name="read_select")
+        m.d.sync += select.eq(Cat(high[w >> split] & low[w % (1 << split)] for w in words))
+        plain_bits = []
+        for b in range(DATA_WIDTH):
+            terms = [select[index] & (value[b] if len(value) > b else value[-1])
+                     for index, (_, value) in enumerate(leaves)
+                     if len(value) > b or (value.shape().signed and len(value))]
+            bit = None
+            for term in terms:
+                bit = term if bit is None else bit | term
+            plain_bits.append(Const(0, 1) if bit is None else bit)
+        plain = Cat(*plain_bits)
         if mirrored:
-            m.d.comb += bus.readdata.eq(plain | Mux(from_mirror, mirror_read.data, 0))
+            with m.If(bus.read & pending):
+                with m.Switch(bus.address):
+                    for address, mapped in self.regmap.entries.items():
+                        if mapped.name in mirrored:
+                            with m.Case(address >> 2):
+                                m.d.comb += from_mirror.eq(written[mirrored[mapped.name]])
+            m.d.comb += bus.readdata.eq(Mux(from_mirror, mirror_read.data, plain))
         else:
             m.d.comb += bus.readdata.eq(plain)
         with m.Switch(bus.address):
