@@ -166,6 +166,13 @@ class ClockPlan:
             return {}
         return {"iterations_per_cycle": 1, "sqrt_steps_per_cycle": 1, "pipelined": True}
 
+    @property
+    def loop_pipelined(self):
+        """Whether the loops' datapaths are cut for this clock (:attr:`LoopPlan.pipelined`):
+        above 50 MHz, where a multiplier behind its operand selection, or a wide sum and
+        the comparison that follows it, no longer fit in one cycle."""
+        return self.ratio_log2 > 0
+
     def axis_defaults(self, current_loop):
         """The :class:`AxisPlan` parameters that follow from the clock."""
         return {"dead_time": self.dead_time, "qep_filter": self.qep_filter,
@@ -289,6 +296,13 @@ class LoopPlan:
         Unsigned format of the gains.
     integral : bool
         PI (True) or P (False).
+    pipelined : bool
+        Cut the datapath so that every stage is one multiplier or one carry chain and its
+        decision (the 100 MHz build, :meth:`ClockPlan.loop_pipelined`): a register on the
+        operands after their selection, the products split into 17-bit limbs of the error
+        and summed one stage later, and a register after each of the three wide sums (the
+        integration trial, the anti-windup trial output, the output sum). The arithmetic is
+        the same; :attr:`latency` is longer.
     """
 
     in_format: QFormat
@@ -297,6 +311,7 @@ class LoopPlan:
     scale_log2: int = 0
     gain_format: QFormat = GAIN_FORMAT
     integral: bool = True
+    pipelined: bool = False
 
     def __post_init__(self):
         in_format, gain_format, out_limit = self.in_format, self.gain_format, self.out_limit
@@ -312,7 +327,7 @@ class LoopPlan:
                 f"scale_log2 must be <= {finest} "
                 f"for these formats (the output cannot be finer than the product), "
                 f"not {self.scale_log2!r}")
-        _frozen_set(self, integral=bool(self.integral))
+        _frozen_set(self, integral=bool(self.integral), pipelined=bool(self.pipelined))
 
     @property
     def shift(self):
@@ -342,14 +357,19 @@ class LoopPlan:
     def latency(self):
         """Cycles from ``strobe`` to ``valid``: error, products, (integration candidate,
         anti-windup decision,) output register -- the pipeline :class:`hdl.loops.PI`
-        builds."""
+        builds. With :attr:`pipelined`: error, operands, partial products, products,
+        (integration trial, candidate, trial output, anti-windup decision, output sum,)
+        output register."""
+        if self.pipelined:
+            return 10 if self.integral else 5
         return 5 if self.integral else 3
 
     @property
     def parameters(self):
         return {"in_format": str(self.in_format), "out_limit": self.out_limit,
                 "out_frac_bits": self.out_frac_bits, "scale_log2": self.scale_log2,
-                "gain_format": str(self.gain_format), "integral": self.integral}
+                "gain_format": str(self.gain_format), "integral": self.integral,
+                **({"pipelined": True} if self.pipelined else {})}
 
 
 # --- QEP and speed --------------------------------------------------------------------------
@@ -590,17 +610,26 @@ class AxisPlan:
             raise ValueError(f"current_limit must be an integer in [1, {CURRENT_FORMAT.max_raw}] "
                              f"ADC counts, not {self.current_limit!r}")
         duty_max = pwm.duty_max
+        # The loops are cut into shorter stages above seed 003's clock.
+        piped = self.pipelined
         pos_loop = LoopPlan(in_format=POSITION_FORMAT, out_limit=SPEED_REF_FORMAT.max_raw,
                             out_frac_bits=SPEED_REF_FORMAT.frac_bits,
-                            scale_log2=self.pos_scale_log2, integral=False)
+                            scale_log2=self.pos_scale_log2, integral=False, pipelined=piped)
         spd_loop = LoopPlan(in_format=SPEED_REF_FORMAT,
                             out_limit=self.current_limit if current_loop else duty_max,
-                            scale_log2=self.spd_scale_log2)
+                            scale_log2=self.spd_scale_log2, pipelined=piped)
         cur_loop = (LoopPlan(in_format=CURRENT_FORMAT, out_limit=duty_max,
-                             scale_log2=self.cur_scale_log2) if current_loop else None)
+                             scale_log2=self.cur_scale_log2, pipelined=piped)
+                    if current_loop else None)
         _frozen_set(self, clk_freq=pwm.clk_freq, current_loop=current_loop, pwm=pwm, qep=qep,
                     speed_estimator=speed, pos_loop=pos_loop, spd_loop=spd_loop,
                     cur_loop=cur_loop)
+
+    @property
+    def pipelined(self):
+        """Whether the axis's loops are pipelined (:meth:`ClockPlan.loop_pipelined`: above
+        :data:`DEFAULT_CLOCK_HZ`) and the duty is registered once more before the PWM."""
+        return self.clk_freq > DEFAULT_CLOCK_HZ
 
     @property
     def duty_format(self):

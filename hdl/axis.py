@@ -267,9 +267,17 @@ cur_scale_log2, current_loop, current_limit
                          events.cur_windup.eq(cur_loop.valid & cur_loop.windup)]
 
         duty = Signal(self.duty_format.shape)
+        pwm_duty = duty
+        if self._plan.pipelined:
+            # A register between the mode's selection and the PWM's saturation and
+            # comparators (the 100 MHz build): the PWM latches, at the carrier's last cycle,
+            # the duty of the cycle before it, which moves nothing but a duty that changes
+            # in that very cycle into the next period (the loops answer once per tick).
+            pwm_duty = Signal(self.duty_format.shape, name="pwm_duty")
+            m.d.sync += pwm_duty.eq(duty)
         m.d.comb += [
             duty.eq(Mux(in_duty, self.duty_cmd, duty_loop)),
-            pwm.duty.eq(duty), pwm.en.eq(running), pwm.brake.eq(self.brake),
+            pwm.duty.eq(pwm_duty), pwm.en.eq(running), pwm.brake.eq(self.brake),
             self.gates.eq(pwm.gates), self.duty.eq(Mux(closed, duty, 0)),
         ]
 

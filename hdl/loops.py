@@ -119,11 +119,28 @@ class PI(Planned, wiring.Component):
         return max(self.product_width, self.integrator_limit.bit_length() + 1) + 2
 
 
+    @property
+    def acc_stage(self):
+        """Cycle after ``strobe`` in which ``acc_in`` is added to the integral increment
+        (``external_state``): an owner keeping the integrators in a memory addresses it one
+        cycle earlier."""
+        return 4 if self._plan.pipelined else 2
+
     def elaborate(self, platform):
         m = Module()
+        plan = self._plan
         ew, pw = self.error_width, self.product_width
         aw = self.accumulator_width
         external = self._external
+        piped = plan.pipelined
+
+        def cut(value, name, shape=None):
+            """``value`` one cycle later in the pipelined datapath, as it is otherwise."""
+            if not piped:
+                return value
+            r = Signal(shape if shape is not None else value.shape(), name=name)
+            m.d.sync += r.eq(value)
+            return r
 
         # Stage 1: error, sampled at the strobe so a setpoint write mid-evaluation is harmless.
         err = Signal(signed(ew))
@@ -132,78 +149,145 @@ class PI(Planned, wiring.Component):
             m.d.sync += err.eq(self.setpoint - self.feedback)
         m.d.sync += s1.eq(self.strobe & ~self.reset)
 
-        # Stage 2: products.
+        # Stage 2: products. Pipelined: the operands are registered first (the gains come
+        # through the owner's selection), then each 17-bit limb of the error is multiplied
+        # by the gain in a multiplier of its own and the partial products summed a cycle
+        # later.
+        def product(gain, name):
+            if not piped:
+                return err * gain
+            e2 = Signal.like(err, name=f"{name}_err")
+            g2 = Signal.like(gain, name=f"{name}_gain")
+            m.d.sync += [e2.eq(err), g2.eq(gain)]
+            limbs = []
+            for lo in range(0, ew, 17):
+                hi = min(lo + 17, ew)
+                part = e2[lo:hi].as_signed() if hi == ew else e2[lo:hi]
+                r = Signal(signed(hi - lo + len(gain) + 1), name=f"{name}_p{lo}")
+                m.d.sync += r.eq(part * g2)
+                limbs.append((lo, r))
+            total = limbs[0][1]
+            for lo, r in limbs[1:]:
+                total = total + (r << lo)
+            return total
+
+        valid = s1
+        if piped:
+            s_op, s_part = Signal(), Signal()
+            m.d.sync += [s_op.eq(s1 & ~self.reset), s_part.eq(s_op & ~self.reset)]
+            valid = s_part
         prop = Signal(signed(pw))
         inc = Signal(signed(pw))
         s2 = Signal()
-        m.d.sync += [prop.eq(err * self.kp), s2.eq(s1 & ~self.reset)]
-        if self._plan.integral:
-            m.d.sync += inc.eq(err * self.ki)
+        m.d.sync += [prop.eq(product(self.kp, "prop")), s2.eq(valid & ~self.reset)]
+        if plan.integral:
+            m.d.sync += inc.eq(product(self.ki, "inc"))
+
+        out_limit, shift = plan.out_limit, plan.shift
+        half = (1 << shift) >> 1
+        # round(u / 2**shift) > out_limit and < -out_limit, as comparisons of u itself, so
+        # that no rounding adder sits before them.
+        over = ((out_limit + 1) << shift) - half
+        under = -(out_limit << shift) - half
 
         def clip_out(u):
-            y = hdl_shift_round(u, self._plan.shift, Rounding.NEAREST)
-            hi, lo = y > self._plan.out_limit, y < -self._plan.out_limit
-            return Mux(hi, self._plan.out_limit, Mux(lo, -self._plan.out_limit, y)), hi, lo
+            y = hdl_shift_round(u, shift, Rounding.NEAREST)
+            if piped:
+                hi, lo = u >= over, u < under
+            else:
+                hi, lo = y > out_limit, y < -out_limit
+            return Mux(hi, out_limit, Mux(lo, -out_limit, y)), hi, lo
 
         s_out = Signal()
-        if self._plan.integral:
+        if plan.integral:
             acc = Signal(signed(aw))
             ilim = self.integrator_limit
-            # Stage 3: the clamped integration candidate.
-            trial = Signal(signed(aw + 1))
+            # Stage 3: the clamped integration candidate (pipelined: the trial sum is
+            # registered before its clamp).
             candidate = Signal(signed(aw))
             clamp_hit = Signal()
             inc_up, inc_down = Signal(), Signal()
             prop3 = Signal(signed(pw))
             s3 = Signal()
             acc3 = Signal(signed(aw))
-            m.d.comb += trial.eq((self.acc_in if external else acc) + inc)
+            acc_now = self.acc_in if external else acc
+            trial = cut(acc_now + inc, "trial", signed(aw + 1))
+            s_trial = s2
+            prop_t, acc_t = prop, acc_now
+            inc_up_t, inc_down_t = inc > 0, inc < 0
+            if piped:
+                s_trial = Signal()
+                prop_t = Signal(signed(pw), name="prop_trial")
+                acc_t = Signal(signed(aw), name="acc_trial")
+                inc_up_t, inc_down_t = Signal(name="inc_up_trial"), Signal(name="inc_down_trial")
+                m.d.sync += [s_trial.eq(s2 & ~self.reset), prop_t.eq(prop),
+                             inc_up_t.eq(inc > 0), inc_down_t.eq(inc < 0)]
+                if external:
+                    m.d.sync += acc_t.eq(self.acc_in)
             if external:
-                with m.If(s2):
-                    m.d.sync += acc3.eq(self.acc_in)
-            with m.If(s2):
+                with m.If(s_trial):
+                    m.d.sync += acc3.eq(acc_t)
+            with m.If(s_trial):
                 m.d.sync += [
                     candidate.eq(Mux(trial > ilim, ilim, Mux(trial < -ilim, -ilim, trial))),
                     clamp_hit.eq((trial > ilim) | (trial < -ilim)),
-                    inc_up.eq(inc > 0), inc_down.eq(inc < 0),
-                    prop3.eq(prop),
+                    inc_up.eq(inc_up_t), inc_down.eq(inc_down_t),
+                    prop3.eq(prop_t),
                 ]
-            m.d.sync += s3.eq(s2 & ~self.reset)
+            m.d.sync += s3.eq(s_trial & ~self.reset)
             # Stage 4: keep the candidate unless the output it gives is pinned and the
             # integration would push it further. The saturation test compares the unrounded
             # sum with the thresholds of round(u / 2**shift) > +/-out_limit, so no rounding
-            # adder sits on this path.
-            half = (1 << self._plan.shift) >> 1
-            over = ((self._plan.out_limit + 1) << self._plan.shift) - half
-            under = -(self._plan.out_limit << self._plan.shift) - half
-            trial_out = Signal(signed(max(pw, aw) + 1))
+            # adder sits on this path. Pipelined: the trial output is registered before
+            # the comparisons.
+            trial_out = cut(prop3 + candidate, "trial_out", signed(max(pw, aw) + 1))
+            s_hold = s3
+            prop_h, cand_h, acc3_h, clamp_h = prop3, candidate, acc3, clamp_hit
+            up_h, down_h = inc_up, inc_down
+            if piped:
+                s_hold = Signal()
+                prop_h = Signal.like(prop3, name="prop_hold")
+                cand_h = Signal.like(candidate, name="candidate_hold")
+                acc3_h = Signal.like(acc3, name="acc_hold")
+                clamp_h, up_h, down_h = Signal(), Signal(), Signal()
+                m.d.sync += [s_hold.eq(s3 & ~self.reset), prop_h.eq(prop3),
+                             cand_h.eq(candidate), clamp_h.eq(clamp_hit),
+                             up_h.eq(inc_up), down_h.eq(inc_down)]
+                if external:
+                    m.d.sync += acc3_h.eq(acc3)
             hold = Signal()
-            m.d.comb += [
-                trial_out.eq(prop3 + candidate),
-                hold.eq(((trial_out >= over) & inc_up) | ((trial_out < under) & inc_down)),
-            ]
+            m.d.comb += hold.eq(((trial_out >= over) & up_h) | ((trial_out < under) & down_h))
             prop4 = Signal(signed(pw))
             s4 = Signal()
             wind4 = Signal()
-            with m.If(s3):
+            with m.If(s_hold):
                 m.d.sync += [
-                    acc.eq(Mux(hold, acc3 if external else acc, candidate)),
-                    prop4.eq(prop3),
-                    wind4.eq(hold | clamp_hit),
+                    acc.eq(Mux(hold, acc3_h if external else acc, cand_h)),
+                    prop4.eq(prop_h),
+                    wind4.eq(hold | clamp_h),
                 ]
-            m.d.sync += s4.eq(s3 & ~self.reset)
-            # Stage 5: output from the integrator actually kept.
-            y, hi, lo = clip_out(prop4 + acc)
+            m.d.sync += s4.eq(s_hold & ~self.reset)
+            # Stage 5: output from the integrator actually kept (pipelined: the sum
+            # registered first).
+            u = cut(prop4 + acc, "u", signed(max(pw, aw) + 1))
+            s_last, wind_last, acc_last = s4, wind4, acc
+            if piped:
+                s_last, wind_last = Signal(), Signal()
+                acc_last = Signal.like(acc, name="acc_last")
+                m.d.sync += [s_last.eq(s4 & ~self.reset), wind_last.eq(wind4),
+                             acc_last.eq(acc)]
+            y, hi, lo = clip_out(u)
             if external:
-                m.d.comb += [self.next_valid.eq(s4), self.next_out.eq(y),
-                             self.next_sat.eq(hi | lo), self.next_windup.eq(wind4),
-                             self.next_acc.eq(acc)]
-            with m.If(s4):
-                m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(wind4)]
-            m.d.sync += s_out.eq(s4 & ~self.reset)
+                m.d.comb += [self.next_valid.eq(s_last), self.next_out.eq(y),
+                             self.next_sat.eq(hi | lo), self.next_windup.eq(wind_last),
+                             self.next_acc.eq(acc_last)]
+            with m.If(s_last):
+                m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(wind_last)]
+            m.d.sync += s_out.eq(s_last & ~self.reset)
             with m.If(self.reset):
                 m.d.sync += acc.eq(0)
         else:
+            s_last = s2
             y, hi, lo = clip_out(prop)
             if external:
                 m.d.comb += [self.next_valid.eq(s2), self.next_out.eq(y),
@@ -214,7 +298,7 @@ class PI(Planned, wiring.Component):
 
         m.d.comb += self.valid.eq(s_out)
         # sat/windup are pulses that accompany valid.
-        with m.If(~(s4 if self._plan.integral else s2)):
+        with m.If(~s_last):
             m.d.sync += [self.sat.eq(0), self.windup.eq(0)]
         with m.If(self.reset):
             m.d.sync += [self.out.eq(0), self.sat.eq(0), self.windup.eq(0)]
@@ -334,10 +418,11 @@ class SharedLoops(Planned, wiring.Component):
             read, write = memory.read_port(), memory.write_port()
             cleared = Signal(n, init=(1 << n) - 1)
             read_cleared = Signal()
-            # Addressed in the cycle after the take (the cycle the gains are read), the word
-            # is out one cycle later, when the core adds the integral increment to it.
-            m.d.comb += [read.addr.eq(stage_index[1]), read.en.eq(1)]
-            m.d.sync += read_cleared.eq(cleared.bit_select(stage_index[1], 1))
+            # Addressed one cycle before the core adds the integral increment to the word
+            # (the cycle after the take, when the gains are read, unless pipelined).
+            before = stage_index[core.acc_stage - 1]
+            m.d.comb += [read.addr.eq(before), read.en.eq(1)]
+            m.d.sync += read_cleared.eq(cleared.bit_select(before, 1))
             m.d.comb += [
                 core.ki.eq(pick([c.ki for c in ch], stage_index[1])),
                 core.acc_in.eq(Mux(read_cleared, 0, read.data)),

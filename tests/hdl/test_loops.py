@@ -3,6 +3,7 @@ import random
 import pytest
 from amaranth.sim import Simulator
 
+from description.plan import LoopPlan
 from hdl.fixed import Q
 from hdl.loops import PI, GAIN_FORMAT
 from hdl.models.loops import PIModel
@@ -63,10 +64,20 @@ def random_stimulus(rng, n, fmt, span, *, reset_every=0):
     return out
 
 
+def _pi(pipelined, **kwargs):
+    """A :class:`PI` of these parameters, as the 50 MHz build makes it or pipelined."""
+    if not pipelined:
+        return PI(**kwargs)
+    dut = PI(plan=LoopPlan(**kwargs, pipelined=True))
+    assert dut.latency > LoopPlan(**kwargs).latency
+    return dut
+
+
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("scale_log2", [-8, 0, 5])
-def test_speed_pi_bit_exact(scale_log2):
+def test_speed_pi_bit_exact(scale_log2, pipelined):
     rng = random.Random(scale_log2)
-    dut = PI(in_format=SPEED_IN, out_limit=1389, scale_log2=scale_log2)
+    dut = _pi(pipelined, in_format=SPEED_IN, out_limit=1389, scale_log2=scale_log2)
     span = SPEED_IN.max_raw if scale_log2 < 0 else 1 << 14
     steps = run_against_model(dut, random_stimulus(rng, 250, SPEED_IN, span, reset_every=60))
     # The stimulus must have exercised both limits and the anti-windup, or it proved little.
@@ -76,20 +87,22 @@ def test_speed_pi_bit_exact(scale_log2):
     assert any(not s.sat for s in steps)
 
 
-def test_speed_pi_small_errors_bit_exact():
+@pytest.mark.parametrize("pipelined", [False, True])
+def test_speed_pi_small_errors_bit_exact(pipelined):
     # Small errors around zero, where rounding and the integrator's slow build-up matter.
     rng = random.Random(7)
-    dut = PI(in_format=SPEED_IN, out_limit=1389, scale_log2=5)
+    dut = _pi(pipelined, in_format=SPEED_IN, out_limit=1389, scale_log2=5)
     kp, ki = GAIN_FORMAT.quantize("kp", 3.17), GAIN_FORMAT.quantize("ki", 0.05)
     stim = [(rng.randint(-300, 300), rng.randint(-300, 300), kp, ki, False) for _ in range(300)]
     steps = run_against_model(dut, stim)
     assert len({s.out for s in steps}) > 20
 
 
-def test_position_p_bit_exact():
+@pytest.mark.parametrize("pipelined", [False, True])
+def test_position_p_bit_exact(pipelined):
     rng = random.Random(1)
-    dut = PI(in_format=POSITION_IN, out_limit=Q(15, 8).max_raw, out_frac_bits=8,
-             scale_log2=-8, integral=False)
+    dut = _pi(pipelined, in_format=POSITION_IN, out_limit=Q(15, 8).max_raw, out_frac_bits=8,
+              scale_log2=-8, integral=False)
     assert not hasattr(dut, "ki")
     stim = random_stimulus(rng, 200, POSITION_IN, 1 << 31)
     stim += random_stimulus(rng, 100, POSITION_IN, 1 << 12)

@@ -11,7 +11,7 @@ from amaranth.hdl import UnusedElaboratable
 from amaranth.sim import Simulator
 
 from description.fixed import Q
-from description.plan import AxisPlan, LoopPlan
+from description.plan import AxisPlan, ClockPlan, LoopPlan
 from description.regmap import AXIS_MODES
 from hdl.axis import AxisGroup
 from hdl.loops import GAIN_FORMAT, PI, SharedLoops
@@ -26,6 +26,11 @@ PLANS = {
     "p": LoopPlan(in_format=Q(31, 0), out_limit=(1 << 23) - 1, out_frac_bits=8,
                   scale_log2=-7, integral=False),
 }
+# The same loops as the 100 MHz build cuts them (LoopPlan.pipelined).
+PLANS.update({f"{name}_pipelined": LoopPlan(**{**plan.parameters, "in_format": plan.in_format,
+                                               "gain_format": plan.gain_format,
+                                               "pipelined": True})
+              for name, plan in list(PLANS.items())})
 
 
 class _Pair(Elaboratable):
@@ -85,10 +90,11 @@ def test_one_loop_is_a_pi_cycle_for_cycle(kind):
         assert seen["windup"] > 5
 
 
-def test_loops_taken_in_turn_match_the_model():
+@pytest.mark.parametrize("kind", ["pi", "pi_pipelined"])
+def test_loops_taken_in_turn_match_the_model(kind):
     """Four loops strobed together: loop k answers k cycles after loop 0, each with the
     model's output, and the integrators stay apart."""
-    plan, n = PLANS["pi"], 4
+    plan, n = PLANS[kind], 4
     dut = SharedLoops(plan=plan, n=n)
     models = [PIModel.like(plan) for _ in range(n)]
     rng = random.Random(8)
@@ -178,8 +184,11 @@ def _run_group(group, programs):
     return got
 
 
-def test_shared_servo_cascade_bit_exact_on_every_axis():
-    plan = AxisPlan(qep_filter=1)
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
+def test_shared_servo_cascade_bit_exact_on_every_axis(clk_freq):
+    plan = AxisPlan(clk_freq, qep_filter=1)
+    # The 100 MHz build cuts the loops into shorter stages; the arithmetic stays the model's.
+    assert plan.spd_loop.pipelined == plan.pos_loop.pipelined == (clk_freq > 50e6)
     group = AxisGroup(plan, 3)
     programs = [random_program(seed, 60, gain_format=GAIN_FORMAT, duty_max=plan.pwm.duty_max,
                                max_step=25) for seed in (3, 11, 17)]
@@ -192,11 +201,14 @@ def test_shared_servo_cascade_bit_exact_on_every_axis():
         assert len({w.duty for w in want}) > 5
 
 
-def test_shared_current_loops_bit_exact_on_every_axis():
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
+def test_shared_current_loops_bit_exact_on_every_axis(clk_freq):
     """Speed PI -> current reference -> current PI at every PWM period -> duty, on two axes
     sharing all three datapaths; each axis's current differs, the encoders stand still."""
-    plan = AxisPlan(qep_filter=1, pwm_freq=1e6, dead_time=4, current_loop=True,
-                    current_limit=1500, cur_scale_log2=-5)
+    # A duty count is half the time at 100 MHz: the gain scaling takes one more bit.
+    plan = AxisPlan(clk_freq, qep_filter=1, pwm_freq=1e6, dead_time=4, current_loop=True,
+                    current_limit=1500, cur_scale_log2=-5 + ClockPlan(clk_freq).ratio_log2)
+    assert plan.cur_loop.pipelined == (clk_freq > 50e6)
     group = AxisGroup(plan, 2)
     axes = group.axes
     assert set(group.engines) == {"pos", "spd", "cur"}
