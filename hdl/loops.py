@@ -110,6 +110,10 @@ class PI(Planned, wiring.Component):
             if plan.integral:
                 ports.update({"acc_in": In(signed(self.accumulator_width)),
                               "next_acc": Out(signed(self.accumulator_width))})
+            if plan.pipelined:
+                # The error itself, ``setpoint - feedback`` of the loop taken, so that the
+                # owner subtracts before its selection, not after it.
+                ports["error"] = In(signed(plan.error_width))
         super().__init__(ports)
 
     @property
@@ -146,7 +150,8 @@ class PI(Planned, wiring.Component):
         err = Signal(signed(ew))
         s1 = Signal()
         with m.If(self.strobe):
-            m.d.sync += err.eq(self.setpoint - self.feedback)
+            m.d.sync += err.eq(self.error if external and piped
+                               else self.setpoint - self.feedback)
         m.d.sync += s1.eq(self.strobe & ~self.reset)
 
         # Stage 2: products. Pipelined: the operands are registered first (the gains come
@@ -380,9 +385,15 @@ class SharedLoops(Planned, wiring.Component):
         outs = [Signal(signed(plan.out_width), name=f"out{k}") for k in range(n)]
         pending = Signal(n)    # strobed, not taken yet
 
-        # Take the lowest-numbered loop that is strobed now or waiting.
+        # Take the lowest-numbered loop that is strobed now or waiting. Pipelined (the
+        # 100 MHz build), a loop held in reset is taken too, and its evaluation killed in
+        # the next stage like any other of a loop in reset, so that the loops' resets do not
+        # sit before the selection of the operands: loop k is then always taken k cycles
+        # after a strobe common to all.
         want = Signal(n)
-        m.d.comb += want.eq(Cat(*[(ch[k].strobe | pending[k]) & ~ch[k].reset
+        m.d.comb += want.eq(Cat(*[(ch[k].strobe | pending[k])
+                                  if plan.pipelined else
+                                  (ch[k].strobe | pending[k]) & ~ch[k].reset
                                   for k in range(n)]))
         issue = Signal()
         index = Signal(range(n))
@@ -405,6 +416,9 @@ class SharedLoops(Planned, wiring.Component):
         def pick(values, sel):
             return Array(values)[sel] if n > 1 else values[0]
 
+        if plan.pipelined:
+            # Every loop's error is formed beside the selection, and the one taken picked.
+            m.d.comb += core.error.eq(pick([c.setpoint - c.feedback for c in ch], index))
         m.d.comb += [
             core.setpoint.eq(pick([c.setpoint for c in ch], index)),
             core.feedback.eq(pick([c.feedback for c in ch], index)),
