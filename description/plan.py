@@ -301,8 +301,9 @@ class LoopPlan:
         decision (the 100 MHz build, :meth:`ClockPlan.loop_pipelined`): a register on the
         operands after their selection, the products split into 17-bit limbs of the error
         and summed one stage later, and a register after each of the three wide sums (the
-        integration trial, the anti-windup trial output, the output sum). The arithmetic is
-        the same; :attr:`latency` is longer.
+        integration trial, the anti-windup trial output, the output sum), and the clipped
+        output registered before it fans out. The arithmetic is the same; :attr:`latency`
+        is longer.
     """
 
     in_format: QFormat
@@ -359,9 +360,9 @@ class LoopPlan:
         anti-windup decision,) output register -- the pipeline :class:`hdl.loops.PI`
         builds. With :attr:`pipelined`: error, operands, partial products, products,
         (integration trial, candidate, trial output, anti-windup decision, output sum,)
-        output register."""
+        clipped output, output register."""
         if self.pipelined:
-            return 10 if self.integral else 5
+            return 11 if self.integral else 6
         return 5 if self.integral else 3
 
     @property

@@ -203,6 +203,22 @@ class PI(Planned, wiring.Component):
                 hi, lo = y > out_limit, y < -out_limit
             return Mux(hi, out_limit, Mux(lo, -out_limit, y)), hi, lo
 
+        def settle(s_last, y, sat, wind, acc_last=None):
+            """Pipelined: the output, its flags (and the integrator kept) registered once
+            more before they fan out (to the output register, or to an owner's loops)."""
+            if not piped:
+                return s_last, y, sat, wind, acc_last
+            s_r = Signal(name="s_settle")
+            y_r = Signal(signed(plan.out_width), name="out_settle")
+            sat_r, wind_r = Signal(name="sat_settle"), Signal(name="windup_settle")
+            m.d.sync += [s_r.eq(s_last & ~self.reset), y_r.eq(y), sat_r.eq(sat),
+                         wind_r.eq(wind)]
+            acc_r = None
+            if acc_last is not None:
+                acc_r = Signal.like(acc_last, name="acc_settle")
+                m.d.sync += acc_r.eq(acc_last)
+            return s_r, y_r, sat_r, wind_r, acc_r
+
         s_out = Signal()
         if plan.integral:
             acc = Signal(signed(aw))
@@ -282,24 +298,26 @@ class PI(Planned, wiring.Component):
                 m.d.sync += [s_last.eq(s4 & ~self.reset), wind_last.eq(wind4),
                              acc_last.eq(acc)]
             y, hi, lo = clip_out(u)
+            s_last, y, sat, wind_last, acc_last = settle(s_last, y, hi | lo, wind_last,
+                                                         acc_last)
             if external:
                 m.d.comb += [self.next_valid.eq(s_last), self.next_out.eq(y),
-                             self.next_sat.eq(hi | lo), self.next_windup.eq(wind_last),
+                             self.next_sat.eq(sat), self.next_windup.eq(wind_last),
                              self.next_acc.eq(acc_last)]
             with m.If(s_last):
-                m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(wind_last)]
+                m.d.sync += [self.out.eq(y), self.sat.eq(sat), self.windup.eq(wind_last)]
             m.d.sync += s_out.eq(s_last & ~self.reset)
             with m.If(self.reset):
                 m.d.sync += acc.eq(0)
         else:
-            s_last = s2
             y, hi, lo = clip_out(prop)
+            s_last, y, sat, _, _ = settle(s2, y, hi | lo, 0)
             if external:
-                m.d.comb += [self.next_valid.eq(s2), self.next_out.eq(y),
-                             self.next_sat.eq(hi | lo), self.next_windup.eq(0)]
-            with m.If(s2):
-                m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(0)]
-            m.d.sync += s_out.eq(s2 & ~self.reset)
+                m.d.comb += [self.next_valid.eq(s_last), self.next_out.eq(y),
+                             self.next_sat.eq(sat), self.next_windup.eq(0)]
+            with m.If(s_last):
+                m.d.sync += [self.out.eq(y), self.sat.eq(sat), self.windup.eq(0)]
+            m.d.sync += s_out.eq(s_last & ~self.reset)
 
         m.d.comb += self.valid.eq(s_out)
         # sat/windup are pulses that accompany valid.
