@@ -66,3 +66,20 @@ def test_given_parameters_are_taken_as_they_are():
 def test_other_clocks_are_refused_naming_field_and_values(clk):
     with pytest.raises(ValueError, match=r"^clk_freq must be one of 50e6, 100e6 Hz .* not "):
         ICPlan.build(robot="rvm1", clk_freq=clk)
+
+
+@pytest.mark.parametrize("clk_freq", CLOCKS_HZ)
+def test_loops_are_pipelined_above_the_seed_clock(clk_freq):
+    """The 100 MHz build cuts the loops into shorter stages; its latencies, which every
+    user reads from the plans, are then longer, and the position tick's lead still covers
+    the position loop."""
+    plan = ICPlan.build(clk_freq=clk_freq, current_loop=True)
+    piped = clk_freq > 50e6
+    assert ClockPlan(clk_freq).loop_pipelined == plan.axis.pipelined == piped
+    loops = (plan.axis.pos_loop, plan.axis.spd_loop, plan.axis.cur_loop)
+    assert all(loop.pipelined == piped for loop in loops)
+    base = ICPlan.build(clk_freq=50e6, current_loop=True).axis
+    for loop, lone in zip(loops, (base.pos_loop, base.spd_loop, base.cur_loop)):
+        assert (loop.latency > lone.latency) == piped
+        assert ("pipelined" in loop.parameters) == piped
+    assert plan.timer.pos_lead >= plan.axis.pos_loop.latency
