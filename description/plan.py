@@ -301,9 +301,10 @@ class LoopPlan:
         decision (the 100 MHz build, :meth:`ClockPlan.loop_pipelined`): a register on the
         operands after their selection, the products split into 17-bit limbs of the error
         and summed one stage later, and a register after each of the three wide sums (the
-        integration trial, the anti-windup trial output, the output sum), and the clipped
-        output registered before it fans out. The arithmetic is the same; :attr:`latency`
-        is longer.
+        integration trial, the anti-windup trial output, the output sum), the anti-windup
+        decision registered before it selects the integrator, and the rounded output and
+        its limit comparisons registered before the clip selects. The arithmetic is the
+        same; :attr:`latency` is longer.
     """
 
     in_format: QFormat
@@ -359,10 +360,11 @@ class LoopPlan:
         """Cycles from ``strobe`` to ``valid``: error, products, (integration candidate,
         anti-windup decision,) output register -- the pipeline :class:`hdl.loops.PI`
         builds. With :attr:`pipelined`: error, operands, partial products, products,
-        (integration trial, candidate, trial output, anti-windup decision, output sum,)
-        clipped output, output register."""
+        (integration trial, candidate, trial output, anti-windup decision, kept
+        integrator, output sum,) rounded output and its limit comparisons, output
+        register."""
         if self.pipelined:
-            return 11 if self.integral else 6
+            return 12 if self.integral else 6
         return 5 if self.integral else 3
 
     @property

@@ -198,26 +198,29 @@ class PI(Planned, wiring.Component):
         def clip_out(u):
             y = hdl_shift_round(u, shift, Rounding.NEAREST)
             if piped:
-                hi, lo = u >= over, u < under
+                # The rounded value and both comparisons registered, the selection after
+                # the register (it then fans out alone).
+                y_r = Signal(y.shape(), name="rounded")
+                hi_r, lo_r = Signal(name="over_limit"), Signal(name="under_limit")
+                m.d.sync += [y_r.eq(y), hi_r.eq(u >= over), lo_r.eq(u < under)]
+                y, hi, lo = y_r, hi_r, lo_r
             else:
                 hi, lo = y > out_limit, y < -out_limit
             return Mux(hi, out_limit, Mux(lo, -out_limit, y)), hi, lo
 
-        def settle(s_last, y, sat, wind, acc_last=None):
-            """Pipelined: the output, its flags (and the integrator kept) registered once
-            more before they fan out (to the output register, or to an owner's loops)."""
+        def settle(s_last, wind, acc_last=None):
+            """Pipelined: the stage of :func:`clip_out`'s registers; the flags (and the
+            integrator kept) go along."""
             if not piped:
-                return s_last, y, sat, wind, acc_last
+                return s_last, wind, acc_last
             s_r = Signal(name="s_settle")
-            y_r = Signal(signed(plan.out_width), name="out_settle")
-            sat_r, wind_r = Signal(name="sat_settle"), Signal(name="windup_settle")
-            m.d.sync += [s_r.eq(s_last & ~self.reset), y_r.eq(y), sat_r.eq(sat),
-                         wind_r.eq(wind)]
+            wind_r = Signal(name="windup_settle")
+            m.d.sync += [s_r.eq(s_last & ~self.reset), wind_r.eq(wind)]
             acc_r = None
             if acc_last is not None:
                 acc_r = Signal.like(acc_last, name="acc_settle")
                 m.d.sync += acc_r.eq(acc_last)
-            return s_r, y_r, sat_r, wind_r, acc_r
+            return s_r, wind_r, acc_r
 
         s_out = Signal()
         if plan.integral:
@@ -278,6 +281,20 @@ class PI(Planned, wiring.Component):
                     m.d.sync += acc3_h.eq(acc3)
             hold = Signal()
             m.d.comb += hold.eq(((trial_out >= over) & up_h) | ((trial_out < under) & down_h))
+            if piped:
+                # The decision registered before it selects the integrator's word.
+                hold_r = Signal(name="hold_decided")
+                s_dec = Signal()
+                prop_d = Signal.like(prop3, name="prop_decided")
+                cand_d = Signal.like(candidate, name="candidate_decided")
+                acc3_d = Signal.like(acc3, name="acc_decided")
+                clamp_d = Signal()
+                m.d.sync += [hold_r.eq(hold), s_dec.eq(s_hold & ~self.reset),
+                             prop_d.eq(prop_h), cand_d.eq(cand_h), clamp_d.eq(clamp_h)]
+                if external:
+                    m.d.sync += acc3_d.eq(acc3_h)
+                hold, s_hold, prop_h, cand_h, acc3_h, clamp_h = (
+                    hold_r, s_dec, prop_d, cand_d, acc3_d, clamp_d)
             prop4 = Signal(signed(pw))
             s4 = Signal()
             wind4 = Signal()
@@ -298,8 +315,8 @@ class PI(Planned, wiring.Component):
                 m.d.sync += [s_last.eq(s4 & ~self.reset), wind_last.eq(wind4),
                              acc_last.eq(acc)]
             y, hi, lo = clip_out(u)
-            s_last, y, sat, wind_last, acc_last = settle(s_last, y, hi | lo, wind_last,
-                                                         acc_last)
+            sat = hi | lo
+            s_last, wind_last, acc_last = settle(s_last, wind_last, acc_last)
             if external:
                 m.d.comb += [self.next_valid.eq(s_last), self.next_out.eq(y),
                              self.next_sat.eq(sat), self.next_windup.eq(wind_last),
@@ -311,7 +328,8 @@ class PI(Planned, wiring.Component):
                 m.d.sync += acc.eq(0)
         else:
             y, hi, lo = clip_out(prop)
-            s_last, y, sat, _, _ = settle(s2, y, hi | lo, 0)
+            sat = hi | lo
+            s_last, _, _ = settle(s2, 0)
             if external:
                 m.d.comb += [self.next_valid.eq(s_last), self.next_out.eq(y),
                              self.next_sat.eq(sat), self.next_windup.eq(0)]
