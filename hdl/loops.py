@@ -382,6 +382,11 @@ class SharedLoops(Planned, wiring.Component):
     A loop strobed again while it still waits to be taken is taken once; the loop timer's
     periods are tens of thousands of cycles, the wait at most ``n - 1``.
 
+    With a pipelined plan (:attr:`description.plan.LoopPlan.pipelined`, the 100 MHz build) a
+    loop strobed while in reset still takes its cycle (its evaluation is killed in the next
+    stage), so the loops of a common strobe are taken exactly in index order whatever their
+    resets, and every loop's ``setpoint - feedback`` is formed before the selection.
+
     Parameters
     ----------
     plan : LoopPlan
