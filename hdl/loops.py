@@ -110,6 +110,10 @@ class PI(Planned, wiring.Component):
             if plan.integral:
                 ports.update({"acc_in": In(signed(self.accumulator_width)),
                               "next_acc": Out(signed(self.accumulator_width))})
+            if plan.pipelined:
+                # The error itself, ``setpoint - feedback`` of the loop taken, so that the
+                # owner subtracts before its selection, not after it.
+                ports["error"] = In(signed(plan.error_width))
         super().__init__(ports)
 
     @property
@@ -119,102 +123,223 @@ class PI(Planned, wiring.Component):
         return max(self.product_width, self.integrator_limit.bit_length() + 1) + 2
 
 
+    @property
+    def acc_stage(self):
+        """Cycle after ``strobe`` in which ``acc_in`` is added to the integral increment
+        (``external_state``): an owner keeping the integrators in a memory addresses it one
+        cycle earlier."""
+        return 4 if self._plan.pipelined else 2
+
     def elaborate(self, platform):
         m = Module()
+        plan = self._plan
         ew, pw = self.error_width, self.product_width
         aw = self.accumulator_width
         external = self._external
+        piped = plan.pipelined
+
+        def cut(value, name, shape=None):
+            """``value`` one cycle later in the pipelined datapath, as it is otherwise."""
+            if not piped:
+                return value
+            r = Signal(shape if shape is not None else value.shape(), name=name)
+            m.d.sync += r.eq(value)
+            return r
 
         # Stage 1: error, sampled at the strobe so a setpoint write mid-evaluation is harmless.
         err = Signal(signed(ew))
         s1 = Signal()
         with m.If(self.strobe):
-            m.d.sync += err.eq(self.setpoint - self.feedback)
+            m.d.sync += err.eq(self.error if external and piped
+                               else self.setpoint - self.feedback)
         m.d.sync += s1.eq(self.strobe & ~self.reset)
 
-        # Stage 2: products.
+        # Stage 2: products. Pipelined: the operands are registered first (the gains come
+        # through the owner's selection), then each 17-bit limb of the error is multiplied
+        # by the gain in a multiplier of its own and the partial products summed a cycle
+        # later.
+        def product(gain, name):
+            if not piped:
+                return err * gain
+            e2 = Signal.like(err, name=f"{name}_err")
+            g2 = Signal.like(gain, name=f"{name}_gain")
+            m.d.sync += [e2.eq(err), g2.eq(gain)]
+            limbs = []
+            for lo in range(0, ew, 17):
+                hi = min(lo + 17, ew)
+                part = e2[lo:hi].as_signed() if hi == ew else e2[lo:hi]
+                r = Signal(signed(hi - lo + len(gain) + 1), name=f"{name}_p{lo}")
+                m.d.sync += r.eq(part * g2)
+                limbs.append((lo, r))
+            total = limbs[0][1]
+            for lo, r in limbs[1:]:
+                total = total + (r << lo)
+            return total
+
+        valid = s1
+        if piped:
+            s_op, s_part = Signal(), Signal()
+            m.d.sync += [s_op.eq(s1 & ~self.reset), s_part.eq(s_op & ~self.reset)]
+            valid = s_part
         prop = Signal(signed(pw))
         inc = Signal(signed(pw))
         s2 = Signal()
-        m.d.sync += [prop.eq(err * self.kp), s2.eq(s1 & ~self.reset)]
-        if self._plan.integral:
-            m.d.sync += inc.eq(err * self.ki)
+        m.d.sync += [prop.eq(product(self.kp, "prop")), s2.eq(valid & ~self.reset)]
+        if plan.integral:
+            m.d.sync += inc.eq(product(self.ki, "inc"))
+
+        out_limit, shift = plan.out_limit, plan.shift
+        half = (1 << shift) >> 1
+        # round(u / 2**shift) > out_limit and < -out_limit, as comparisons of u itself, so
+        # that no rounding adder sits before them.
+        over = ((out_limit + 1) << shift) - half
+        under = -(out_limit << shift) - half
 
         def clip_out(u):
-            y = hdl_shift_round(u, self._plan.shift, Rounding.NEAREST)
-            hi, lo = y > self._plan.out_limit, y < -self._plan.out_limit
-            return Mux(hi, self._plan.out_limit, Mux(lo, -self._plan.out_limit, y)), hi, lo
+            y = hdl_shift_round(u, shift, Rounding.NEAREST)
+            if piped:
+                # The rounded value and both comparisons registered, the selection after
+                # the register (it then fans out alone).
+                y_r = Signal(y.shape(), name="rounded")
+                hi_r, lo_r = Signal(name="over_limit"), Signal(name="under_limit")
+                m.d.sync += [y_r.eq(y), hi_r.eq(u >= over), lo_r.eq(u < under)]
+                y, hi, lo = y_r, hi_r, lo_r
+            else:
+                hi, lo = y > out_limit, y < -out_limit
+            return Mux(hi, out_limit, Mux(lo, -out_limit, y)), hi, lo
+
+        def settle(s_last, wind, acc_last=None):
+            """Pipelined: the stage of :func:`clip_out`'s registers; the flags (and the
+            integrator kept) go along."""
+            if not piped:
+                return s_last, wind, acc_last
+            s_r = Signal(name="s_settle")
+            wind_r = Signal(name="windup_settle")
+            m.d.sync += [s_r.eq(s_last & ~self.reset), wind_r.eq(wind)]
+            acc_r = None
+            if acc_last is not None:
+                acc_r = Signal.like(acc_last, name="acc_settle")
+                m.d.sync += acc_r.eq(acc_last)
+            return s_r, wind_r, acc_r
 
         s_out = Signal()
-        if self._plan.integral:
+        if plan.integral:
             acc = Signal(signed(aw))
             ilim = self.integrator_limit
-            # Stage 3: the clamped integration candidate.
-            trial = Signal(signed(aw + 1))
+            # Stage 3: the clamped integration candidate (pipelined: the trial sum is
+            # registered before its clamp).
             candidate = Signal(signed(aw))
             clamp_hit = Signal()
             inc_up, inc_down = Signal(), Signal()
             prop3 = Signal(signed(pw))
             s3 = Signal()
             acc3 = Signal(signed(aw))
-            m.d.comb += trial.eq((self.acc_in if external else acc) + inc)
+            acc_now = self.acc_in if external else acc
+            trial = cut(acc_now + inc, "trial", signed(aw + 1))
+            s_trial = s2
+            prop_t, acc_t = prop, acc_now
+            inc_up_t, inc_down_t = inc > 0, inc < 0
+            if piped:
+                s_trial = Signal()
+                prop_t = Signal(signed(pw), name="prop_trial")
+                acc_t = Signal(signed(aw), name="acc_trial")
+                inc_up_t, inc_down_t = Signal(name="inc_up_trial"), Signal(name="inc_down_trial")
+                m.d.sync += [s_trial.eq(s2 & ~self.reset), prop_t.eq(prop),
+                             inc_up_t.eq(inc > 0), inc_down_t.eq(inc < 0)]
+                if external:
+                    m.d.sync += acc_t.eq(self.acc_in)
             if external:
-                with m.If(s2):
-                    m.d.sync += acc3.eq(self.acc_in)
-            with m.If(s2):
+                with m.If(s_trial):
+                    m.d.sync += acc3.eq(acc_t)
+            with m.If(s_trial):
                 m.d.sync += [
                     candidate.eq(Mux(trial > ilim, ilim, Mux(trial < -ilim, -ilim, trial))),
                     clamp_hit.eq((trial > ilim) | (trial < -ilim)),
-                    inc_up.eq(inc > 0), inc_down.eq(inc < 0),
-                    prop3.eq(prop),
+                    inc_up.eq(inc_up_t), inc_down.eq(inc_down_t),
+                    prop3.eq(prop_t),
                 ]
-            m.d.sync += s3.eq(s2 & ~self.reset)
+            m.d.sync += s3.eq(s_trial & ~self.reset)
             # Stage 4: keep the candidate unless the output it gives is pinned and the
             # integration would push it further. The saturation test compares the unrounded
             # sum with the thresholds of round(u / 2**shift) > +/-out_limit, so no rounding
-            # adder sits on this path.
-            half = (1 << self._plan.shift) >> 1
-            over = ((self._plan.out_limit + 1) << self._plan.shift) - half
-            under = -(self._plan.out_limit << self._plan.shift) - half
-            trial_out = Signal(signed(max(pw, aw) + 1))
+            # adder sits on this path. Pipelined: the trial output is registered before
+            # the comparisons.
+            trial_out = cut(prop3 + candidate, "trial_out", signed(max(pw, aw) + 1))
+            s_hold = s3
+            prop_h, cand_h, acc3_h, clamp_h = prop3, candidate, acc3, clamp_hit
+            up_h, down_h = inc_up, inc_down
+            if piped:
+                s_hold = Signal()
+                prop_h = Signal.like(prop3, name="prop_hold")
+                cand_h = Signal.like(candidate, name="candidate_hold")
+                acc3_h = Signal.like(acc3, name="acc_hold")
+                clamp_h, up_h, down_h = Signal(), Signal(), Signal()
+                m.d.sync += [s_hold.eq(s3 & ~self.reset), prop_h.eq(prop3),
+                             cand_h.eq(candidate), clamp_h.eq(clamp_hit),
+                             up_h.eq(inc_up), down_h.eq(inc_down)]
+                if external:
+                    m.d.sync += acc3_h.eq(acc3)
             hold = Signal()
-            m.d.comb += [
-                trial_out.eq(prop3 + candidate),
-                hold.eq(((trial_out >= over) & inc_up) | ((trial_out < under) & inc_down)),
-            ]
+            m.d.comb += hold.eq(((trial_out >= over) & up_h) | ((trial_out < under) & down_h))
+            if piped:
+                # The decision registered before it selects the integrator's word.
+                hold_r = Signal(name="hold_decided")
+                s_dec = Signal()
+                prop_d = Signal.like(prop3, name="prop_decided")
+                cand_d = Signal.like(candidate, name="candidate_decided")
+                acc3_d = Signal.like(acc3, name="acc_decided")
+                clamp_d = Signal()
+                m.d.sync += [hold_r.eq(hold), s_dec.eq(s_hold & ~self.reset),
+                             prop_d.eq(prop_h), cand_d.eq(cand_h), clamp_d.eq(clamp_h)]
+                if external:
+                    m.d.sync += acc3_d.eq(acc3_h)
+                hold, s_hold, prop_h, cand_h, acc3_h, clamp_h = (
+                    hold_r, s_dec, prop_d, cand_d, acc3_d, clamp_d)
             prop4 = Signal(signed(pw))
             s4 = Signal()
             wind4 = Signal()
-            with m.If(s3):
+            with m.If(s_hold):
                 m.d.sync += [
-                    acc.eq(Mux(hold, acc3 if external else acc, candidate)),
-                    prop4.eq(prop3),
-                    wind4.eq(hold | clamp_hit),
+                    acc.eq(Mux(hold, acc3_h if external else acc, cand_h)),
+                    prop4.eq(prop_h),
+                    wind4.eq(hold | clamp_h),
                 ]
-            m.d.sync += s4.eq(s3 & ~self.reset)
-            # Stage 5: output from the integrator actually kept.
-            y, hi, lo = clip_out(prop4 + acc)
+            m.d.sync += s4.eq(s_hold & ~self.reset)
+            # Stage 5: output from the integrator actually kept (pipelined: the sum
+            # registered first).
+            u = cut(prop4 + acc, "u", signed(max(pw, aw) + 1))
+            s_last, wind_last, acc_last = s4, wind4, acc
+            if piped:
+                s_last, wind_last = Signal(), Signal()
+                acc_last = Signal.like(acc, name="acc_last")
+                m.d.sync += [s_last.eq(s4 & ~self.reset), wind_last.eq(wind4),
+                             acc_last.eq(acc)]
+            y, hi, lo = clip_out(u)
+            sat = hi | lo
+            s_last, wind_last, acc_last = settle(s_last, wind_last, acc_last)
             if external:
-                m.d.comb += [self.next_valid.eq(s4), self.next_out.eq(y),
-                             self.next_sat.eq(hi | lo), self.next_windup.eq(wind4),
-                             self.next_acc.eq(acc)]
-            with m.If(s4):
-                m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(wind4)]
-            m.d.sync += s_out.eq(s4 & ~self.reset)
+                m.d.comb += [self.next_valid.eq(s_last), self.next_out.eq(y),
+                             self.next_sat.eq(sat), self.next_windup.eq(wind_last),
+                             self.next_acc.eq(acc_last)]
+            with m.If(s_last):
+                m.d.sync += [self.out.eq(y), self.sat.eq(sat), self.windup.eq(wind_last)]
+            m.d.sync += s_out.eq(s_last & ~self.reset)
             with m.If(self.reset):
                 m.d.sync += acc.eq(0)
         else:
             y, hi, lo = clip_out(prop)
+            sat = hi | lo
+            s_last, _, _ = settle(s2, 0)
             if external:
-                m.d.comb += [self.next_valid.eq(s2), self.next_out.eq(y),
-                             self.next_sat.eq(hi | lo), self.next_windup.eq(0)]
-            with m.If(s2):
-                m.d.sync += [self.out.eq(y), self.sat.eq(hi | lo), self.windup.eq(0)]
-            m.d.sync += s_out.eq(s2 & ~self.reset)
+                m.d.comb += [self.next_valid.eq(s_last), self.next_out.eq(y),
+                             self.next_sat.eq(sat), self.next_windup.eq(0)]
+            with m.If(s_last):
+                m.d.sync += [self.out.eq(y), self.sat.eq(sat), self.windup.eq(0)]
+            m.d.sync += s_out.eq(s_last & ~self.reset)
 
         m.d.comb += self.valid.eq(s_out)
         # sat/windup are pulses that accompany valid.
-        with m.If(~(s4 if self._plan.integral else s2)):
+        with m.If(~s_last):
             m.d.sync += [self.sat.eq(0), self.windup.eq(0)]
         with m.If(self.reset):
             m.d.sync += [self.out.eq(0), self.sat.eq(0), self.windup.eq(0)]
@@ -257,6 +382,11 @@ class SharedLoops(Planned, wiring.Component):
     A loop strobed again while it still waits to be taken is taken once; the loop timer's
     periods are tens of thousands of cycles, the wait at most ``n - 1``.
 
+    With a pipelined plan (:attr:`description.plan.LoopPlan.pipelined`, the 100 MHz build) a
+    loop strobed while in reset still takes its cycle (its evaluation is killed in the next
+    stage), so the loops of a common strobe are taken exactly in index order whatever their
+    resets, and every loop's ``setpoint - feedback`` is formed before the selection.
+
     Parameters
     ----------
     plan : LoopPlan
@@ -296,9 +426,15 @@ class SharedLoops(Planned, wiring.Component):
         outs = [Signal(signed(plan.out_width), name=f"out{k}") for k in range(n)]
         pending = Signal(n)    # strobed, not taken yet
 
-        # Take the lowest-numbered loop that is strobed now or waiting.
+        # Take the lowest-numbered loop that is strobed now or waiting. Pipelined (the
+        # 100 MHz build), a loop held in reset is taken too, and its evaluation killed in
+        # the next stage like any other of a loop in reset, so that the loops' resets do not
+        # sit before the selection of the operands: loop k is then always taken k cycles
+        # after a strobe common to all.
         want = Signal(n)
-        m.d.comb += want.eq(Cat(*[(ch[k].strobe | pending[k]) & ~ch[k].reset
+        m.d.comb += want.eq(Cat(*[(ch[k].strobe | pending[k])
+                                  if plan.pipelined else
+                                  (ch[k].strobe | pending[k]) & ~ch[k].reset
                                   for k in range(n)]))
         issue = Signal()
         index = Signal(range(n))
@@ -321,6 +457,9 @@ class SharedLoops(Planned, wiring.Component):
         def pick(values, sel):
             return Array(values)[sel] if n > 1 else values[0]
 
+        if plan.pipelined:
+            # Every loop's error is formed beside the selection, and the one taken picked.
+            m.d.comb += core.error.eq(pick([c.setpoint - c.feedback for c in ch], index))
         m.d.comb += [
             core.setpoint.eq(pick([c.setpoint for c in ch], index)),
             core.feedback.eq(pick([c.feedback for c in ch], index)),
@@ -334,10 +473,11 @@ class SharedLoops(Planned, wiring.Component):
             read, write = memory.read_port(), memory.write_port()
             cleared = Signal(n, init=(1 << n) - 1)
             read_cleared = Signal()
-            # Addressed in the cycle after the take (the cycle the gains are read), the word
-            # is out one cycle later, when the core adds the integral increment to it.
-            m.d.comb += [read.addr.eq(stage_index[1]), read.en.eq(1)]
-            m.d.sync += read_cleared.eq(cleared.bit_select(stage_index[1], 1))
+            # Addressed one cycle before the core adds the integral increment to the word
+            # (the cycle after the take, when the gains are read, unless pipelined).
+            before = stage_index[core.acc_stage - 1]
+            m.d.comb += [read.addr.eq(before), read.en.eq(1)]
+            m.d.sync += read_cleared.eq(cleared.bit_select(before, 1))
             m.d.comb += [
                 core.ki.eq(pick([c.ki for c in ch], stage_index[1])),
                 core.acc_in.eq(Mux(read_cleared, 0, read.data)),
