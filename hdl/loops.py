@@ -86,19 +86,8 @@ class PI(Planned, wiring.Component):
                                     out_frac_bits=out_frac_bits, scale_log2=scale_log2,
                                     gain_format=gain_format, integral=integral)
         self._external = bool(external_state)
-        ports = {
-            "setpoint": In(plan.in_format.shape),
-            "feedback": In(plan.in_format.shape),
-            "strobe": In(1),
-            "kp": In(plan.gain_format.shape),
-            "reset": In(1),
-            "out": Out(signed(plan.out_width)),
-            "valid": Out(1),
-            "sat": Out(1),
-            "windup": Out(1),
-        }
-        if plan.integral:
-            ports["ki"] = In(plan.gain_format.shape)
+        # The loop's ports as a user sees them, the same as a SharedLoops channel's.
+        ports = dict(loop_signature(plan).members)
         if self._external:
             # The state lives outside (one datapath serving many loops, see
             # :class:`SharedLoops`): the integrator comes in, and the stage-5 values are shown
