@@ -211,23 +211,31 @@ class QEP(Planned, wiring.Component):
 
         # One adder for +1 and -1 on a legal count, 0 otherwise: the addend is a function of
         # `step` and `up` alone. A count past a limit is dropped: the position saturates, it
-        # never wraps. Only a count away from zero can pass a limit, and it has passed one
-        # when the sum's sign is not the position's (max + 1 -> min, min - 1 -> max).
+        # never wraps. Whether the position sits on a limit is kept in two flags beside it,
+        # updated from the position's own next value (a count moves it by one, so a limit is
+        # reached from its neighbour), so that the limit test does not wait for the adder's
+        # carry: the adder feeds the position register through one multiplexer only.
         width = fmt.shape.width
         down = step & ~up
         total = Signal(width)
         m.d.comb += total.eq(self.position + Cat(step, down.replicate(width - 1)))
-        sign, total_sign = self.position[width - 1], total[width - 1]
+        at_max = Signal()
+        at_min = Signal()
         at_limit = Signal()
-        m.d.comb += at_limit.eq(Mux(down, sign & ~total_sign, ~sign & total_sign))
+        m.d.comb += at_limit.eq(step & Mux(up, at_max, at_min))
 
         position_next = Signal(fmt.shape)
         with m.If(self.load):
             m.d.comb += position_next.eq(self.load_value)
+            m.d.sync += [at_max.eq(self.load_value == fmt.max_raw),
+                         at_min.eq(self.load_value == fmt.min_raw)]
         with m.Elif(at_limit):
             m.d.comb += position_next.eq(self.position)
         with m.Else():
             m.d.comb += position_next.eq(total)
+            with m.If(step):
+                m.d.sync += [at_max.eq(up & (self.position == fmt.max_raw - 1)),
+                             at_min.eq(~up & (self.position == fmt.min_raw + 1))]
 
         illegal_next = a_edge & b_edge
         m.d.sync += [

@@ -321,6 +321,26 @@ def test_saturation_at_width_limits(filter_len):
     assert position[-1] == fmt.min_raw + back
 
 
+@pytest.mark.parametrize("width", [2, 4])
+def test_loads_at_and_beside_the_limits(width):
+    # The limit flags are kept apart from the position: a load onto a limit, or onto its
+    # neighbour followed by a count, must saturate exactly as the model does.
+    dut = QEP(filter_len=1, width=width)
+    fmt = dut.position_format
+    rng = np.random.default_rng(31 + width)
+    walk = encoder_walk(rng, n_edges=400, min_dwell=2, max_dwell=4, counts_per_index=5)
+    n = len(walk["a"])
+    targets = [fmt.max_raw, fmt.min_raw, fmt.max_raw - 1, fmt.min_raw + 1, 0]
+    walk["load"] = (rng.random(n) < 0.05).astype(int)
+    walk["load_value"] = np.array(targets)[rng.integers(len(targets), size=n)]
+    walk["index_clear"] = np.zeros(n, dtype=int)
+    trace = simulate_hdl(dut, walk)
+    expected = assert_matches_reference(dut, walk, trace)
+    # The stimulus reaches both limits and overflows at each.
+    over = np.flatnonzero(expected.overflow)
+    assert {fmt.max_raw, fmt.min_raw} <= set(expected.position[over])
+
+
 @pytest.mark.parametrize("kwargs, match", [
     ({"filter_len": 0}, r"filter_len .*\[1, 255\]"),
     ({"filter_len": 256}, r"filter_len .*\[1, 255\]"),
