@@ -447,16 +447,22 @@ class SpeedPlan:
         Width of the signed position input, [2, 64].
     width : int
         Width of the signed speed output, [2, ``pos_width + 1``].
+    pipelined : bool
+        Register the exact difference before it is saturated (the 100 MHz build: the
+        subtraction's carry and the saturation are then one clock period each). The speed
+        appears one cycle later; what it holds is the same.
     """
 
     pos_width: int = POSITION_FORMAT.width
     width: int = 16
+    pipelined: bool = False
 
     def __post_init__(self):
         _check_width("pos_width", self.pos_width)
         if not isinstance(self.width, int) or not 2 <= self.width <= self.pos_width + 1:
             raise ValueError(f"width must be an integer number of bits in "
                              f"[2, {self.pos_width + 1}] (pos_width + 1), not {self.width!r}")
+        _frozen_set(self, pipelined=bool(self.pipelined))
 
     @property
     def speed_format(self):
@@ -465,12 +471,14 @@ class SpeedPlan:
 
     @property
     def latency(self):
-        """Cycles from the strobe to ``valid`` (one difference register)."""
-        return 1
+        """Cycles from the strobe to ``valid``: the speed register, and with
+        :attr:`pipelined` the difference register before it."""
+        return 2 if self.pipelined else 1
 
     @property
     def parameters(self):
-        return {"pos_width": self.pos_width, "width": self.width}
+        return {"pos_width": self.pos_width, "width": self.width,
+                **({"pipelined": True} if self.pipelined else {})}
 
 
 # --- loop timer -----------------------------------------------------------------------------
@@ -603,7 +611,8 @@ class AxisPlan:
     def __post_init__(self):
         pwm = PWMPlan(self.clk_freq, freq=self.pwm_freq, dead_time=self.dead_time)
         qep = QEPPlan(filter_len=self.qep_filter, width=POSITION_FORMAT.width)
-        speed = SpeedPlan(pos_width=POSITION_FORMAT.width, width=self.speed_width)
+        speed = SpeedPlan(pos_width=POSITION_FORMAT.width, width=self.speed_width,
+                          pipelined=self.pipelined)
         if not 1 <= self.speed_width <= SPEED_REF_FORMAT.int_bits + 1:
             raise ValueError(f"speed_width must be in [1, {SPEED_REF_FORMAT.int_bits + 1}], "
                              f"not {self.speed_width!r}")

@@ -35,6 +35,8 @@ class SpeedEstimator(Planned, wiring.Component):
     width : int
         Width of the signed speed output, in [2, ``pos_width + 1``] (``pos_width + 1``
         bits hold every possible difference, so nothing saturates).
+    pipelined : bool
+        Register the difference before saturating it (:attr:`SpeedPlan.pipelined`).
 
     Attributes
     ----------
@@ -58,8 +60,9 @@ class SpeedEstimator(Planned, wiring.Component):
         If ``pos_width`` or ``width`` is out of range.
     """
 
-    def __init__(self, *, pos_width=32, width=16, plan=None):
-        self._plan = plan = plan_of(SpeedPlan, plan, pos_width=pos_width, width=width)
+    def __init__(self, *, pos_width=32, width=16, pipelined=False, plan=None):
+        self._plan = plan = plan_of(SpeedPlan, plan, pos_width=pos_width, width=width,
+                                    pipelined=pipelined)
         super().__init__({
             "position": In(signed(plan.pos_width)),
             "strobe": In(1),
@@ -75,12 +78,22 @@ class SpeedEstimator(Planned, wiring.Component):
         # pos_width + 1 bits: the exact difference of any two positions.
         difference = Signal(signed(self._plan.pos_width + 1))
         m.d.comb += difference.eq(self.position - previous)
-        speed, overflow = hdl_saturate(difference, self.speed_format)
 
         m.d.sync += [self.valid.eq(0), self.overflow.eq(0)]
+        taken = self.strobe
+        if self._plan.pipelined:
+            # The difference is registered at the strobe and saturated in the next cycle.
+            held = Signal.like(difference)
+            taken = Signal()
+            m.d.sync += taken.eq(self.strobe)
+            with m.If(self.strobe):
+                m.d.sync += held.eq(difference)
+            difference = held
+        speed, overflow = hdl_saturate(difference, self.speed_format)
         with m.If(self.strobe):
+            m.d.sync += previous.eq(self.position)
+        with m.If(taken):
             m.d.sync += [
-                previous.eq(self.position),
                 self.speed.eq(speed),
                 self.valid.eq(1),
                 self.overflow.eq(overflow),

@@ -70,9 +70,10 @@ def simulate_hdl(dut, positions, strobes):
     return out
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("pos_width, width", WIDTHS)
-def test_matches_integer_model(pos_width, width):
-    dut = SpeedEstimator(pos_width=pos_width, width=width)
+def test_matches_integer_model(pos_width, width, pipelined):
+    dut = SpeedEstimator(pos_width=pos_width, width=width, pipelined=pipelined)
     rng = np.random.default_rng(pos_width * 100 + width)
     n = 3000
     positions = position_sequence(rng, n, pos_width, width)
@@ -80,6 +81,9 @@ def test_matches_integer_model(pos_width, width):
     strobes = (rng.random(n) < 0.3).astype(int)
     got = simulate_hdl(dut, positions, strobes)
     want = speed_model(positions, strobes, pos_width=pos_width, width=width)
+    if pipelined:
+        # The same outputs, one cycle later (the reset state for the first cycle).
+        want = np.concatenate([np.zeros((3, 1), dtype=np.int64), want[:, :-1]], axis=1)
     for row, name in enumerate(("speed", "valid", "overflow")):
         bad = np.flatnonzero(got[row] != want[row])
         assert bad.size == 0, f"{name} differs at cycle {bad[0]}: {got[row][bad[0]]} != {want[row][bad[0]]}"
