@@ -240,7 +240,8 @@ def cmd_report(args):
 def cmd_bench(args):
     from cosim.bench import print_result, run_bench
 
-    result = run_bench(seconds=args.seconds, window_s=args.window, clk_freq=_clock_hz(args))
+    result = run_bench(seconds=args.seconds, window_s=args.window, clk_freq=_clock_hz(args),
+                       compare_servo=args.compare_servo)
     print_result(result, as_json=args.json)
 
 
@@ -362,6 +363,9 @@ def build_parser():
                    help="wall time per compiled-model figure (default 3)")
     p.add_argument("--window", type=float, default=0.05,
                    help="simulated seconds of ptp for the closed-loop figure (default 0.05)")
+    p.add_argument("--compare-servo", action="store_true",
+                   help="also free-run the IC with one servo datapath per axis, in the same "
+                        "rounds as the shared servo engine's figures")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
                    help="system clock the IC is built for, MHz (default 50; the loop rates, "

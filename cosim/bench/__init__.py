@@ -89,10 +89,12 @@ def closed_loop_rate(*, window_s=0.05, engine="verilator", clk_freq=None):
 
 
 def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
-              amaranth_window_s=AMARANTH_WINDOW_S, clk_freq=None):
+              amaranth_window_s=AMARANTH_WINDOW_S, clk_freq=None, compare_servo=False):
     """All figures and their ratios (see the module docstring), of the IC built for the
     system clock ``clk_freq`` (Hz; default 50 MHz). A cycle is then shorter, so the
-    wall time per simulated second grows with the clock."""
+    wall time per simulated second grows with the clock. With ``compare_servo`` the IC with
+    one servo datapath per axis free-runs in the same rounds as the compiled figures
+    (``per_axis_servo_free_run_cycles_per_s``, ``free_run_vs_per_axis_servo``)."""
     # cocotb imports cosim.bench.cocotb inside the simulator, which imports this package
     # first: the engines and the plant (Pinocchio, numba) are loaded only here, where the
     # figures are taken.
@@ -107,7 +109,8 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
 
     # Built from the plan, which derives the loop timer from the clock.
     ic = MotionIC(plan=ICPlan.build(robot="rvm1", clk_freq=clk_freq or DEFAULT_CLOCK_HZ))
-    engines = engine_benchmark(ic, seconds=seconds, amaranth_seconds=min(seconds, 5.0))
+    engines = engine_benchmark(ic, seconds=seconds, amaranth_seconds=min(seconds, 5.0),
+                               compare_servo=compare_servo)
     # The closed loop against the free-running model in alternating rounds, so that the
     # machine's load falls on both alike: free, closed, free, closed, ..., free.
     closed_rates, beside = [], []
@@ -147,6 +150,9 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
         "closed_loop_vs_cocotb_icarus": round(closed / icarus, 1) if icarus else None,
         "wall_s_per_simulated_s": round(ic.clk_freq / closed, 2),
     }
+    for key in ("per_axis_servo_free_run_cycles_per_s", "free_run_vs_per_axis_servo"):
+        if key in engines:
+            out[key] = engines[key]
     if icarus is None:
         out["cocotb_icarus_unavailable"] = icarus_reason
     return out

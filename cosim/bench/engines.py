@@ -70,7 +70,7 @@ def free_run_rate(engine, seconds):
 
 
 def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_LEVELS[0],
-                  compare_opt=False, amaranth_seconds=None):
+                  compare_opt=False, compare_servo=False, amaranth_seconds=None):
     """Measure the engines on ``ic``.
 
     Parameters
@@ -87,6 +87,10 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
     compare_opt : bool
         Also build the model at the other levels of ``OPT_LEVELS`` and free-run each in
         the same alternating rounds.
+    compare_servo : bool
+        Also build the same IC with one servo datapath per axis (``ICPlan.build(servo=
+        "per_axis")``, the architecture before the shared servo engine) and free-run it in
+        the same alternating rounds.
     amaranth_seconds : float or None
         Wall time for the Amaranth figure (default ``seconds``); 0 leaves it out.
 
@@ -98,7 +102,8 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         cache was empty), ``library``, ``free_run_cycles_per_s``,
         ``quantum_cycles_per_s``, ``amaranth_quantum_cycles_per_s``, ``quantum_vs_free_run``,
         ``amaranth_quantum_vs_free_run``, ``free_run_realtime`` (simulated / wall time); with
-        ``compare_opt``, ``free_run_cycles_per_s_by_opt``.
+        ``compare_opt``, ``free_run_cycles_per_s_by_opt``; with ``compare_servo``,
+        ``per_axis_servo_free_run_cycles_per_s`` and ``free_run_vs_per_axis_servo``.
     """
     if ic is None:
         ic = MotionIC(robot="rvm1")
@@ -112,6 +117,8 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
     if compare_opt:
         models.update({level: VerilatorEngine(ic, opt=level)
                        for level in OPT_LEVELS if level != opt})
+    if compare_servo:
+        models["per_axis"] = VerilatorEngine(_per_axis_twin(ic), opt=opt)
     for model in models.values():
         configure(model)
 
@@ -128,7 +135,8 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         quanta.append(_quanta(fast, quantum, seconds / _ROUNDS, edge_interval))
     for model in models.values():
         model.close()
-    rates = {level: done / elapsed for level, (done, elapsed) in free.items()}
+    rates = {label: done / elapsed for label, (done, elapsed) in free.items()}
+    per_axis_rate = rates.pop("per_axis", None)
     free_rate = rates[opt]
     quantum_rate = len(quanta) / sum(1 / rate for rate in quanta)
 
@@ -153,7 +161,21 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
         result["amaranth_quantum_vs_free_run"] = round(amaranth_rate / free_rate, 6)
     if compare_opt:
         result["free_run_cycles_per_s_by_opt"] = {level: round(r) for level, r in rates.items()}
+    if per_axis_rate is not None:
+        result["per_axis_servo_free_run_cycles_per_s"] = round(per_axis_rate)
+        result["free_run_vs_per_axis_servo"] = round(free_rate / per_axis_rate, 3)
     return result
+
+
+def _per_axis_twin(ic):
+    """The IC ``ic`` with one servo datapath per axis instead of the shared engine."""
+    from description.plan import ICPlan
+
+    plan = ic.plan
+    if plan.servo == "per_axis":
+        raise ValueError("compare_servo needs an IC with the shared servo engine")
+    return MotionIC(plan=ICPlan.build(**{**plan.parameters, "servo": "per_axis"},
+                                      ik_kwargs=dict(plan.ik_options)))
 
 
 def main(argv=None):
@@ -177,11 +199,14 @@ def main(argv=None):
                         help=f"C++ optimisation of the model (default {levels[0]})")
     parser.add_argument("--compare-opt", action="store_true",
                         help="also build and free-run the model at the other levels")
+    parser.add_argument("--compare-servo", action="store_true",
+                        help="also build and free-run the IC with one servo datapath per axis")
     args = parser.parse_args(argv)
     if not args.seconds > 0:
         parser.error(f"--seconds must be > 0, not {args.seconds}")
     ic = MotionIC(5) if args.robot == "none" else MotionIC(robot=args.robot)
     result = run_benchmark(ic, seconds=args.seconds,
-                           opt="-" + args.opt, compare_opt=args.compare_opt)
+                           opt="-" + args.opt, compare_opt=args.compare_opt,
+                           compare_servo=args.compare_servo)
     print_result(result, as_json=args.json)
     return 0

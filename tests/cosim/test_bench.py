@@ -26,3 +26,16 @@ def test_free_run_rate_runs_the_configured_model():
         legs = engine.run(2778 * 2).reshape(-1, len(LEG_STATES))
         high, low = LEG_STATES.index("high"), LEG_STATES.index("low")
         assert ((legs[:, high] > 0) & (legs[:, low] > 0)).any()
+
+
+def test_servo_comparison_twin_differs_only_in_the_servo():
+    from cosim.bench.engines import _per_axis_twin
+    from hdl.top import MotionIC
+
+    ic = MotionIC(plan=ICPlan.build(robot="rvm1", clk_freq=100e6))
+    twin = _per_axis_twin(ic)
+    assert twin.plan.servo == "per_axis" and ic.plan.servo == "shared"
+    assert twin.plan.axis == ic.plan.axis and twin.plan.timer == ic.plan.timer
+    assert dict(twin.plan.ik_options) == dict(ic.plan.ik_options)
+    with pytest.raises(ValueError, match="shared servo"):
+        _per_axis_twin(twin)
