@@ -11,6 +11,11 @@ import os
 import pytest
 
 
+# The suite's Verilator models are built without a profile (two thirds of the build time);
+# tests/cosim/test_build_variants.py builds one profile-guided. MOTION_IC_PGO=1 overrides.
+os.environ.setdefault("MOTION_IC_PGO", "0")
+
+
 LEVELS = ("off", "reduced", "full")
 
 

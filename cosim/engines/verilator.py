@@ -60,6 +60,21 @@ _SIGNATURES = {
 }
 
 
+def pgo_default():
+    """Whether engines build profile-guided when not told: ``$MOTION_IC_PGO`` is not ``0``.
+
+    Raises
+    ------
+    EngineError
+        If ``$MOTION_IC_PGO`` is set to something other than ``0`` or ``1``.
+    """
+    value = os.environ.get("MOTION_IC_PGO", "1")
+    if value not in ("0", "1"):
+        raise EngineError(f"MOTION_IC_PGO must be 0 (no profile) or 1 (profile-guided), "
+                          f"not {value!r}")
+    return value == "1"
+
+
 @functools.cache
 def _load(path):
     library = ctypes.CDLL(str(path))
@@ -80,8 +95,10 @@ class VerilatorEngine(Engine):
         :meth:`vcd` raises :class:`~.base.EngineError`.
     opt : str
         C++ optimisation level of the model, one of :data:`~.build.OPT_LEVELS`.
-    pgo : bool
-        Build the model profile-guided (default; see :func:`~.build.build`).
+    pgo : bool or None
+        Build the model profile-guided (see :func:`~.build.build`). None (the default)
+        follows ``$MOTION_IC_PGO``: profile-guided unless it is ``0``, which builds in
+        about two thirds of the time a model some 11 % slower (the test suite's choice).
     split_ik : bool
         Run the IK unit as a model of its own that sleeps at rest (default; see
         :func:`~.build.build`).
@@ -96,9 +113,11 @@ class VerilatorEngine(Engine):
 
     name = "verilator"
 
-    def __init__(self, ic, *, vcd=None, cache_dir=None, opt=OPT_LEVELS[0], pgo=True,
+    def __init__(self, ic, *, vcd=None, cache_dir=None, opt=OPT_LEVELS[0], pgo=None,
                  split_ik=True, _library=None):
         super().__init__(ic, vcd=vcd, cache_dir=cache_dir)
+        if pgo is None:
+            pgo = pgo_default()
         self._trace = vcd is not None and vcd is not False
         self._library_path = _library or build(ic, trace=self._trace, opt=opt,
                                                train=_train if pgo else None,

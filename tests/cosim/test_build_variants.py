@@ -19,3 +19,29 @@ def test_split_build_takes_the_plans_ik_variant():
         body = lambda text: text[text.index("module "):]
         assert body(built[IK_TOP]) == body(want)
     assert sources["pipelined"] != sources["folded"]
+
+
+def test_profile_guided_build_when_asked_and_by_default_outside_the_suite(monkeypatch, tmp_path):
+    import pytest
+
+    from cosim.engines.base import EngineError, EngineUnavailable
+    from cosim.engines.verilator import VerilatorEngine, pgo_default
+
+    # The suite builds without a profile (tests/conftest.py); a user's default is with one.
+    assert not pgo_default()
+    monkeypatch.delenv("MOTION_IC_PGO")
+    assert pgo_default()
+    monkeypatch.setenv("MOTION_IC_PGO", "yes")
+    with pytest.raises(EngineError, match=r"MOTION_IC_PGO must be 0 .* or 1"):
+        pgo_default()
+    monkeypatch.setenv("MOTION_IC_PGO", "0")
+    logs = {}
+    for pgo in (True, None):
+        try:
+            engine = VerilatorEngine(ICPlan.build(1), pgo=pgo, cache_dir=tmp_path)
+        except EngineUnavailable as exc:
+            pytest.skip(str(exc))
+        with engine:
+            logs[pgo] = (engine.library.parent / "build.log").read_text()
+    assert "-fprofile-use" in logs[True] and "training run" in logs[True]
+    assert "-fprofile" not in logs[None]
