@@ -825,6 +825,21 @@ class ICPlan:
         return axis if self.servo == "shared" else 0
 
     @property
+    def ik_start_register(self):
+        """Whether the IC registers the IK unit's start and elbow once after the bus write
+        that gives them (above :data:`DEFAULT_CLOCK_HZ`): the start then fans out into the
+        unit's input stage from a register, not from the bus's address decode. The IC's IK
+        latency (write to valid, ``ik.CYCLES``) is :attr:`ik_launch_cycles` more than the
+        unit's."""
+        return self.clk_freq > DEFAULT_CLOCK_HZ
+
+    @property
+    def ik_launch_cycles(self):
+        """Cycles the IC adds to the IK unit's latency between the starting write and
+        ``valid``: 1 with :attr:`ik_start_register`, else 0."""
+        return int(self.ik_start_register)
+
+    @property
     def parameters(self):
         """What made this IC, for the header of generated Verilog."""
         robot = {"robot": self.robot.name} if self.robot is not None else {}

@@ -198,13 +198,25 @@ class _ICLogic(Planned):
             m.d.comb += port.eq(reg)
             bank.store("ik." + name, reg, cfg, mirror=True)
         # The IK samples elbow with start, in the cycle of the write: take it from the data.
-        m.d.comb += [ik.start.eq(start & ~ik.busy), ik.elbow.eq(request.elbow)]
+        # Above 50 MHz both are registered once more beside the unit (the plan's
+        # ik_start_register), and the IC reads busy from that register on.
+        busy = Signal()
+        accept = Signal()
+        m.d.comb += accept.eq(start & ~busy)
+        if self._plan.ik_start_register:
+            launch = Signal()
+            launch_elbow = Signal()
+            m.d.sync += [launch.eq(accept), launch_elbow.eq(request.elbow)]
+            m.d.comb += [busy.eq(ik.busy | launch), ik.start.eq(launch),
+                         ik.elbow.eq(launch_elbow)]
+        else:
+            m.d.comb += [busy.eq(ik.busy), ik.start.eq(accept), ik.elbow.eq(request.elbow)]
 
         # A start while busy is not dropped silently: it is a configuration error.
-        m.d.comb += busy_error.eq(start & ik.busy)
-        with m.If(start & ~ik.busy):
+        m.d.comb += busy_error.eq(start & busy)
+        with m.If(accept):
             m.d.sync += [valid.eq(0), cycles.eq(0), apply_pending.eq(request.apply)]
-        with m.Elif(ik.busy):
+        with m.Elif(busy):
             m.d.sync += cycles.eq(cycles + 1)
         with m.If(ik.done):
             m.d.sync += [valid.eq(1), cycles.eq(cycles + 1), apply_pending.eq(0)]
@@ -212,7 +224,7 @@ class _ICLogic(Planned):
             with m.If(apply_pending & ~flagged):
                 m.d.sync += [cmd.eq(ik.counts[i]) for i, cmd in enumerate(pos_cmds)]
         status = Signal(layout(self._regmap.register("ik.STATUS")), name="ik_status")
-        m.d.comb += [status.busy.eq(ik.busy), status.valid.eq(valid),
+        m.d.comb += [status.busy.eq(busy), status.valid.eq(valid),
                      status.out_of_reach.eq(ik.out_of_reach), status.joint_limit.eq(ik.joint_limit)]
         bank.read("ik.STATUS", status.as_value())
         bank.read("ik.CYCLES", cycles)

@@ -83,3 +83,35 @@ def test_ik_start_while_busy_is_flagged(rvm1_ic):
 def test_robot_and_axis_count_must_agree(rejects):
     rejects(lambda: MotionIC(4, robot="rvm1"),
             r"n_axes must be the robot's 5 joints or None, not 4")
+
+
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
+def test_ik_latency_through_the_bus_at_each_clock(clk_freq):
+    # Above 50 MHz the IC registers the unit's start once after the bus write: busy shows
+    # from the read right after the write, and CYCLES counts the added cycle.
+    ic = MotionIC(robot="rvm1", clk_freq=clk_freq)
+    assert ic.plan.ik_launch_cycles == (1 if clk_freq > 50e6 else 0)
+    plan, dof = ic.ik.plan, ic.robot.dof
+    q = np.radians([9.0, 40.0, 60.0, 45.0, 10.0])
+    pose = forward(ic.robot, q)
+    raw = encode_pose(plan, (*(pose[:3] * 1e3), *np.degrees(pose[3:])))
+    want = solve_raw(plan, *raw, elbow=0)
+    assert not want.out_of_reach and not any(want.joint_limit)
+
+    async def bench(ctx, bus, addr):
+        for name, value in zip(("X", "Y", "Z", "PITCH", "ROLL"), raw):
+            await bus.write(ctx, addr(f"ik.{name}"), value)
+        await bus.write(ctx, addr("ik.CTRL"), 1)
+        assert status_fields(await bus.read(ctx, addr("ik.STATUS")), dof)["busy"] == 1
+        # A second start before the unit took the first is flagged, not lost or taken.
+        await bus.write(ctx, addr("ik.CTRL"), 1)
+        assert await bus.read(ctx, addr("global.FAULT")) & 0b100
+        for _ in range(plan.latency):
+            status = status_fields(await bus.read(ctx, addr("ik.STATUS")), dof)
+            if status["valid"]:
+                break
+        assert status == dict(busy=0, valid=1, out_of_reach=0, joint_limit=0)
+        assert await bus.read(ctx, addr("ik.CYCLES")) == plan.latency + ic.plan.ik_launch_cycles
+        counts = [await bus.read(ctx, addr(f"ik.COUNTS{i}"), signed=True) for i in range(dof)]
+        assert tuple(counts) == tuple(want.counts)
+    run(ic, bench)
