@@ -407,14 +407,21 @@ class QEPPlan:
         Consecutive identical synchronised samples needed to accept a pin change, [1, 255].
     width : int
         Width of the signed position counter, [2, 64].
+    pipelined : bool
+        Keep "the position sits on a limit" in two flags beside the counter (the 100 MHz
+        build), so that the saturation test does not wait for the +/-1 adder's carry; the
+        outputs are the same cycle for cycle. Without it the test is the sum's sign, which
+        is smaller.
     """
 
     filter_len: int = 4
     width: int = POSITION_FORMAT.width
+    pipelined: bool = False
 
     def __post_init__(self):
         check_filter_len(self.filter_len)
         _check_width("width", self.width)
+        _frozen_set(self, pipelined=bool(self.pipelined))
 
     @property
     def position_format(self):
@@ -434,7 +441,8 @@ class QEPPlan:
 
     @property
     def parameters(self):
-        return {"filter_len": self.filter_len, "width": self.width}
+        return {"filter_len": self.filter_len, "width": self.width,
+                **({"pipelined": True} if self.pipelined else {})}
 
 
 @dataclass(frozen=True)
@@ -610,7 +618,8 @@ class AxisPlan:
 
     def __post_init__(self):
         pwm = PWMPlan(self.clk_freq, freq=self.pwm_freq, dead_time=self.dead_time)
-        qep = QEPPlan(filter_len=self.qep_filter, width=POSITION_FORMAT.width)
+        qep = QEPPlan(filter_len=self.qep_filter, width=POSITION_FORMAT.width,
+                      pipelined=self.pipelined)
         speed = SpeedPlan(pos_width=POSITION_FORMAT.width, width=self.speed_width,
                           pipelined=self.pipelined)
         if not 1 <= self.speed_width <= SPEED_REF_FORMAT.int_bits + 1:

@@ -112,6 +112,8 @@ class QEP(Planned, wiring.Component):
         and bounds the edge rate to one per ``filter_len`` cycles per pin.
     width : int
         Width of the position counter in bits (signed), in [2, 64].
+    pipelined : bool
+        Keep the at-limit test in flags beside the counter (:attr:`QEPPlan.pipelined`).
 
     Attributes
     ----------
@@ -152,8 +154,9 @@ class QEP(Planned, wiring.Component):
         If ``filter_len`` or ``width`` is out of range.
     """
 
-    def __init__(self, *, filter_len=4, width=32, plan=None):
-        self._plan = plan = plan_of(QEPPlan, plan, filter_len=filter_len, width=width)
+    def __init__(self, *, filter_len=4, width=32, pipelined=False, plan=None):
+        self._plan = plan = plan_of(QEPPlan, plan, filter_len=filter_len, width=width,
+                                    pipelined=pipelined)
         width = plan.width
         # Amaranth 0.5 takes either annotations or a signature, so with width-dependent
         # ports every port is listed here.
@@ -211,31 +214,39 @@ class QEP(Planned, wiring.Component):
 
         # One adder for +1 and -1 on a legal count, 0 otherwise: the addend is a function of
         # `step` and `up` alone. A count past a limit is dropped: the position saturates, it
-        # never wraps. Whether the position sits on a limit is kept in two flags beside it,
-        # updated from the position's own next value (a count moves it by one, so a limit is
-        # reached from its neighbour), so that the limit test does not wait for the adder's
-        # carry: the adder feeds the position register through one multiplexer only.
+        # never wraps.
         width = fmt.shape.width
         down = step & ~up
         total = Signal(width)
         m.d.comb += total.eq(self.position + Cat(step, down.replicate(width - 1)))
-        at_max = Signal()
-        at_min = Signal()
         at_limit = Signal()
-        m.d.comb += at_limit.eq(step & Mux(up, at_max, at_min))
-
         position_next = Signal(fmt.shape)
+        if self._plan.pipelined:
+            # Whether the position sits on a limit is kept in two flags beside it, updated
+            # from the position's own next value (a count moves it by one, so a limit is
+            # reached from its neighbour), so that the limit test does not wait for the
+            # adder's carry: the adder feeds the position register through one multiplexer.
+            at_max = Signal()
+            at_min = Signal()
+            m.d.comb += at_limit.eq(step & Mux(up, at_max, at_min))
+            with m.If(self.load):
+                m.d.sync += [at_max.eq(self.load_value == fmt.max_raw),
+                             at_min.eq(self.load_value == fmt.min_raw)]
+            with m.Elif(step & ~at_limit):
+                m.d.sync += [at_max.eq(up & (self.position == fmt.max_raw - 1)),
+                             at_min.eq(~up & (self.position == fmt.min_raw + 1))]
+        else:
+            # Only a count away from zero can pass a limit, and it has passed one when the
+            # sum's sign is not the position's (max + 1 -> min, min - 1 -> max).
+            sign, total_sign = self.position[width - 1], total[width - 1]
+            m.d.comb += at_limit.eq(Mux(down, sign & ~total_sign, ~sign & total_sign))
+
         with m.If(self.load):
             m.d.comb += position_next.eq(self.load_value)
-            m.d.sync += [at_max.eq(self.load_value == fmt.max_raw),
-                         at_min.eq(self.load_value == fmt.min_raw)]
         with m.Elif(at_limit):
             m.d.comb += position_next.eq(self.position)
         with m.Else():
             m.d.comb += position_next.eq(total)
-            with m.If(step):
-                m.d.sync += [at_max.eq(up & (self.position == fmt.max_raw - 1)),
-                             at_min.eq(~up & (self.position == fmt.min_raw + 1))]
 
         illegal_next = a_edge & b_edge
         m.d.sync += [

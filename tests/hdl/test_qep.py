@@ -267,9 +267,10 @@ def test_illegal_count_saturates():
     assert not trace["position"].any()
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("filter_len", FILTER_LENS)
-def test_load_and_random_controls(filter_len):
-    dut = QEP(filter_len=filter_len, width=16)
+def test_load_and_random_controls(filter_len, pipelined):
+    dut = QEP(filter_len=filter_len, width=16, pipelined=pipelined)
     rng = np.random.default_rng(200 + filter_len)
     walk = encoder_walk(rng, n_edges=120, min_dwell=filter_len + 1,
                         max_dwell=filter_len + 6, counts_per_index=7)
@@ -289,9 +290,10 @@ def test_load_and_random_controls(filter_len):
     assert np.array_equal(moved[free], steps[free])
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("filter_len", FILTER_LENS)
-def test_saturation_at_width_limits(filter_len):
-    dut = QEP(filter_len=filter_len, width=8)
+def test_saturation_at_width_limits(filter_len, pipelined):
+    dut = QEP(filter_len=filter_len, width=8, pipelined=pipelined)
     fmt = dut.position_format
     over, back = 3, 4
     dwell = filter_len + 1
@@ -321,11 +323,12 @@ def test_saturation_at_width_limits(filter_len):
     assert position[-1] == fmt.min_raw + back
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("width", [2, 4])
-def test_loads_at_and_beside_the_limits(width):
-    # The limit flags are kept apart from the position: a load onto a limit, or onto its
-    # neighbour followed by a count, must saturate exactly as the model does.
-    dut = QEP(filter_len=1, width=width)
+def test_loads_at_and_beside_the_limits(width, pipelined):
+    # Pipelined, the limit flags are kept apart from the position: a load onto a limit, or
+    # onto its neighbour followed by a count, must saturate exactly as the model does.
+    dut = QEP(filter_len=1, width=width, pipelined=pipelined)
     fmt = dut.position_format
     rng = np.random.default_rng(31 + width)
     walk = encoder_walk(rng, n_edges=400, min_dwell=2, max_dwell=4, counts_per_index=5)
