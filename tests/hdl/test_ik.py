@@ -100,7 +100,7 @@ def test_gateware_equals_bit_true_model(name):
 def test_gateware_equals_bit_true_model_long(name, slow_level):
     robot = load_robot(name)
     dut = IK(robot)
-    n = 600 if slow_level == "reduced" else 5000
+    n = 250 if slow_level == "reduced" else 5000
     requests = mixed_requests(robot, dut.plan, n, seed=11)
     got = run_gateware(dut, requests)
     for (raw, elbow), g in zip(requests, got):

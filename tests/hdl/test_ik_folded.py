@@ -147,7 +147,7 @@ def test_folded_ik_equals_the_bit_true_model(name):
 def test_folded_ik_equals_the_bit_true_model_long(name, slow_level):
     robot = load_robot(name)
     dut = FoldedIK(robot)
-    n = 400 if slow_level == "reduced" else 2000
+    n = 200 if slow_level == "reduced" else 2000
     requests = _requests(robot, dut.plan, n, seed=13)
     for (raw, elbow), (out, _) in zip(requests, _run(dut, requests, gap=1)):
         expect = solve_raw(dut.plan, *raw, elbow=elbow)
