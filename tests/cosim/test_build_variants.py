@@ -36,9 +36,11 @@ def test_profile_guided_build_when_asked_and_by_default_outside_the_suite(monkey
         pgo_default()
     monkeypatch.setenv("MOTION_IC_PGO", "0")
     logs = {}
-    for pgo in (True, None):
+    # The default build is the one-axis IC the other tests use from the common cache; the
+    # profile-guided one is built here.
+    for pgo, cache in ((True, tmp_path), (None, None)):
         try:
-            engine = VerilatorEngine(ICPlan.build(1), pgo=pgo, cache_dir=tmp_path)
+            engine = VerilatorEngine(ICPlan.build(1), pgo=pgo, cache_dir=cache)
         except EngineUnavailable as exc:
             pytest.skip(str(exc))
         with engine:

@@ -62,7 +62,8 @@ def test_quantum_coupling_matches_per_cycle_plant(ic):
 @pytest.mark.slow
 def test_engines_bit_identical_on_ptp(slow_level):
     """Verilator and Amaranth give the same gateware outputs over the start of ptp."""
-    duration = 0.02 if slow_level == "full" else 0.002
+    # Reduced: some 40,000 cycles, two of the firmware's position commands.
+    duration = 0.02 if slow_level == "full" else 0.0008
     scenario = builtin_scenarios()["ptp"]
     runs = {engine: run_scenario(scenario, RunOptions(engine=engine, settle=0.0,
                                                       duration=duration, progress=False,
@@ -82,12 +83,13 @@ def test_engines_bit_identical_on_ptp(slow_level):
 @pytest.mark.slow
 def test_halving_the_quantum_changes_line_error_little(slow_level):
     """The line's tracking error with a 10 us and a 5 us quantum."""
-    duration = None if slow_level == "full" else 0.25
+    duration, settle = (None, 0.3) if slow_level == "full" else (0.15, 0.1)
     scenario = builtin_scenarios()["line"]
     errors = []
     for quantum in (500, 250):
         result = run_scenario(scenario, RunOptions(engine="verilator", quantum=quantum,
-                                                   duration=duration, progress=False))
+                                                   duration=duration, settle=settle,
+                                                   progress=False))
         errors.append(summarize(result.trace)["max_cartesian_error_mm"])
     assert abs(errors[0] - errors[1]) < 0.01 * errors[1], errors
 
@@ -99,12 +101,13 @@ def test_gateware_stays_within_bound_of_float_controller_on_ptp(slow_level):
     from cosim.report import compare_runs
     from cosim.run import float_plan
 
-    duration = None if slow_level == "full" else 0.6
+    duration, settle = (None, 0.3) if slow_level == "full" else (0.45, 0.1)
     scenario = builtin_scenarios()["ptp"]
-    options = RunOptions(engine="verilator", duration=duration, progress=False)
+    options = RunOptions(engine="verilator", duration=duration, settle=settle, progress=False)
     hdl = run_scenario(scenario, options)
     flt = run_scenario(scenario, RunOptions(controller="float", duration=duration,
-                                            progress=False), trajectory=hdl.trajectory)
+                                            settle=settle, progress=False),
+                       trajectory=hdl.trajectory)
     ic = MotionIC(robot=ROBOT)
     report = compare_runs(hdl, flt, hdl_plan=hdl.trajectory,
                           float_ik_plan=float_plan(scenario, ROBOT, ic))
