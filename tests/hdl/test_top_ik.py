@@ -34,16 +34,22 @@ async def request(ctx, bus, addr, raw, *, latency, elbow=0, apply=False):
                          f"of the IK latency")
 
 
+def step_start_request(ic):
+    """The pose of seed 003's step-test start [9, 40, 60, 45, 10] deg through the float FK,
+    as raw IK inputs, and the bit-true model's solution (elbow 0, reachable, in limits)."""
+    plan = ic.ik.plan
+    pose = forward(ic.robot, np.radians([9.0, 40.0, 60.0, 45.0, 10.0]))
+    raw = encode_pose(plan, (*(pose[:3] * 1e3), *np.degrees(pose[3:])))
+    want = solve_raw(plan, *raw, elbow=0)
+    assert not want.out_of_reach and not any(want.joint_limit)
+    return raw, want
+
+
 def test_ik_request_through_bus(rvm1_ic):
     ic = rvm1_ic
     plan = ic.ik.plan
     dof = ic.robot.dof
-    # The pose of seed 003's step-test start [9, 40, 60, 45, 10] deg, through the float FK.
-    q = np.radians([9.0, 40.0, 60.0, 45.0, 10.0])
-    pose = forward(ic.robot, q)
-    raw = encode_pose(plan, (*(pose[:3] * 1e3), *np.degrees(pose[3:])))
-    want = solve_raw(plan, *raw, elbow=0)
-    assert not want.out_of_reach and not any(want.joint_limit)
+    raw, want = step_start_request(ic)
 
     async def bench(ctx, bus, addr):
         for n in range(dof):
@@ -92,11 +98,7 @@ def test_ik_latency_through_the_bus_at_each_clock(clk_freq):
     ic = MotionIC(robot="rvm1", clk_freq=clk_freq)
     assert ic.plan.ik_launch_cycles == (1 if clk_freq > 50e6 else 0)
     plan, dof = ic.ik.plan, ic.robot.dof
-    q = np.radians([9.0, 40.0, 60.0, 45.0, 10.0])
-    pose = forward(ic.robot, q)
-    raw = encode_pose(plan, (*(pose[:3] * 1e3), *np.degrees(pose[3:])))
-    want = solve_raw(plan, *raw, elbow=0)
-    assert not want.out_of_reach and not any(want.joint_limit)
+    raw, want = step_start_request(ic)
 
     async def bench(ctx, bus, addr):
         for name, value in zip(("X", "Y", "Z", "PITCH", "ROLL"), raw):
