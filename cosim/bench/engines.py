@@ -168,14 +168,15 @@ def run_benchmark(ic=None, seconds=3.0, *, edge_interval=EDGE_INTERVAL, opt=OPT_
 
 
 def _per_axis_twin(ic):
-    """The IC ``ic`` with one servo datapath per axis instead of the shared engine."""
+    """The plan of the IC ``ic`` with one servo datapath per axis instead of the shared
+    engine (a plan: the engine builds the gateware from it)."""
     from description.plan import ICPlan
 
     plan = ic.plan
     if plan.servo == "per_axis":
         raise ValueError("compare_servo needs an IC with the shared servo engine")
-    return MotionIC(plan=ICPlan.build(**{**plan.parameters, "servo": "per_axis"},
-                                      ik_kwargs=dict(plan.ik_options)))
+    return ICPlan.build(**{**plan.parameters, "servo": "per_axis"},
+                        ik_kwargs=dict(plan.ik_options))
 
 
 def main(argv=None):

@@ -34,8 +34,8 @@ def test_servo_comparison_twin_differs_only_in_the_servo():
 
     ic = MotionIC(plan=ICPlan.build(robot="rvm1", clk_freq=100e6))
     twin = _per_axis_twin(ic)
-    assert twin.plan.servo == "per_axis" and ic.plan.servo == "shared"
-    assert twin.plan.axis == ic.plan.axis and twin.plan.timer == ic.plan.timer
-    assert dict(twin.plan.ik_options) == dict(ic.plan.ik_options)
+    assert twin.servo == "per_axis" and ic.plan.servo == "shared"
+    assert twin.axis == ic.plan.axis and twin.timer == ic.plan.timer
+    assert dict(twin.ik_options) == dict(ic.plan.ik_options)
     with pytest.raises(ValueError, match="shared servo"):
-        _per_axis_twin(twin)
+        _per_axis_twin(MotionIC(plan=twin))
