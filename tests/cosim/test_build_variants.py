@@ -1,4 +1,7 @@
-"""The Verilator build converts the IK unit the plan names, not always the pipelined one."""
+"""The Verilator build converts the IK unit the plan names, not always the pipelined one,
+and builds profile-guided when asked."""
+
+import pytest
 
 from cosim.engines.build import IK_TOP, _build_plan
 from description.plan import ICPlan
@@ -22,8 +25,6 @@ def test_split_build_takes_the_plans_ik_variant():
 
 
 def test_profile_guided_build_when_asked_and_by_default_outside_the_suite(monkeypatch, tmp_path):
-    import pytest
-
     from cosim.engines.base import EngineError, EngineUnavailable
     from cosim.engines.verilator import VerilatorEngine, pgo_default
 
