@@ -29,7 +29,7 @@ from .registers import layout
 from .speed import SpeedEstimator
 
 
-__all__ = ["Axis", "AxisGroup", "FAULT_BIT"]
+__all__ = ["Axis", "AxisGroup", "StickyFaults", "FAULT_BIT"]
 
 
 #: Bit index of each axis fault, by name.
@@ -293,12 +293,48 @@ cur_scale_log2, current_loop, current_limit
             events.spd_overflow.eq(speed.overflow),
             events.cfg.eq(self.cfg_error),
         ]
+        m.submodules.faults = faults = StickyFaults()
+        m.d.comb += [
+            faults.events.eq(events.as_value()[:-1]),
+            faults.clear.eq(self.fault_clear),
+            faults.trip_mask.eq(self.trip_mask),
+            fault.eq(faults.fault),
+            tripped.eq(faults.fault[FAULT_BIT["tripped"]]),
+        ]
+        return m
+
+
+class StickyFaults(wiring.Component):
+    """The sticky fault register of an axis (``FAULT``, write 1 to clear) and its trip.
+
+    Every bit but ``tripped`` (the last) is set by its event and stays set until a clear
+    strobe of its bit; an event wins over a clear in the same cycle, so no event is lost.
+    ``tripped`` is set when a bit of ``TRIP_MASK`` is set or being set, and stays set (the
+    axis disabled) until it is cleared with the bits that tripped it.
+
+    Members
+    -------
+    events : In(len(AXIS_FAULTS) - 1)
+        Fault events of this cycle, in the bit order of ``AXIS_FAULTS`` (``tripped`` aside).
+    clear : In(len(AXIS_FAULTS))
+        One-cycle write-1-to-clear strobe.
+    trip_mask : In(len(AXIS_FAULTS) - 1)
+        Faults that trip the axis.
+    fault : Out(len(AXIS_FAULTS))
+        The sticky bits; each follows its event or clear by one cycle.
+    """
+
+    events: In(len(AXIS_FAULTS) - 1)
+    clear: In(len(AXIS_FAULTS))
+    trip_mask: In(len(AXIS_FAULTS) - 1)
+    fault: Out(len(AXIS_FAULTS))
+
+    def elaborate(self, platform):
+        m = Module()
         kept = Signal(len(AXIS_FAULTS))
-        m.d.comb += kept.eq((fault & ~self.fault_clear) | events.as_value())
+        m.d.comb += kept.eq((self.fault & ~self.clear) | self.events)
         trip_now = (kept[:-1] & self.trip_mask).any()
-        m.d.sync += fault.eq(kept | (trip_now << FAULT_BIT["tripped"]))
-        # The axis stays tripped until its fault bits are cleared (re-arm).
-        m.d.comb += tripped.eq(fault[FAULT_BIT["tripped"]])
+        m.d.sync += self.fault.eq(kept | (trip_now << FAULT_BIT["tripped"]))
         return m
 
 

@@ -72,6 +72,7 @@ Timing
 """
 
 
+import collections
 import enum
 
 from amaranth.hdl import Cat, Const, Module, Mux, Signal, signed, unsigned
@@ -96,6 +97,11 @@ Gate.__doc__ = "Bit positions of the switches in :attr:`PWM.gates`."
 
 #: (high side, low side) of each leg.
 _LEGS = ((Gate.A_HI, Gate.A_LO), (Gate.B_HI, Gate.B_LO))
+
+#: Dead-band state of one leg of a :class:`PWMChannel`: the leg's command pair (high, low)
+#: of the cycle before, the carrier ``time`` at which the dead band runs out, and whether it
+#: ran out in an earlier cycle since the pair last changed.
+_LegState = collections.namedtuple("_LegState", ["before", "due", "was_out"])
 
 
 def _above(v, c):
@@ -252,6 +258,17 @@ class PWMChannel(Planned, wiring.Component):
             "gates": Out(len(Gate)),
             "duty_clip": Out(1),
         })
+        # The channel's state, made here rather than in `elaborate` so that a property
+        # wrapper (:mod:`formal.properties`) can state invariants over it.
+        time_width = CarrierSignature(self._plan).time_width
+        self._negative = Signal(name="negative")
+        self._latched = Signal(self._plan.duty_width - 1, name="latched_magnitude")
+        self._legs = {
+            hi.name[0].lower(): _LegState(
+                before=Signal(2, name=f"command_{hi.name[0].lower()}_before"),
+                due=Signal(time_width, name=f"due_{hi.name[0].lower()}"),
+                was_out=Signal(name=f"run_out_{hi.name[0].lower()}"))
+            for hi, _ in _LEGS}
 
     @property
     def duty_shape(self):
@@ -272,8 +289,7 @@ class PWMChannel(Planned, wiring.Component):
         clip = _above(Cat(sign, magnitude), 2 * P)
 
         # Latched command of the period in progress; reset: duty 0, no active window.
-        negative = Signal()
-        latched = Signal.like(magnitude, name="latched_magnitude")
+        negative, latched = self._negative, self._latched
         m.d.sync += self.duty_clip.eq(carrier.last & clip)
         with m.If(carrier.last):
             # Duty is latched at the carrier bottom, the point farthest from any pulse, so
@@ -311,12 +327,9 @@ class PWMChannel(Planned, wiring.Component):
         # switch can thus only rise once the other's has been low for dead_time cycles, and
         # a shorter pulse is swallowed.
         for hi, lo in _LEGS:
-            leg = hi.name[0].lower()
             pair = Cat(command[hi], command[lo])
-            before = Signal(2, name=f"command_{leg}_before")
-            due = Signal.like(carrier.due, name=f"due_{leg}")
-            # Ran out in an earlier cycle since the last change of the pair.
-            was_out = Signal(name=f"run_out_{leg}")
+            # `was_out`: ran out in an earlier cycle since the last change of the pair.
+            before, due, was_out = self._legs[hi.name[0].lower()]
             out = was_out | (carrier.time == due)
             changed = pair != before
             m.d.sync += [

@@ -176,6 +176,10 @@ class QEP(Planned, wiring.Component):
             "load_value": In(signed(width)),
             "overflow": Out(1),
         })
+        # The at-limit flags of the pipelined counter, made here so that a property wrapper
+        # (:mod:`formal.properties`) can state their invariant.
+        self._at_max = Signal(name="at_max")
+        self._at_min = Signal(name="at_min")
 
 
     def elaborate(self, platform):
@@ -226,8 +230,7 @@ class QEP(Planned, wiring.Component):
             # from the position's own next value (a count moves it by one, so a limit is
             # reached from its neighbour), so that the limit test does not wait for the
             # adder's carry: the adder feeds the position register through one multiplexer.
-            at_max = Signal()
-            at_min = Signal()
+            at_max, at_min = self._at_max, self._at_min
             m.d.comb += at_limit.eq(step & Mux(up, at_max, at_min))
             with m.If(self.load):
                 m.d.sync += [at_max.eq(self.load_value == fmt.max_raw),
