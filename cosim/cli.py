@@ -280,6 +280,37 @@ def cmd_synth(args):
     print(result["workdir"])
 
 
+def cmd_prove(args):
+    from description.plan import ICPlan
+    from formal import proofs, prove
+    from formal.prover import check_tools
+
+    check_tools()
+    clk_freq = _clock_hz(args)
+    plan = ICPlan.build(robot=args.robot, current_loop=args.current_loop, clk_freq=clk_freq)
+    results = []
+    for wrapper in proofs(plan):
+        workdir = None if args.output is None else f"{args.output}/{wrapper.name}"
+        result = prove(wrapper, name=wrapper.name, ports=wrapper.ports, depth=wrapper.depth,
+                       workdir=workdir)
+        results.append({
+            "name": wrapper.name, "properties": list(wrapper.properties),
+            "depth": result.depth, "base": result.base, "induction": result.induction,
+            "proven": result.proven, "seconds": round(result.seconds, 2),
+            "failed": list(result.failed), "witness": result.witness,
+        })
+        if not args.json:
+            status = "proven" if result.proven else "FAILED"
+            print(f"{wrapper.name:<18} {status:<7} k={result.depth}  {result.seconds:5.1f} s  "
+                  + ", ".join(wrapper.properties)
+                  + (f"\n    failing: {', '.join(result.failed)}\n    witness: {result.witness}"
+                     if not result.proven else ""))
+    proven = all(r["proven"] for r in results)
+    if args.json:
+        print(json.dumps({"clk_freq_hz": clk_freq, "proven": proven, "proofs": results}))
+    return 0 if proven else 1
+
+
 def build_parser():
     parser = _Parser(
         prog="motion-ic",
@@ -387,6 +418,20 @@ def build_parser():
                    help="system clock the IC is built for, MHz (default 50; the loop rates, "
                         "the PWM carrier and the dead band are the same in time at each)")
     p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("prove", help="prove the gate, encoder and fault invariants by "
+                                     "k-induction (yosys-smtbmc, z3)")
+    p.add_argument("--robot", choices=ROBOTS, default="rvm1",
+                   help="robot whose IC's blocks to prove (default: rvm1)")
+    p.add_argument("--current-loop", action="store_true",
+                   help="the IC whose axes have the inner PI current loop")
+    p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
+                   help="system clock the IC is built for, MHz (default 50)")
+    p.add_argument("-o", "--output", default=None,
+                   help="keep each proof's RTLIL, SMT-LIB and logs in this folder (default: "
+                        "a temporary folder, kept only for a failed proof's witness)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_prove)
     return parser
 
 

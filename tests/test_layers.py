@@ -6,7 +6,8 @@ cascade) and ``plant`` import only ``description``; ``firmware_model`` (the Nios
 imports ``description`` and ``reference``, and reaches the IC through the register-map
 description only; ``cosim`` sits on top and nothing imports it; ``verification`` (cocotb
 components for testbenches of the generated Verilog) is a top layer beside it that imports
-only ``description``. No two modules import each other, directly or around a loop, counting
+only ``description``; ``formal`` (property wrappers and proofs of the gateware) imports
+``description`` and ``hdl``, and ``cosim`` runs it for ``motion-ic prove``. No two modules import each other, directly or around a loop, counting
 imports inside functions too.
 """
 
@@ -27,8 +28,9 @@ ALLOWED = {
     "reference": {"description"},
     "plant": {"description"},
     "firmware_model": {"description", "reference"},
-    "cosim": {"description", "hdl", "reference", "plant", "firmware_model"},
+    "cosim": {"description", "hdl", "reference", "plant", "firmware_model", "formal"},
     "verification": {"description"},
+    "formal": {"description", "hdl"},
 }
 
 
