@@ -13,7 +13,9 @@ Amaranth values (the gateware); the tests compare the two bit for bit.
 
 import enum
 import math
+import numbers
 from dataclasses import dataclass
+from fractions import Fraction
 
 
 
@@ -123,20 +125,29 @@ class QFormat:
     def to_raw(self, x, rounding=Rounding.NEAREST, *, saturate=True):
         """Float -> raw integer. Returns ``(raw, overflowed)``.
 
-        With ``saturate=False`` an out-of-range value raises ``ValueError`` instead.
-        NaN always raises: it has no fixed-point meaning.
+        ``x`` is a float or a rational (int, Fraction); the rounding is exact. An infinity
+        is out of range at its end. With ``saturate=False`` an out-of-range value raises
+        ``ValueError`` instead. NaN always raises: it has no fixed-point meaning.
         """
-        if isinstance(x, float) and math.isnan(x):
-            raise ValueError(f"NaN cannot be converted to {self}")
-        scaled = math.ldexp(x, self.frac_bits) if isinstance(x, float) else x * (2 ** self.frac_bits)
-        if rounding is Rounding.FLOOR:
-            raw = math.floor(scaled)
-        elif rounding is Rounding.NEAREST:
-            raw = math.floor(scaled + 0.5)
-        elif rounding is Rounding.TRUNCATE:
-            raw = math.trunc(scaled)
-        else:
+        if not isinstance(rounding, Rounding):
             raise TypeError(f"rounding must be a Rounding, not {rounding!r}")
+        if not isinstance(x, numbers.Rational):
+            x = float(x)
+            if math.isnan(x):
+                raise ValueError(f"NaN cannot be converted to {self}")
+        if isinstance(x, float) and math.isinf(x):
+            # Past either end: saturated (or refused) below like any value out of range.
+            raw = self.max_raw + 1 if x > 0 else self.min_raw - 1
+        else:
+            # Scaled as an exact rational, so that the rounding is the named one even where
+            # the float sum ``x * 2**frac_bits + 0.5`` would itself round.
+            scaled = Fraction(x) * Fraction(2) ** self.frac_bits
+            if rounding is Rounding.FLOOR:
+                raw = math.floor(scaled)
+            elif rounding is Rounding.NEAREST:
+                raw = math.floor(scaled + Fraction(1, 2))
+            else:
+                raw = math.trunc(scaled)
         raw, overflow = saturate_int(raw, self)
         if overflow and not saturate:
             raise ValueError(f"{x!r} does not fit {self}: allowed range is "

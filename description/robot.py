@@ -403,7 +403,7 @@ def _merge(base, override):
     return out
 
 
-def _read_table(name_or_path):
+def _read_table(name_or_path, _extended=()):
     path = Path(name_or_path)
     if path.suffix != ".toml":
         path = ROBOTS_DIR / f"{name_or_path}.toml"
@@ -416,10 +416,17 @@ def _read_table(name_or_path):
             table = tomllib.load(f)
     except OSError as exc:
         raise RobotConfigError(f"cannot read robot file {str(path)!r}: {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise RobotConfigError(f"robot file {str(path)!r} is not valid TOML: {exc}") from exc
     if "extends" in table:
-        base = _read_table(table["extends"])
+        base = table["extends"]
+        if not isinstance(base, str):
+            raise RobotConfigError(f"extends in {str(path)!r} must be a robot name or a .toml "
+                                   f"path, got {base!r}")
+        chain = (*_extended, path.resolve())
+        if Path(base).suffix == ".toml" and Path(base).resolve() in chain:
+            raise RobotConfigError(f"extends in {str(path)!r}: {base!r} extends itself")
+        base = _read_table(base, chain)
         table = _merge(base, {k: v for k, v in table.items() if k != "extends"})
     return table
 
@@ -430,7 +437,13 @@ class _Fields(Table):
     error = RobotConfigError
 
 
+_MOTOR_KEYS = ("name", "source", "nominal_voltage_V", "no_load_speed_rpm", "no_load_current_mA",
+               "nominal_current_A", "armature_resistance_ohm", "armature_inductance_mH",
+               "torque_constant_mNm_per_A", "speed_constant_rpm_per_V", "rotor_inertia_gcm2")
+
+
 def _motor(f):
+    f.only(_MOTOR_KEYS)
     resistance = f.number("armature_resistance_ohm", positive=True)
     torque_constant = f.number("torque_constant_mNm_per_A", positive=True) * _MNM_PER_A
     speed_constant = f.number("speed_constant_rpm_per_V", positive=True) * _RPM_PER_V
@@ -457,6 +470,7 @@ def _motor(f):
 
 
 def _inertial(f):
+    f.only(("mass_kg", "com_mm", "inertia_kgm2", "assumed"))
     mass = f.number("mass_kg", nonnegative=True)
     com = tuple(v * _MM for v in f.vector("com_mm", 3))
     ixx, iyy, izz, ixy, ixz, iyz = f.vector("inertia_kgm2", 6)
@@ -469,6 +483,7 @@ def _inertial(f):
 
 
 def _friction(f):
+    f.only(("speeds", "coefficients"))
     speeds = f.vector("speeds")
     coefficients = f.vector("coefficients")
     if not speeds:
@@ -498,11 +513,14 @@ def _joint(f, kind_expected, motors):
     if kind != kind_expected:
         raise RobotConfigError(f"{f.name('type')} must be {kind_expected!r} for this "
                                f"robot's kinematics, got {kind!r}")
+    unit, transmission = ("deg", "gear_ratio") if kind == "revolute" else ("mm", "screw_lead_mm")
+    f.only(("name", "type", transmission, f"min_{unit}", f"max_{unit}", f"home_{unit}",
+            "encoder_counts_per_rev", "motor", "coulomb_friction", "viscous_friction", "link"))
     if kind == "revolute":
-        unit, scale = "deg", math.pi / 180.0
+        scale = math.pi / 180.0
         gear_ratio, screw_lead = f.number("gear_ratio", positive=True), None
     else:
-        unit, scale = "mm", _MM
+        scale = _MM
         gear_ratio, screw_lead = None, f.number("screw_lead_mm", positive=True) * _MM
     lo, hi, home = (f.number(f"{key}_{unit}") for key in ("min", "max", "home"))
     if not lo < hi:
@@ -541,12 +559,16 @@ def robot_from_table(table):
         A field is missing or out of range; the message names the field.
     """
     top = _Fields(table, "")
+    top.only(("name", "kinematics", "geometry", "motors", "joints", "payload", "base_mass_kg",
+              "total_mass_kg", "gravity_m_s2", "notes", "axis_clearance_mm"))
     kinematics = top.text("kinematics", choices=KINEMATICS)
 
     geo = top.sub("geometry")
+    geo.only(KINEMATICS[kinematics])
     geometry = {}
     for key in KINEMATICS[kinematics]:
         g = geo.sub(key)
+        g.only(("mm", "assumed", "source"))
         geometry[key] = GeometryValue(value=g.number("mm", nonnegative=True) * _MM,
                                       assumed=g.flag("assumed", False),
                                       source=g.text("source"))

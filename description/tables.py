@@ -17,8 +17,12 @@ __all__ = ["Table"]
 
 
 def _is_number(value):
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
-            and math.isfinite(value))
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:           # an integer beyond the range of a float
+        return False
 
 
 class Table:
@@ -66,6 +70,15 @@ class Table:
 
     def has(self, key):
         return key in self.table
+
+    def only(self, keys):
+        """Refuse a key that is not one of ``keys``: a misspelt optional key would otherwise
+        be ignored and its default taken."""
+        keys = tuple(keys)
+        for key in self.table:
+            if key not in keys:
+                raise self.error(f"{self.name(key)} is not a field here; the fields of "
+                                 f"{self.path or 'the top level'} are {', '.join(keys)}")
 
     def raw(self, key, default=...):
         """The value of ``key`` as parsed, unchecked."""

@@ -60,6 +60,7 @@ from types import MappingProxyType
 import numpy as np
 
 from description.errors import ConfigError
+from description.formats import GAIN_FORMAT
 from description.robot import POSE_NAMES, load_robot
 from description.tables import Table
 
@@ -225,7 +226,7 @@ class _Table(Table):
 
 def _pose(table, path, angle_names):
     t = _Table(table, path)
-    unknown = sorted(set(t.table) - {"x", "y", "z", *angle_names})
+    unknown = [key for key in t.table if key not in ("x", "y", "z", *angle_names)]
     if unknown:
         raise ScenarioError(f"{t.name(unknown[0])} is not a pose coordinate "
                             f"(x, y, z, {', '.join(angle_names)})")
@@ -253,6 +254,13 @@ def _joint_values(t, key, dof, *, scalar_ok=False):
 def _trajectory(t, robot):
     kind = t.text("kind", choices=TRAJECTORY_KINDS)
     angles = POSE_NAMES[robot.kinematics][3:]
+    keys = {"step": ("start_deg", "amplitude_deg", "period_s", "delay_s"),
+            "ptp": ("points", "profile", "move_time_s", "dwell_s", "back"),
+            "line": ("points", "ik_points", "move_time_s", "dwell_s", "back"),
+            "circle": ("centre", "radius_mm", "ik_points", "move_time_s")}[kind]
+    if kind == "ptp" and t.raw("profile", "trapezoid") == "trapezoid":
+        keys += ("accel_time_s", "decel_time_s")
+    t.only(("kind", *keys))
     if kind == "step":
         return StepSpec(start_deg=_joint_values(t, "start_deg", robot.dof),
                         amplitude_deg=_joint_values(t, "amplitude_deg", robot.dof,
@@ -293,14 +301,25 @@ def _gains(t, dof, current_loop):
     out = []
     for path, item in items:
         g = _Table(item, path)
-        cur = {}
+        keys = ("kp_pos", "kp_spd", "ki_spd")
         if current_loop:
-            cur = {key: g.number(key, nonnegative=True) for key in ("kp_cur", "ki_cur")}
+            keys += ("kp_cur", "ki_cur")
         elif g.has("kp_cur") or g.has("ki_cur"):
             raise ScenarioError(f"{path}: kp_cur/ki_cur need options.current_loop = true")
-        out.append(AxisGains(**{key: g.number(key, nonnegative=True)
-                                for key in ("kp_pos", "kp_spd", "ki_spd")}, **cur))
+        g.only(keys)
+        out.append(AxisGains(**{key: _gain(g, key) for key in keys}))
     return tuple(out)
+
+
+def _gain(g, key):
+    """A gain as its register holds it: a number in :data:`GAIN_FORMAT` (checked here, so
+    that the file's field is named before any IC is built)."""
+    value = g.number(key, nonnegative=True)
+    try:
+        GAIN_FORMAT.quantize(g.name(key), value)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+    return value
 
 
 def scenario_from_table(table, path="scenario"):
@@ -312,14 +331,16 @@ def scenario_from_table(table, path="scenario"):
         A field is missing, of the wrong type or out of range; the message names it.
     """
     t = _Table(table, path)
+    t.only(("name", "robot", "duration_s", "description", "trajectory", "gains", "options"))
     robot_name = t.text("robot")
     try:
         robot = load_robot(robot_name)
     except ValueError as exc:
         raise ScenarioError(f"{t.name('robot')}: {exc}") from None
     o = t.sub("options", {})
+    o.only(("elbow", "ik", "current_loop"))
     elbow = o.raw("elbow", 1)
-    if elbow not in (1, -1) or isinstance(elbow, bool):
+    if isinstance(elbow, bool) or not isinstance(elbow, int) or elbow not in (1, -1):
         raise ScenarioError(f"{o.name('elbow')} must be 1 or -1, got {elbow!r}")
     options = ScenarioOptions(elbow=elbow, ik=o.text("ik", "hdl", choices=IK_ENGINES),
                               current_loop=o.flag("current_loop", False))

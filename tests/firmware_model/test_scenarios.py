@@ -182,8 +182,8 @@ def test_field_errors_are_named(tmp_path, change, match):
 
 
 def test_line_keeps_the_tool_orientation(tmp_path):
-    text = CUSTOM.replace('kind = "ptp"', 'kind = "line"\nik_points = 10').replace(
-        "pitch = -45.0 }]", "pitch = -30.0 }]")
+    text = CUSTOM.replace('kind = "ptp"\nprofile = "quintic"', 'kind = "line"\nik_points = 10'
+                          ).replace("pitch = -45.0 }]", "pitch = -30.0 }]")
     with pytest.raises(ScenarioError, match=r"scenario.trajectory.points\[1\] must have the "
                                             r"tool angles of scenario.trajectory.points\[0\]"):
         load_scenario(write(tmp_path, text))
