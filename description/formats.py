@@ -12,7 +12,8 @@ from .fixed import Q, UQ
 __all__ = [
     "POSITION_FORMAT", "SPEED_REF_FORMAT", "SPEED_FORMAT", "CURRENT_FORMAT", "ADC_BITS",
     "GAIN_FORMAT", "LENGTH_FORMAT", "ANGLE_IO_BITS", "ANGLE_FORMAT", "COUNTS_WIDTH",
-    "ILLEGAL_COUNT_WIDTH", "GATE_ORDER", "LEG_STATES",
+    "ILLEGAL_COUNT_WIDTH", "WATCHDOG_FORMAT", "FERR_LIMIT_FORMAT", "TRIP_TIME_FORMAT",
+    "OC_LIMIT_FORMAT", "GATE_ORDER", "LEG_STATES",
 ]
 
 #: Encoder position and position command: counts after x4 decoding.
@@ -37,6 +38,16 @@ ANGLE_FORMAT = Q(ANGLE_IO_BITS - 1, 0)
 COUNTS_WIDTH = 32
 #: Width of the saturating illegal-transition counter of a QEP.
 ILLEGAL_COUNT_WIDTH = 16
+#: Watchdog time (global WDOG_TIME): clock cycles, 0 = watchdog off (335 ms at 50 MHz).
+WATCHDOG_FORMAT = UQ(24, 0)
+#: Following-error limit (axis FERR_LIMIT): encoder counts, 0 = trip off.
+FERR_LIMIT_FORMAT = UQ(24, 0)
+#: Time of a trip condition before it trips (axis FERR_TIME, STALL_TIME): position-loop
+#: ticks, 0 ... 255.
+TRIP_TIME_FORMAT = UQ(8, 0)
+#: Overcurrent limit (axis OC_LIMIT, current-loop ICs): ADC counts of the current's
+#: magnitude, 0 = trip off.
+OC_LIMIT_FORMAT = UQ(ADC_BITS - 1, 0)
 
 #: The four gates of one axis's H bridge, in bit order of the IC's ``gates`` (four bits per
 #: axis): leg A high and low side, leg B high and low side.

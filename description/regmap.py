@@ -23,8 +23,9 @@ from typing import NamedTuple
 
 from .fixed import Q, QFormat
 from .poses import POSE_NAMES
-from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, GAIN_FORMAT, LENGTH_FORMAT, POSITION_FORMAT,
-                      SPEED_FORMAT, SPEED_REF_FORMAT)
+from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, FERR_LIMIT_FORMAT, GAIN_FORMAT,
+                      LENGTH_FORMAT, OC_LIMIT_FORMAT, POSITION_FORMAT, SPEED_FORMAT,
+                      SPEED_REF_FORMAT, TRIP_TIME_FORMAT, WATCHDOG_FORMAT)
 
 
 __all__ = [
@@ -66,6 +67,9 @@ AXIS_FAULTS = (
     ("qep_overflow", "position counter reached its limit (saturated, not wrapped)"),
     ("spd_overflow", "speed estimate saturated"),
     ("cfg", "a value written to this axis did not fit its format and was saturated"),
+    ("following", "|POS_CMD - POSITION| over FERR_LIMIT for FERR_TIME position ticks"),
+    ("stall", "duty at +/- duty_max with |SPEED| <= 1 for STALL_TIME position ticks"),
+    ("overcurrent", "|current sample| over OC_LIMIT (current-loop ICs only)"),
     ("tripped", "a fault in TRIP_MASK disabled the axis (clear FAULT to re-arm)"),
 )
 
@@ -74,6 +78,7 @@ GLOBAL_FAULTS = (
     ("bus_unmapped", "access to an address that is not in the map (see BAD_ADDR)"),
     ("bus_readonly", "write to a read-only register (see BAD_ADDR)"),
     ("cfg", "a value written to a global register did not fit its format"),
+    ("watchdog", "no command written for WDOG_TIME cycles: every axis off until cleared"),
 )
 
 
@@ -168,6 +173,9 @@ GLOBAL_REGISTERS = (
     Register("FAULT", 0x10, Access.W1C, "sticky global faults", width=len(GLOBAL_FAULTS),
              fields=GLOBAL_FAULT_FIELDS),
     Register("BAD_ADDR", 0x14, Access.RO, "byte address of the last unmapped or read-only access"),
+    Register("WDOG_TIME", 0x18, Access.RW, "watchdog time, clock cycles (0: off); a write to "
+             "it or to any axis CTRL, POS_CMD, SPD_CMD or DUTY_CMD restarts it",
+             fmt=WATCHDOG_FORMAT),
 )
 
 
@@ -225,6 +233,18 @@ def axis_registers(*, current_loop, duty_format, gain_format=GAIN_FORMAT):
             Register("CUR_REF", 0x50, Access.RO, "current reference, ADC counts (current-loop ICs only)",
                      fmt=CURRENT_FORMAT),
         ]
+    regs += [
+        Register("FERR_LIMIT", 0x54, Access.RW, "following-error limit, counts (0: trip off)",
+                 fmt=FERR_LIMIT_FORMAT),
+        Register("FERR_TIME", 0x58, Access.RW, "position ticks over FERR_LIMIT before the "
+                 "following fault (0 and 1: the first)", fmt=TRIP_TIME_FORMAT),
+        Register("STALL_TIME", 0x5C, Access.RW, "position ticks of saturated duty with |SPEED| "
+                 "<= 1 before the stall fault (0: trip off)", fmt=TRIP_TIME_FORMAT),
+    ]
+    if current_loop:
+        regs.append(Register("OC_LIMIT", 0x60, Access.RW, "overcurrent limit on |CURRENT|, "
+                             "ADC counts (0: trip off; current-loop ICs only)",
+                             fmt=OC_LIMIT_FORMAT))
     return tuple(regs)
 
 

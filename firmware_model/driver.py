@@ -370,6 +370,80 @@ class ICDriver:
             self.configure_axis(n, g.kp_pos, g.kp_spd, g.ki_spd, g.kp_cur, g.ki_cur,
                                 trip_mask=trip_mask)
 
+    def set_watchdog(self, seconds):
+        """Arm the IC's watchdog for ``seconds`` (0 turns it off).
+
+        From then on every axis command the driver writes (``CTRL``, ``POS_CMD``,
+        ``SPD_CMD``, ``DUTY_CMD``) restarts it; a firmware that writes none for that long
+        finds every axis off and the global ``watchdog`` fault set (see
+        :mod:`hdl.watchdog`). The time is rounded to whole clock cycles of ``CLK_HZ``.
+
+        Returns
+        -------
+        int
+            The time written, clock cycles.
+
+        Raises
+        ------
+        DriverError
+            ``seconds`` is not a finite number, or is outside 0 ... (2**24 - 1) cycles of
+            the IC's clock; the message gives the range in seconds.
+        """
+        clk_hz = self.read("global.CLK_HZ")
+        fmt = self.regmap.register("global.WDOG_TIME").fmt
+        longest = fmt.max_raw / clk_hz
+        if isinstance(seconds, bool) or not isinstance(seconds, numbers.Real) \
+                or not math.isfinite(seconds) or not 0 <= seconds <= longest:
+            raise DriverError(f"watchdog time must be in [0, {longest:.6g}] s "
+                              f"(2**24 - 1 cycles at {clk_hz} Hz), not {seconds!r}")
+        cycles = round(seconds * clk_hz)
+        if seconds > 0 and cycles == 0:
+            cycles = 1
+        self.write("global.WDOG_TIME", cycles)
+        return cycles
+
+    def configure_trips(self, n, *, following_counts=0, following_ticks=1, stall_ticks=0,
+                        overcurrent_counts=None):
+        """Load axis ``n``'s trip limits (0 turns a trip off).
+
+        Parameters
+        ----------
+        following_counts : int
+            Following-error limit ``FERR_LIMIT``, encoder counts.
+        following_ticks : int
+            Position-loop ticks in a row over it before the ``following`` fault.
+        stall_ticks : int
+            Position-loop ticks of saturated duty without an encoder count before the
+            ``stall`` fault.
+        overcurrent_counts : int or None
+            ``|current|`` limit ``OC_LIMIT``, ADC counts; current-loop ICs only (None
+            elsewhere).
+
+        Raises
+        ------
+        DriverError
+            A value is not an integer in its register's range (the message names it and
+            the range), or an overcurrent limit is given to an IC without the current loop.
+        """
+        p = self._axis(n)
+        values = {"FERR_LIMIT": following_counts, "FERR_TIME": following_ticks,
+                  "STALL_TIME": stall_ticks}
+        if overcurrent_counts is not None:
+            if not self.regmap.current_loop:
+                raise DriverError(f"axis {n} overcurrent_counts must be None: this IC has no "
+                                  f"current loop")
+            values["OC_LIMIT"] = overcurrent_counts
+        names = {"FERR_LIMIT": "following_counts", "FERR_TIME": "following_ticks",
+                 "STALL_TIME": "stall_ticks", "OC_LIMIT": "overcurrent_counts"}
+        for reg, value in values.items():
+            fmt = self.regmap.register(p + reg).fmt
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) \
+                    or not fmt.min_raw <= value <= fmt.max_raw:
+                raise DriverError(f"axis {n} {names[reg]} must be an integer in "
+                                  f"[{fmt.min_raw}, {fmt.max_raw}], not {value!r}")
+        for reg, value in values.items():
+            self.write(p + reg, int(value))
+
     def enable(self, n, mode="position", *, hold=False):
         """Close the loops of axis ``n`` in ``mode`` (a key of :data:`description.regmap.AXIS_MODES`).
 

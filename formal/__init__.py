@@ -8,16 +8,18 @@ reject (:mod:`formal.mutation`).
 
 from .mutation import mutant
 from .properties import (FaultProperties, PWMProperties, QEPProperties, TripProperties,
-                         Wrapper)
+                         WatchdogProperties, Wrapper)
 from .prover import ProofError, ProofResult, ProverMissing, prove
 
 
 __all__ = ["proofs", "prove", "mutant", "ProofResult", "ProofError", "ProverMissing",
-           "Wrapper", "PWMProperties", "QEPProperties", "FaultProperties", "TripProperties"]
+           "Wrapper", "PWMProperties", "QEPProperties", "FaultProperties", "TripProperties",
+           "WatchdogProperties"]
 
 
 def proofs(plan):
     """The property wrappers that prove the safety invariants of the IC of ``plan``
-    (a :class:`description.plan.ICPlan`): its PWM, QEP, fault register and axis trip."""
+    (a :class:`description.plan.ICPlan`): its PWM, QEP, fault register, axis trip and
+    watchdog."""
     return [PWMProperties(plan.axis.pwm), QEPProperties(plan.axis.qep), FaultProperties(),
-            TripProperties(plan.axis)]
+            TripProperties(plan.axis), WatchdogProperties()]

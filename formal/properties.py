@@ -38,6 +38,12 @@ Sticky faults (:class:`FaultProperties`, the fault register of an axis)
 Axis (:class:`TripProperties`, a whole axis of the shared build)
     * ``trip_off``: a trip event turns all four switches off within two cycles, and they
       stay off while the axis is tripped; enable low turns them off in the next cycle.
+Watchdog (:class:`WatchdogProperties`)
+    * ``watchdog``: ``expired`` is high exactly when the time is not 0, the watchdog was
+      restarted since reset, and at least ``time`` cycles have passed since the last
+      restart; so it rises exactly ``time`` cycles after it. The time is assumed to change
+      only in the cycle after a restart, as the IC's does (a write of ``WDOG_TIME``
+      restarts the watchdog in the cycle its value is stored).
 """
 
 from amaranth.hdl import Cat, Const, Module, Mux, Signal, unsigned
@@ -47,11 +53,13 @@ from amaranth.lib import wiring
 import hdl.axis
 import hdl.pwm
 import hdl.qep
+import hdl.watchdog
 from description.plan import AxisPlan, PWMPlan, QEPPlan
 from hdl.pwm import Gate, _LEGS
 
 
-__all__ = ["Wrapper", "PWMProperties", "QEPProperties", "FaultProperties", "TripProperties"]
+__all__ = ["Wrapper", "PWMProperties", "QEPProperties", "FaultProperties", "TripProperties",
+           "WatchdogProperties"]
 
 
 class Wrapper(Elaboratable):
@@ -85,7 +93,8 @@ class Wrapper(Elaboratable):
 
     @staticmethod
     def _past(m, value, name):
-        """A register holding ``value`` of the cycle before."""
+        """A register holding ``value`` of the cycle before (made outside any ``m.If``,
+        which would make its update conditional)."""
         reg = Signal.like(value, name=f"past_{name}", init=0)
         m.d.sync += reg.eq(value)
         return reg
@@ -344,4 +353,49 @@ class TripProperties(Wrapper):
             m.d.comb += Assert(axis.gates == 0, "trip_off: tripped")
         with m.If(valid & ~enabled):
             m.d.comb += Assert(axis.gates == 0, "trip_off: enable low")
+        return m
+
+
+class WatchdogProperties(Wrapper):
+    """The watchdog expires exactly its time after the last restart (module docstring)."""
+
+    properties = ("watchdog",)
+
+    def __init__(self, *, name="watchdog", source=None):
+        super().__init__(name)
+        self.dog = (source or hdl.watchdog).Watchdog()
+        self.time = self._free(Signal.like(self.dog.time, name="time"))
+        self.restart = self._free(Signal(name="restart"))
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.dog = dog = self.dog
+        m.d.comb += [dog.time.eq(self.time), dog.restart.eq(self.restart)]
+        valid = self._past_valid(m)
+        past = lambda value, name: self._past(m, value, name)  # noqa: E731
+        restarted, reset = past(self.restart, "restart"), past(ResetSignal(), "rst")
+        past_time = past(self.time, "time")
+        with m.If(valid & ~restarted & ~reset):
+            m.d.comb += Assume(self.time == past_time)
+        # Cycles since the last restart (1 in the cycle after it), saturating one above the
+        # longest time; 0 before any restart.
+        limit = (1 << len(self.time))
+        since = Signal(range(limit + 1), name="since")
+        with m.If(self.restart):
+            m.d.sync += since.eq(1)
+        with m.Elif((since != 0) & (since != limit)):
+            m.d.sync += since.eq(since + 1)
+        on = self.time != 0
+        m.d.comb += Assert(dog.expired == (on & (since != 0) & (since >= self.time)),
+                           "watchdog: expired")
+        # Invariants: the count is the time since the restart, held at the time (and where
+        # it was while the watchdog is off).
+        elapsed = dog._elapsed
+        m.d.comb += [Assert(since <= limit, "watchdog: since saturates"),
+                     Assert((elapsed == 0) == (since == 0), "watchdog: started")]
+        with m.If(on & (since != 0)):
+            m.d.comb += Assert(elapsed == Mux(since < self.time, since, self.time),
+                               "watchdog: elapsed")
+        with m.If(~on):
+            m.d.comb += Assert(elapsed <= 1, "watchdog: off")
         return m

@@ -13,15 +13,16 @@ ADC counts (Q11.0). Loop gains are UQ4.12 registers with a fixed per-loop power-
 (``*_scale_log2``; see :class:`hdl.loops.PI`).
 """
 
-from amaranth.hdl import Elaboratable, Module, Signal, Mux, Cat, signed
+from amaranth.hdl import Cat, Const, Elaboratable, Module, Mux, Signal, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
-from .pwm import PWM, Carrier, CarrierSignature, PWMChannel
+from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
 from .qep import QEP
+from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
                                 POSITION_FORMAT, SPEED_REF_FORMAT)
 from .plans import AxisPlan, Planned, plan_of
@@ -125,6 +126,8 @@ cur_scale_log2, current_loop, current_limit
             "ki_spd": In(GAIN_FORMAT.shape),
             "load": In(1), "load_value": In(POSITION_FORMAT.shape), "index_clear": In(1),
             "trip_mask": In(nf - 1), "fault_clear": In(nf), "cfg_error": In(1),
+            "ferr_limit": In(FERR_LIMIT_FORMAT.shape), "ferr_time": In(TRIP_TIME_FORMAT.shape),
+            "stall_time": In(TRIP_TIME_FORMAT.shape),
             "fault": Out(nf), "running": Out(1),
             "position": Out(POSITION_FORMAT.shape),
             "speed": Out(signed(speed_width)),
@@ -137,6 +140,7 @@ cur_scale_log2, current_loop, current_limit
             ports.update({
                 "current": In(CURRENT_FORMAT.shape),
                 "kp_cur": In(GAIN_FORMAT.shape), "ki_cur": In(GAIN_FORMAT.shape),
+                "oc_limit": In(OC_LIMIT_FORMAT.shape),
                 "cur_sample": Out(CURRENT_FORMAT.shape), "cur_ref": Out(CURRENT_FORMAT.shape),
             })
         if shared:
@@ -265,6 +269,9 @@ cur_scale_log2, current_loop, current_limit
             duty_loop = cur_loop.out
             m.d.comb += [events.cur_sat.eq(cur_loop.valid & cur_loop.sat),
                          events.cur_windup.eq(cur_loop.valid & cur_loop.windup)]
+            # Overcurrent: the sample's magnitude over the limit, checked once per sample.
+            m.d.comb += events.overcurrent.eq(
+                take & (self.oc_limit != 0) & _over(cur_sample, self.oc_limit))
 
         duty = Signal(self.duty_format.shape)
         pwm_duty = duty
@@ -293,6 +300,8 @@ cur_scale_log2, current_loop, current_limit
             events.spd_overflow.eq(speed.overflow),
             events.cfg.eq(self.cfg_error),
         ]
+        self._trips(m, events, closed=closed, in_position=in_position, qep=qep, duty=duty)
+
         m.submodules.faults = faults = StickyFaults()
         m.d.comb += [
             faults.events.eq(events.as_value()[:-1]),
@@ -302,6 +311,63 @@ cur_scale_log2, current_loop, current_limit
             tripped.eq(faults.fault[FAULT_BIT["tripped"]]),
         ]
         return m
+
+    def _trips(self, m, events, *, closed, in_position, qep, duty):
+        """Following-error and stall trips, judged on the position-loop tick.
+
+        Following error: in position mode with the loops closed, ``|POS_CMD - POSITION|``
+        (as it was two cycles before the tick: registered twice) over ``ferr_limit`` on
+        ``max(ferr_time, 1)`` ticks in a row raises ``following``. Stall: with the loops
+        closed (running, no brake), a duty at ``+/-duty_max`` while the speed estimate is at
+        most one count per speed period, on ``stall_time`` ticks in a row, raises ``stall``
+        (a locked rotor; or an encoder that lost a channel or its signal while the loop
+        drives the motor flat out: the edges of one channel alone count up and down in
+        turn). A limit or time of 0 turns its trip off. The counts hold at 255 and restart
+        at 0 whenever the condition is gone at a tick.
+        """
+        tick = self.pos_tick
+        width = TRIP_TIME_FORMAT.shape.width
+        # Following error, the difference and its comparison each registered so that
+        # neither lengthens a path: the tick judges the difference of two cycles before.
+        error = Signal(signed(POSITION_FORMAT.shape.width + 1), name="following_error")
+        error_over = Signal(name="following_error_over")
+        m.d.sync += [error.eq(self.pos_cmd - qep.position),
+                     error_over.eq((self.ferr_limit != 0) & _over(error, self.ferr_limit))]
+        ferr_run = Signal(width, name="ferr_run")
+        ferr_over = closed & in_position & error_over
+        ferr_next = Mux(ferr_run.all(), ferr_run, ferr_run + 1)
+        with m.If(tick):
+            m.d.sync += ferr_run.eq(Mux(ferr_over, ferr_next, 0))
+        m.d.comb += events.following.eq(
+            tick & ferr_over & (ferr_next >= self.ferr_time))
+
+        # Stall: the duty at a limit and the measured speed at most one count per speed
+        # period, which a locked rotor gives and so does an encoder with one channel lost
+        # (the other's edges alone count up and down in turn).
+        # Both as one comparison of a ones' complement magnitude with a constant, a chain of
+        # gates (`hdl.pwm._above`): |d| >= duty_max is |d| > duty_max - 1, and |v| <= 1 is
+        # not |v| > 1.
+        flat_out = _above(_ones_magnitude(duty), 2 * (self._plan.pwm.duty_max - 1))
+        still = ~_above(_ones_magnitude(self._speed.speed), 2)
+        stall_run = Signal(width, name="stall_run")
+        stalled = closed & (self.stall_time != 0) & flat_out & still
+        stall_next = Mux(stall_run.all(), stall_run, stall_run + 1)
+        with m.If(tick):
+            m.d.sync += stall_run.eq(Mux(stalled, stall_next, 0))
+        m.d.comb += events.stall.eq(tick & stalled & (stall_next >= self.stall_time))
+
+
+def _ones_magnitude(value):
+    """``2x + sign`` of a signed ``value``, with ``x`` its ones' complement magnitude
+    (``|v|`` for ``v >= 0``, ``|v| - 1`` below): ``|v| > c`` is ``2x + sign > 2c``."""
+    sign = value[-1]
+    return Cat(sign, value[:-1] ^ sign.replicate(len(value) - 1))
+
+
+def _over(value, limit):
+    """``|value| > limit`` for a signed ``value`` and an unsigned ``limit``, as one
+    comparator (:func:`_ones_magnitude`)."""
+    return _ones_magnitude(value) > Cat(Const(0, 1), limit)
 
 
 class StickyFaults(wiring.Component):

@@ -79,6 +79,7 @@ class RegisterBank:
         self._reads = {}
         self._writes = {}
         self._mirrored = []
+        self._strobes = {}
 
     def read(self, name, value):
         reg = self.regmap.register(name)
@@ -109,6 +110,14 @@ class RegisterBank:
         if reg.access is Access.RO:
             raise ValueError(f"{name} is read-only")
         self._writes[name] = ("action", handler, None)
+
+    def on_write(self, name, strobe):
+        """Pulse the 1-bit ``strobe`` (comb) in the cycle of every write to ``name``, beside
+        what the write does (a watchdog restarted by command writes)."""
+        reg = self.regmap.register(name)
+        if reg.access is Access.RO:
+            raise ValueError(f"{name} is read-only")
+        self._strobes.setdefault(name, []).append(strobe)
 
     def elaborate(self, m, bus, *, unmapped, readonly, bad_addr):
         """Build the decoder into module ``m``.
@@ -166,10 +175,8 @@ class RegisterBank:
             terms = [select[index] & (value[b] if len(value) > b else value[-1])
                      for index, (_, value) in enumerate(leaves)
                      if len(value) > b or (value.shape().signed and len(value))]
-            bit = None
-            for term in terms:
-                bit = term if bit is None else bit | term
-            plain_bits.append(Const(0, 1) if bit is None else bit)
+            # One reduction, not a chain of ORs as deep as the map is long.
+            plain_bits.append(Cat(*terms).any() if terms else Const(0, 1))
         plain = Cat(*plain_bits)
         if mirrored:
             with m.If(bus.read & pending):
@@ -205,6 +212,7 @@ class RegisterBank:
                         m.d.comb += ro_write.eq(1)
                         continue
                     m.d.comb += hit_write.eq(1)
+                    m.d.comb += [strobe.eq(1) for strobe in self._strobes.get(mapped.name, ())]
                     kind, target, cfg_error = self._writes[mapped.name]
                     if kind == "action":
                         target(m, writedata)

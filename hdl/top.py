@@ -17,8 +17,12 @@ from .ik import IKPlan, ik_signature
 from .ik_folded import ik_unit
 from .registers import layout
 from description.regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULT_FIELDS, GLOBAL_FAULTS, IC_ID
+
+#: Bit index of each global fault, by name.
+GLOBAL_FAULT_BIT = {name: bit for bit, (name, _) in enumerate(GLOBAL_FAULTS)}
 from .plans import ICPlan, Planned
 from .timers import LoopTimer
+from .watchdog import Watchdog
 
 
 __all__ = ["MotionIC", "MotionICWithoutIK", "MAX_AXES"]
@@ -79,6 +83,19 @@ class _ICLogic(Planned):
         bank.read("global.FAULT", g_fault)
         bank.read("global.BAD_ADDR", bad_addr)
 
+        # Watchdog: restarted by command writes (every axis's, below) and by a clear of its
+        # fault; expired, it sets the fault, which holds every axis off until cleared.
+        m.submodules.watchdog = watchdog = Watchdog()
+        wdog_time = Signal(watchdog.time.shape(), name="wdog_time")
+        bank.store("global.WDOG_TIME", wdog_time, g_cfg, mirror=True)
+        pets = [Signal(name="wdog_time_written")]
+        bank.on_write("global.WDOG_TIME", pets[0])
+        bit = GLOBAL_FAULT_BIT["watchdog"]
+        # The restart that clears the fault is not met by the expiry it ends (a set would
+        # win over the clear in that cycle).
+        m.d.comb += [watchdog.time.eq(wdog_time),
+                     g_events.watchdog.eq(watchdog.expired & ~watchdog.restart)]
+
         def clear_global(m, data):
             m.d.comb += g_clear.eq(data[:len(g_fault)])
         bank.action("global.FAULT", clear_global)
@@ -92,7 +109,12 @@ class _ICLogic(Planned):
         m.submodules.servo = self._servo
         for n, axis in enumerate(self._axes):
             any_fault = any_fault | axis.fault.any()
-            pos_cmds.append(self._wire_axis(m, io, bank, n, axis, timer))
+            pos_cmds.append(self._wire_axis(m, io, bank, n, axis, timer, pets,
+                                            watchdog_off=g_fault[bit]))
+        restart = g_clear[bit]
+        for pet in pets:
+            restart = restart | pet
+        m.d.comb += watchdog.restart.eq(restart)
         if ik is not None:
             if ik is self._ik:
                 m.submodules.ik = ik
@@ -102,7 +124,7 @@ class _ICLogic(Planned):
         m.d.comb += io.irq.eq(any_fault)
         return m
 
-    def _wire_axis(self, m, io, bank, n, axis, timer):
+    def _wire_axis(self, m, io, bank, n, axis, timer, pets, *, watchdog_off):
         p = f"axis{n}."
         cfg = Signal(name=f"axis{n}_cfg_error")
         m.d.comb += [
@@ -130,7 +152,8 @@ class _ICLogic(Planned):
                          cfg.eq(too_big | data[written.size:].any())]
         bank.action(p + "CTRL", write_ctrl)
         bank.read(p + "CTRL", ctrl.as_value())
-        m.d.comb += [axis.enable.eq(ctrl.enable), axis.brake.eq(ctrl.brake),
+        m.d.comb += [axis.enable.eq(ctrl.enable & ~watchdog_off),
+                     axis.brake.eq(ctrl.brake),
                      axis.mode.eq(ctrl.mode), axis.hold.eq(ctrl.hold)]
 
         stored = {"POS_CMD": axis.pos_cmd, "SPD_CMD": axis.spd_cmd, "DUTY_CMD": axis.duty_cmd,
@@ -147,6 +170,21 @@ class _ICLogic(Planned):
             # read from its memory.
             bank.store(p + name, reg, cfg, mirror=name != "POS_CMD" or not self._plan.has_ik)
             storage[name] = reg
+
+        # Trip limits: only the bus writes them, so they read from its memory.
+        limits = {"FERR_LIMIT": axis.ferr_limit, "FERR_TIME": axis.ferr_time,
+                  "STALL_TIME": axis.stall_time}
+        if self._plan.current_loop:
+            limits["OC_LIMIT"] = axis.oc_limit
+        for name, port in limits.items():
+            reg = Signal.like(port, name=f"axis{n}_{name.lower()}")
+            m.d.comb += port.eq(reg)
+            bank.store(p + name, reg, cfg, mirror=True)
+        # Command writes restart the watchdog.
+        for name in ("CTRL", "POS_CMD", "SPD_CMD", "DUTY_CMD"):
+            pet = Signal(name=f"axis{n}_{name.lower()}_written")
+            bank.on_write(p + name, pet)
+            pets.append(pet)
 
         def clear_faults(m, data):
             m.d.comb += axis.fault_clear.eq(data[:len(AXIS_FAULTS)])

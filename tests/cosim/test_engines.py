@@ -22,7 +22,8 @@ from hdl.models.ik import encode_pose
 from hdl.models.pwm import on_cycles
 from hdl.loops import GAIN_FORMAT
 from hdl.qep import SYNC_STAGES
-from description.regmap import AXIS_FAULTS, AXIS_MODES, POSITION_FORMAT, SPEED_REF_FORMAT
+from description.regmap import (AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, POSITION_FORMAT,
+                                SPEED_REF_FORMAT)
 from hdl.top import MotionIC
 
 
@@ -518,3 +519,88 @@ def test_set_currents_checks_its_input():
             engine.set_currents([limit])
     with pytest.raises(EngineError, match="closed"):
         engine.run(1)
+
+
+OFF = LEG_STATES.index("off")
+WATCHDOG = 1 << [name for name, _ in GLOBAL_FAULTS].index("watchdog")
+
+
+def _braking(engine, ic):
+    """Both axes enabled and braking: every leg's low side on, steadily."""
+    for n in range(ic.n_axes):
+        engine.write(ic.regmap.address(f"axis{n}.CTRL"), ctrl_word(ic.regmap, enable=1, brake=1))
+    engine.run(2 * ic.axes[0].pwm.dead_time)
+
+
+def _cycles_to_off(engine, ic, limit):
+    """Cycles run, one at a time, until every leg is off (the cycle that shows it counted),
+    from the end of the last bus access."""
+    engine.run(0)                       # the bus cycles before count in no step below
+    for k in range(1, limit + 1):
+        counts = engine.run(1)
+        if (counts[..., OFF] == 1).all():
+            return k
+        assert (counts[..., LOW] == 1).all(), k
+    raise AssertionError(f"the bridges stayed on for {limit} cycles")
+
+
+@pytest.mark.parametrize("time", [1, 2, 37, 3000])
+def test_watchdog_turns_every_bridge_off_its_time_after_the_last_command(engines, small_ic,
+                                                                         time):
+    addr = small_ic.regmap.address
+    off = {}
+    for name, engine in engines.items():
+        engine.reset()
+        _braking(engine, small_ic)
+        engine.write(addr("global.WDOG_TIME"), time)        # arms and restarts it
+        # A command write restarts it: the count runs from the last one.
+        engine.run(time // 2)
+        engine.write(addr("axis1.POS_CMD"), 5)
+        off[name] = _cycles_to_off(engine, small_ic, time + 10)
+        assert engine.read(addr("global.FAULT")) & WATCHDOG
+        status = [engine.read(addr(f"axis{n}.STATUS")) & 1 for n in range(small_ic.n_axes)]
+        assert status == [0] * small_ic.n_axes               # not running
+    # Bit-identical, and the time it documents. Counted from the write's bus cycle: the
+    # strobe is the first cycle after it, the fault is set T + 1 cycles after the strobe and
+    # the gates are off one cycle later, T + 2 after the strobe.
+    assert off["verilator"] == off["amaranth"] == 1 + time + 2, off
+
+
+def test_watchdog_fed_by_commands_never_bites_and_a_clear_re_arms_it(engines, small_ic):
+    addr = small_ic.regmap.address
+    time = 200
+    for name, engine in engines.items():
+        engine.reset()
+        _braking(engine, small_ic)
+        engine.write(addr("global.WDOG_TIME"), time)
+        for k in range(20):                                  # commands every 150 cycles
+            counts = engine.run(150)
+            # Every cycle since the last run (the bus cycles too) with the low sides on.
+            assert (counts[..., LOW] == counts.sum(axis=-1)).all(), (name, k)
+            assert (counts.sum(axis=-1) >= 150).all()
+            engine.write(addr(f"axis{k % 2}.{('CTRL', 'POS_CMD', 'SPD_CMD', 'DUTY_CMD')[k % 4]}"),
+                         ctrl_word(small_ic.regmap, enable=1, brake=1) if k % 4 == 0 else 0)
+        assert engine.read(addr("global.FAULT")) & WATCHDOG == 0
+        # Starved: it bites, and the axes stay off, CTRL enabled or not, until cleared.
+        engine.run(time + 5)
+        assert engine.read(addr("global.FAULT")) & WATCHDOG
+        counts = engine.run(1000)
+        assert (counts[..., OFF] == counts.sum(axis=-1)).all()
+        # Clearing the fault restarts it: the bridges come back (after their dead band)
+        # and it bites again a full time later.
+        engine.write(addr("global.FAULT"), WATCHDOG)
+        counts = engine.run(time - 20)
+        assert (counts[..., LOW] > 0).all()
+        assert engine.read(addr("global.FAULT")) & WATCHDOG == 0
+        engine.run(30)
+        assert engine.read(addr("global.FAULT")) & WATCHDOG
+
+
+def test_watchdog_time_beyond_its_format_saturates_and_flags(engines, small_ic):
+    addr = small_ic.regmap.address
+    cfg = 1 << [name for name, _ in GLOBAL_FAULTS].index("cfg")
+    for engine in engines.values():
+        engine.reset()
+        engine.write(addr("global.WDOG_TIME"), 1 << 24)
+        assert engine.read(addr("global.WDOG_TIME")) == (1 << 24) - 1
+        assert engine.read(addr("global.FAULT")) & cfg

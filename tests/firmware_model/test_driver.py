@@ -311,3 +311,57 @@ def test_ik_timeout_is_bounded(ic):
     drv = ICDriver(FakeBus(ic, ik_busy_reads=DEFAULT_IK_POLLS + 1), ic.regmap)
     with pytest.raises(IKTimeout, match=rf"no valid result in {DEFAULT_IK_POLLS} STATUS reads"):
         drv.ik_request(FAR_POSE)
+
+
+def test_set_watchdog_writes_cycles_and_the_gateware_bites(driver, bus, ic):
+    cycles = driver.set_watchdog(20e-6)
+    assert cycles == round(20e-6 * ic.clk_freq) == 1000
+    assert driver.read("global.WDOG_TIME") == cycles
+    assert driver.set_watchdog(1e-12) == 1             # never rounded down to off
+    assert driver.set_watchdog(0) == 0
+    if isinstance(bus, FakeBus):
+        return
+    # The 1-cycle time above bit at once: clear it (which restarts the count too).
+    assert "watchdog" in driver.faults().global_faults
+    driver.set_watchdog(20e-6)
+    driver.clear_faults()
+    driver.enable(0)
+    bus.run(900)
+    driver.set_position(0, 10)                          # a command: restarts it
+    bus.run(900)
+    assert "watchdog" not in driver.faults().global_faults
+    bus.run(200)
+    assert "watchdog" in driver.faults().global_faults
+    assert not driver.read_axis(0).running
+
+
+@pytest.mark.parametrize("seconds", [-1e-3, 1.0, float("nan"), "1", True])
+def test_watchdog_time_outside_its_range_names_it(driver, seconds):
+    with pytest.raises(DriverError, match=r"watchdog time must be in \[0, 0\.335544\] s"):
+        driver.set_watchdog(seconds)
+
+
+def test_configure_trips_writes_the_limits(driver):
+    driver.configure_trips(3, following_counts=4000, following_ticks=5, stall_ticks=20)
+    assert [driver.read(f"axis3.{r}") for r in ("FERR_LIMIT", "FERR_TIME", "STALL_TIME")] \
+        == [4000, 5, 20]
+    driver.configure_trips(3)
+    assert [driver.read(f"axis3.{r}") for r in ("FERR_LIMIT", "FERR_TIME", "STALL_TIME")] \
+        == [0, 1, 0]
+
+
+@pytest.mark.parametrize("field, value, allowed", [
+    ("following_counts", 1 << 24, r"\[0, 16777215\]"),
+    ("following_ticks", 256, r"\[0, 255\]"),
+    ("stall_ticks", -1, r"\[0, 255\]"),
+    ("stall_ticks", 2.5, r"\[0, 255\]"),
+])
+def test_trip_limits_outside_their_format_name_the_field(driver, field, value, allowed):
+    with pytest.raises(DriverError, match=rf"axis 1 {field} must be an integer in {allowed}"):
+        driver.configure_trips(1, **{field: value})
+
+
+def test_overcurrent_limit_needs_the_current_loop(driver):
+    with pytest.raises(DriverError, match="overcurrent_counts must be None: this IC has no "
+                                          "current loop"):
+        driver.configure_trips(0, overcurrent_counts=100)

@@ -14,9 +14,10 @@ import pytest
 import hdl.axis
 import hdl.pwm
 import hdl.qep
+import hdl.watchdog
 from description.plan import AxisPlan, ICPlan, PWMPlan
-from formal import (FaultProperties, PWMProperties, QEPProperties, TripProperties, mutant,
-                    proofs, prove)
+from formal import (FaultProperties, PWMProperties, QEPProperties, TripProperties,
+                    WatchdogProperties, mutant, proofs, prove)
 
 
 CLOCKS = (50e6, 100e6)
@@ -32,7 +33,7 @@ def test_the_ic_proofs_hold_for_all_time(clk_freq):
     plan = ICPlan.build(clk_freq=clk_freq)
     wrappers = proofs(plan)
     assert {type(w) for w in wrappers} == {PWMProperties, QEPProperties, FaultProperties,
-                                           TripProperties}
+                                           TripProperties, WatchdogProperties}
     for wrapper in wrappers:
         result = _prove(wrapper)
         assert result.base, (wrapper.name, result.failed, result.log[-2000:])
@@ -90,6 +91,9 @@ MUTATIONS = [
     ("trip_off", hdl.axis,
      "running.eq(self.enable & ~tripped),", "running.eq(self.enable),",
      lambda src: TripProperties(SMALL_AXIS, source=src), 12),
+    ("watchdog", hdl.watchdog,
+     "m.d.sync += elapsed.eq(1)", "m.d.sync += elapsed.eq(2)",
+     lambda src: WatchdogProperties(source=src), 6),
 ]
 
 

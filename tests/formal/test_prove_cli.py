@@ -16,7 +16,7 @@ def test_prove_json_lists_every_proof_proven(capsys, tmp_path):
     out = json.loads(capsys.readouterr().out)
     assert out["clk_freq_hz"] == 100e6 and out["proven"] is True
     names = [p["name"] for p in out["proofs"]]
-    assert names == ["pwm_2778_128", "qep_32_pipelined", "faults", "axis_trip_128"]
+    assert names == ["pwm_2778_128", "qep_32_pipelined", "faults", "axis_trip_128", "watchdog"]
     for proof in out["proofs"]:
         assert proof["base"] and proof["induction"] and proof["proven"]
         assert proof["depth"] == 2 and proof["seconds"] > 0 and proof["failed"] == []

@@ -1,0 +1,209 @@
+"""The axis's following-error, stall and overcurrent trips, on the position-loop tick,
+against the rules of :meth:`hdl.axis.Axis._trips` (counted here from the stimulus)."""
+
+import pytest
+from amaranth.sim import Simulator
+
+from description.regmap import AXIS_MODES
+from hdl.axis import Axis, FAULT_BIT
+from hdl.models.qep import GRAY_UP
+
+
+FOLLOWING, STALL, OVERCURRENT, TRIPPED = (1 << FAULT_BIT[name] for name in
+                                          ("following", "stall", "overcurrent", "tripped"))
+
+
+def _sim(axis, bench):
+    sim = Simulator(axis)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+
+
+async def _tick(ctx, axis):
+    """One position-loop tick; returns the axis faults one cycle after it."""
+    ctx.set(axis.pos_tick, 1)
+    await ctx.tick()
+    ctx.set(axis.pos_tick, 0)
+    await ctx.tick().repeat(3)
+    return ctx.get(axis.fault)
+
+
+async def _command(ctx, axis, value):
+    """Set POS_CMD; the trip judges the difference registered twice, so wait for it."""
+    ctx.set(axis.pos_cmd, value)
+    await ctx.tick().repeat(2)
+
+
+async def _step_encoder(ctx, axis, count, step=1):
+    count += step
+    a, b = GRAY_UP[count % 4]
+    ctx.set(axis.a, a)
+    ctx.set(axis.b, b)
+    await ctx.tick().repeat(axis.qep.latency + 2)
+    return count
+
+
+@pytest.mark.parametrize("ferr_time", [0, 1, 3])
+def test_following_error_trips_after_its_time_over_the_limit(ferr_time):
+    axis = Axis(qep_filter=1)
+    limit = 100
+    seen = {}
+
+    async def bench(ctx):
+        ctx.set(axis.enable, 1)
+        ctx.set(axis.mode, AXIS_MODES["position"])
+        ctx.set(axis.trip_mask, FOLLOWING)
+        ctx.set(axis.ferr_limit, limit)
+        ctx.set(axis.ferr_time, ferr_time)
+        # |error| = limit is not over it, on any number of ticks; neither sign.
+        for cmd in (limit, -limit):
+            await _command(ctx, axis, cmd)
+            for _ in range(5):
+                assert await _tick(ctx, axis) & FOLLOWING == 0
+        # One count over, below zero: trips on the max(ferr_time, 1)-th tick in a row.
+        await _command(ctx, axis, -limit - 1)
+        ticks = 0
+        while not ctx.get(axis.fault) & FOLLOWING:
+            fault = await _tick(ctx, axis)
+            ticks += 1
+            assert ticks <= 10
+        seen["ticks"] = ticks
+        seen["tripped"] = bool(ctx.get(axis.fault) & TRIPPED)
+        seen["gates"] = ctx.get(axis.gates)
+        seen["running"] = ctx.get(axis.running)
+
+    _sim(axis, bench)
+    assert seen["ticks"] == max(ferr_time, 1)
+    assert seen["tripped"] and not seen["running"] and seen["gates"] == 0
+
+
+def test_following_error_count_restarts_when_the_error_is_back_in():
+    axis = Axis(qep_filter=1)
+    seen = []
+
+    async def bench(ctx):
+        ctx.set(axis.enable, 1)
+        ctx.set(axis.ferr_limit, 10)
+        ctx.set(axis.ferr_time, 3)
+        for cmd in (11, 11, 0, 11, 11, 0, 11, 11, 11):
+            await _command(ctx, axis, cmd)
+            seen.append(bool(await _tick(ctx, axis) & FOLLOWING))
+
+    _sim(axis, bench)
+    assert seen == [False] * 8 + [True]
+
+
+def test_following_error_is_off_with_limit_zero_and_outside_position_mode():
+    axis = Axis(qep_filter=1)
+    seen = []
+
+    async def bench(ctx):
+        ctx.set(axis.enable, 1)
+        await _command(ctx, axis, 1 << 30)
+        ctx.set(axis.ferr_time, 1)
+        for _ in range(3):
+            seen.append(await _tick(ctx, axis) & FOLLOWING)
+        ctx.set(axis.ferr_limit, 5)
+        ctx.set(axis.mode, AXIS_MODES["speed"])
+        for _ in range(3):
+            seen.append(await _tick(ctx, axis) & FOLLOWING)
+        ctx.set(axis.mode, AXIS_MODES["position"])
+        ctx.set(axis.enable, 0)
+        for _ in range(3):
+            seen.append(await _tick(ctx, axis) & FOLLOWING)
+        ctx.set(axis.enable, 1)
+        seen.append(await _tick(ctx, axis) & FOLLOWING)
+
+    _sim(axis, bench)
+    assert seen == [0] * 9 + [FOLLOWING]
+
+
+async def _speed_tick(ctx, axis):
+    ctx.set(axis.speed_tick, 1)
+    await ctx.tick()
+    ctx.set(axis.speed_tick, 0)
+    await ctx.tick().repeat(axis.speed_estimator.latency + 1)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_stall_trips_on_saturated_duty_with_the_speed_at_most_one_count(sign):
+    axis = Axis(qep_filter=1)
+    duty_max = axis.pwm.duty_max
+    seen = {}
+
+    async def bench(ctx):
+        ctx.set(axis.enable, 1)
+        ctx.set(axis.mode, AXIS_MODES["duty"])
+        ctx.set(axis.stall_time, 2)
+        ctx.set(axis.trip_mask, STALL)
+        # One count short of full scale: no stall, however long.
+        ctx.set(axis.duty_cmd, sign * (duty_max - 1))
+        for _ in range(4):
+            assert await _tick(ctx, axis) & STALL == 0
+        # Full scale while the encoder turns two counts a speed period: no stall.
+        ctx.set(axis.duty_cmd, sign * duty_max)
+        count = 0
+        for _ in range(4):
+            for _ in range(2):
+                count = await _step_encoder(ctx, axis, count, 1)
+            await _speed_tick(ctx, axis)
+            assert ctx.get(axis.speed) == 2
+            assert await _tick(ctx, axis) & STALL == 0
+        # Full scale and the count dithering by one (a lost channel): the second tick in
+        # a row trips.
+        faults = []
+        for step in (-1, 1):
+            count = await _step_encoder(ctx, axis, count, step)
+            await _speed_tick(ctx, axis)
+            assert abs(ctx.get(axis.speed)) == 1
+            faults.append(await _tick(ctx, axis))
+        seen["faults"] = faults
+        seen["gates"] = ctx.get(axis.gates)
+
+    _sim(axis, bench)
+    assert seen["faults"][0] & STALL == 0
+    assert seen["faults"][1] & (STALL | TRIPPED) == STALL | TRIPPED
+    assert seen["gates"] == 0
+
+
+def test_stall_is_off_with_time_zero_and_while_braking():
+    axis = Axis(qep_filter=1)
+    seen = []
+
+    async def bench(ctx):
+        ctx.set(axis.enable, 1)
+        ctx.set(axis.mode, AXIS_MODES["duty"])
+        ctx.set(axis.duty_cmd, axis.pwm.duty_max)
+        for _ in range(3):
+            seen.append(await _tick(ctx, axis) & STALL)
+        ctx.set(axis.stall_time, 1)
+        ctx.set(axis.brake, 1)
+        for _ in range(3):
+            seen.append(await _tick(ctx, axis) & STALL)
+        ctx.set(axis.brake, 0)
+        seen.append(await _tick(ctx, axis) & STALL)
+
+    _sim(axis, bench)
+    assert seen == [0] * 6 + [STALL]
+
+
+def test_overcurrent_trips_on_the_first_sample_over_the_limit():
+    axis = Axis(qep_filter=1, current_loop=True)
+    pwm = axis.pwm
+    seen = []
+
+    async def bench(ctx):
+        ctx.set(axis.enable, 1)
+        ctx.set(axis.mode, AXIS_MODES["duty"])
+        ctx.set(axis.oc_limit, 500)
+        ctx.set(axis.trip_mask, OVERCURRENT)
+        for current in (500, -500, 0, -501):
+            ctx.set(axis.current, current)
+            # One carrier period: one sample, taken at the carrier bottom.
+            await ctx.tick().repeat(pwm.period + 2)
+            seen.append(ctx.get(axis.fault) & (OVERCURRENT | TRIPPED))
+        seen.append(ctx.get(axis.gates))
+
+    _sim(axis, bench)
+    assert seen == [0, 0, 0, OVERCURRENT | TRIPPED, 0]
