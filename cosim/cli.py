@@ -311,6 +311,37 @@ def cmd_prove(args):
     return 0 if proven else 1
 
 
+def cmd_faults(args):
+    from cosim.faults import FAULTS, campaign
+
+    names = args.cases.split(",") if args.cases else list(FAULTS)
+    unknown = [n for n in names if n not in FAULTS]
+    if unknown:
+        raise CLIError(f"--cases: {unknown[0]!r} is not one of {', '.join(FAULTS)}")
+    if not 0 < args.t_fault < args.duration:
+        raise CLIError(f"--t-fault must be in (0, --duration = {args.duration}) s, "
+                       f"not {args.t_fault}")
+    outcomes = campaign(names, output=args.output, t_fault=args.t_fault,
+                        duration=args.duration, engine=args.engine, progress=True)
+    if args.json:
+        keys = ("name", "flag", "safe", "time_to_safe_ms", "max_excursion_counts",
+                "peak_current_a")
+        print(json.dumps({"faults": [
+            {k: o.as_dict()[k] for k in keys} | {"axis": o.axis, "flags": list(o.flags),
+                                                 "rows": o.rows,
+                                                 "rows_expected": o.rows_expected}
+            for o in outcomes]}))
+        return 0 if all(o.safe for o in outcomes) else 1
+    print(f"{'fault':<14} {'flag':<28} {'safe':<5} {'to safe ms':>10} {'excursion':>10} "
+          f"{'peak A':>7}  rows")
+    for o in outcomes:
+        t = "-" if o.time_to_safe_ms is None else f"{o.time_to_safe_ms:.2f}"
+        print(f"{o.name:<14} {o.flag:<28} {str(o.safe).lower():<5} {t:>10} "
+              f"{o.max_excursion_counts:>10} {o.peak_current_a:>7.2f}  "
+              f"{o.rows}/{o.rows_expected}")
+    return 0 if all(o.safe for o in outcomes) else 1
+
+
 def build_parser():
     parser = _Parser(
         prog="motion-ic",
@@ -432,6 +463,22 @@ def build_parser():
                         "a temporary folder, kept only for a failed proof's witness)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_prove)
+
+    p = sub.add_parser("faults", help="fault-injection campaign in the closed loop (ptp on the "
+                                      "RV-M1, safety features armed)")
+    p.add_argument("--cases", default=None,
+                   help="comma-separated cases (default: all): none, encoder_break, "
+                        "glitch_burst, stall, dc_sag, firmware_stop, write_lost, command_jump")
+    p.add_argument("-o", "--output", default=None,
+                   help="write each case's traces.csv and summary.json under DIR/<case>/")
+    p.add_argument("--t-fault", type=float, default=0.3,
+                   help="seconds into the motion at which the fault strikes (default 0.3)")
+    p.add_argument("--duration", type=float, default=0.6,
+                   help="seconds of motion simulated per case (default 0.6)")
+    p.add_argument("--engine", choices=("verilator", "amaranth"), default=None,
+                   help="gateware engine (default: the fastest available)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_faults)
     return parser
 
 

@@ -108,6 +108,13 @@ class Coupling:
         Feeds the IC's current inputs at every quantum (current-loop ICs).
     record : bool
         Keep every quantum's leg-state counts in :attr:`history` (engine comparisons).
+    injector : object, optional
+        Changes a quantum (the fault campaign, :mod:`cosim.faults`):
+        ``injector.attach(coupling)`` is called once with this coupling,
+        ``injector.edges(edges, first_cycle, cycles)`` returns the encoder edges to apply
+        (an EDGE_DTYPE array or None) in place of the plant's, and
+        ``injector.stepped(plant, state, counts)`` sees the plant after each step and the
+        quantum's leg-state counts, and may change the plant's state in place.
 
     Attributes
     ----------
@@ -116,7 +123,8 @@ class Coupling:
         in place at every :meth:`step` (copy it to keep a quantum's values).
     """
 
-    def __init__(self, engine, plant, *, quantum, current_sensor=None, record=False):
+    def __init__(self, engine, plant, *, quantum, current_sensor=None, record=False,
+                 injector=None):
         if not isinstance(quantum, int) or quantum < 1:
             raise ValueError(f"quantum must be a positive number of cycles, not {quantum!r}")
         if engine.n_axes != plant.dof:
@@ -141,6 +149,9 @@ class Coupling:
         self._theta1 = np.zeros(n)
         self.cycle0 = 0
         self.history = [] if record else None
+        self.injector = injector
+        if injector is not None:
+            injector.attach(self)
         self._warm_up()
 
     def _warm_up(self):
@@ -197,9 +208,14 @@ class Coupling:
                     events = encoder.edge_lists(theta0[axis], theta1[axis], t0, t1)
                     _append_rows(rows, axis, *events, t0, c0, cycles, self.clk_freq)
             edges = _edge_array(rows)
+        injector = self.injector
+        if injector is not None:
+            edges = injector.edges(edges, c0, cycles)
         if self.current_sensor is not None:
             engine.set_currents(self.current_sensor.counts(state.current))
         self._counts = engine.run(c0 + cycles - engine.cycle, edges)
         if self.history is not None:
             self.history.append(self._counts.copy())
+        if injector is not None:
+            injector.stepped(plant, state, self._counts)
         return state

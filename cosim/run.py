@@ -33,7 +33,7 @@ from .engines.workload import quantum_cycles
 from .outputs import Trace
 
 
-__all__ = ["RunOptions", "RunResult", "run_scenario", "float_plan", "FIRMWARE_LEAD",
+__all__ = ["RunOptions", "RunResult", "RunHooks", "run_scenario", "float_plan", "FIRMWARE_LEAD",
            "DEFAULT_QUANTUM", "CALIBRATION_CYCLES", "expected_wall_message"]
 
 
@@ -208,11 +208,45 @@ def expected_wall_message(engine, total_cycles, done_cycles, elapsed_s, clk_freq
             f"{done_cycles:,}): expected wall time {wall}")
 
 
-def run_scenario(scenario, options=RunOptions(), *, trajectory=None):
+class RunHooks:
+    """Points at which a run of the IC can be changed (the fault campaign,
+    :mod:`cosim.faults`); this base changes nothing.
+
+    Attributes
+    ----------
+    clear_faults : bool
+        The firmware clears the sticky axis faults it reads at every tick (and so re-arms a
+        tripped axis), as a plain run does; False leaves them set.
+    injector : object or None
+        Given to the :class:`~cosim.coupling.Coupling` (see there): changes the encoder
+        edges and the plant between quanta.
+    """
+
+    clear_faults = True
+    injector = None
+
+    def start(self, plan, plant, trajectory):
+        """Once the IC's plan, the plant and the trajectory exist, before the run."""
+
+    def arm(self, driver, plan):
+        """After the gains are loaded, before any axis is enabled."""
+
+    def finish(self, driver):
+        """At the end of the run (interrupted or not), before the engine closes."""
+
+    def tick(self, k, driver, engine, setpoints):
+        """The firmware's tick ``k`` of the motion (negative while settling), just before it
+        writes ``setpoints`` (the trajectory's sample); returns what it writes instead, or
+        None to write nothing."""
+        return setpoints
+
+
+def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None):
     """Run ``scenario`` in closed loop; returns a :class:`RunResult`.
 
     ``trajectory`` (float controller only) replaces the planned one, so that the float
-    cascade can follow exactly the commands the IC's IK unit planned.
+    cascade can follow exactly the commands the IC's IK unit planned. ``hooks`` (a
+    :class:`RunHooks`, IC only) changes the run at its hook points.
 
     Raises
     ------
@@ -228,7 +262,9 @@ def run_scenario(scenario, options=RunOptions(), *, trajectory=None):
     if options.controller == "hdl":
         if trajectory is not None:
             raise ValueError("trajectory: the IC plans its own (its IK unit solves the points)")
-        return _run_hdl(scenario, options, robot, plan, plant)
+        return _run_hdl(scenario, options, robot, plan, plant, hooks or RunHooks())
+    if hooks is not None:
+        raise ValueError("hooks: only a run of the IC (controller 'hdl') takes them")
     return _run_float(scenario, options, robot, plan, plant, trajectory)
 
 
@@ -245,7 +281,7 @@ def _schedule(plan, start_cycle, settle, duration):
     return ticks, settle_ticks
 
 
-def _run_hdl(scenario, options, robot, plan, plant):
+def _run_hdl(scenario, options, robot, plan, plant, hooks):
     from .engines import choose_engine
 
     engine = choose_engine(options.engine)(plan)
@@ -258,16 +294,18 @@ def _run_hdl(scenario, options, robot, plan, plant):
                                       robot=robot)
         duration = options.duration or scenario.duration
         plant.reset(_start_pose(robot, trajectory.counts[0]))
+        hooks.start(plan, plant, trajectory)
         sensor = (CurrentSensor(options.current_full_scale)
                   if scenario.options.current_loop else None)
         coupling = Coupling(engine, plant, quantum=options.quantum, current_sensor=sensor,
-                            record=options.record_counts)
+                            record=options.record_counts, injector=hooks.injector)
         counts0 = coupling.attach()
         for n in range(robot.dof):
             driver.preset_position(n, int(counts0[n]))
             driver.set_position(n, trajectory.counts[0][n])
         driver.clear_faults()
         driver.configure_axes(scenario.gains)
+        hooks.arm(driver, plan)
         for n in range(robot.dof):
             driver.enable(n, "position")
 
@@ -298,7 +336,8 @@ def _run_hdl(scenario, options, robot, plan, plant):
                     for n, p in enumerate(prefix):
                         word = engine.read(plan.regmap.address(p + "FAULT"))
                         if word:
-                            engine.write(plan.regmap.address(p + "FAULT"), word)
+                            if hooks.clear_faults:
+                                engine.write(plan.regmap.address(p + "FAULT"), word)
                             for bit, name in enumerate(fault_names):
                                 if word >> bit & 1:
                                     result.faults[f"{robot.joints[n].name}.{name}"] += 1
@@ -311,7 +350,10 @@ def _run_hdl(scenario, options, robot, plan, plant):
                             pos=pos, speed=spd, duty=duty, q=state.q, current=state.current,
                             xyz_cmd=_cartesian(robot, trajectory,
                                                min(jprev, len(trajectory.counts) - 1)))
-                    driver.write_setpoints(trajectory.counts[min(j, len(trajectory.counts) - 1)])
+                    setpoints = hooks.tick(k - settle_ticks, driver, engine,
+                                           trajectory.counts[min(j, len(trajectory.counts) - 1)])
+                    if setpoints is not None:
+                        driver.write_setpoints(setpoints)
                     k += 1
                 coupling.step()
                 if announce and engine.cycle - cycle_start >= CALIBRATION_CYCLES:
@@ -329,6 +371,7 @@ def _run_hdl(scenario, options, robot, plan, plant):
                     last_bar = engine.cycle
         if bar is not None:
             bar.close()
+        hooks.finish(driver)
         result.interrupted = stop.hit
         result.wall_s = time.perf_counter() - start
         result.cycles = engine.cycle - cycle_start
