@@ -269,9 +269,12 @@ cur_scale_log2, current_loop, current_limit
             duty_loop = cur_loop.out
             m.d.comb += [events.cur_sat.eq(cur_loop.valid & cur_loop.sat),
                          events.cur_windup.eq(cur_loop.valid & cur_loop.windup)]
-            # Overcurrent: the sample's magnitude over the limit, checked once per sample.
-            m.d.comb += events.overcurrent.eq(
+            # Overcurrent: the sample's magnitude over the limit, checked once per sample
+            # and registered like the other trips' decisions.
+            overcurrent = Signal(name="overcurrent_event")
+            m.d.sync += overcurrent.eq(
                 take & (self.oc_limit != 0) & _over(cur_sample, self.oc_limit))
+            m.d.comb += events.overcurrent.eq(overcurrent)
 
         duty = Signal(self.duty_format.shape)
         pwm_duty = duty
@@ -313,7 +316,8 @@ cur_scale_log2, current_loop, current_limit
         return m
 
     def _trips(self, m, events, *, closed, in_position, qep, duty):
-        """Following-error and stall trips, judged on the position-loop tick.
+        """Following-error and stall trips, judged on the position-loop tick (the event one
+        cycle after it).
 
         Following error: in position mode with the loops closed, ``|POS_CMD - POSITION|``
         (as it was two cycles before the tick: registered twice) over ``ferr_limit`` on
@@ -338,8 +342,11 @@ cur_scale_log2, current_loop, current_limit
         ferr_next = Mux(ferr_run.all(), ferr_run, ferr_run + 1)
         with m.If(tick):
             m.d.sync += ferr_run.eq(Mux(ferr_over, ferr_next, 0))
-        m.d.comb += events.following.eq(
-            tick & ferr_over & (ferr_next >= self.ferr_time))
+        # The decision is registered: the fault follows one cycle after the tick, and
+        # neither the count's comparison nor the trip's OR lengthens the other's path.
+        following = Signal(name="following_event")
+        m.d.sync += following.eq(tick & ferr_over & (ferr_next >= self.ferr_time))
+        m.d.comb += events.following.eq(following)
 
         # Stall: the duty at a limit and the measured speed at most one count per speed
         # period, which a locked rotor gives and so does an encoder with one channel lost
@@ -354,7 +361,9 @@ cur_scale_log2, current_loop, current_limit
         stall_next = Mux(stall_run.all(), stall_run, stall_run + 1)
         with m.If(tick):
             m.d.sync += stall_run.eq(Mux(stalled, stall_next, 0))
-        m.d.comb += events.stall.eq(tick & stalled & (stall_next >= self.stall_time))
+        stall = Signal(name="stall_event")
+        m.d.sync += stall.eq(tick & stalled & (stall_next >= self.stall_time))
+        m.d.comb += events.stall.eq(stall)
 
 
 def _ones_magnitude(value):
