@@ -342,6 +342,18 @@ def cmd_faults(args):
     return 0 if all(o.safe for o in outcomes) else 1
 
 
+def cmd_lab(args):
+    from cosim.lab import run_lab
+
+    result = run_lab(args.name, args.study, args.output)
+    if args.json:
+        print(json.dumps(result.as_json()))
+    else:
+        print(result.markdown, end="" if result.markdown.endswith("\n") else "\n")
+        for path in result.plots:
+            print(path)
+
+
 def build_parser():
     parser = _Parser(
         prog="motion-ic",
@@ -479,6 +491,18 @@ def build_parser():
                    help="gateware engine (default: the fastest available)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_faults)
+
+    from cosim.lab import LABS
+    p = sub.add_parser("lab", help="reproduce a SCARA seed's study beside the paper's figures")
+    p.add_argument("name", choices=tuple(LABS),
+                   help="; ".join(f"{name}: {what}" for name, what in LABS.items()))
+    p.add_argument("--study", default=None, metavar="FILE",
+                   help="study file (TOML: robot, gains, trajectory, disturbance; default: "
+                        "the built-in cosim/lab/studies/NAME.toml)")
+    p.add_argument("-o", "--output", default=None,
+                   help="write table.md, result.json and the plots in this folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_lab)
     return parser
 
 

@@ -7,7 +7,9 @@ imports ``description`` and ``reference``, and reaches the IC through the regist
 description only; ``cosim`` sits on top and nothing imports it; ``verification`` (cocotb
 components for testbenches of the generated Verilog) is a top layer beside it that imports
 only ``description``; ``formal`` (property wrappers and proofs of the gateware) imports
-``description`` and ``hdl``, and ``cosim`` runs it for ``motion-ic prove``. No two modules import each other, directly or around a loop, counting
+``description`` and ``hdl``, and ``cosim`` runs it for ``motion-ic prove``; ``controllers``
+(the SCARA seeds' float controllers) imports ``description``, ``reference`` and ``plant``
+(a computed-torque law carries its own model of the arm), and ``cosim`` runs its studies. No two modules import each other, directly or around a loop, counting
 imports inside functions too.
 """
 
@@ -19,7 +21,7 @@ import pytest
 
 
 PACKAGES = ("description", "hdl", "reference", "plant", "firmware_model", "cosim",
-            "verification")
+            "verification", "controllers")
 
 #: What each package may import of the project (besides itself).
 ALLOWED = {
@@ -28,9 +30,11 @@ ALLOWED = {
     "reference": {"description"},
     "plant": {"description"},
     "firmware_model": {"description", "reference"},
-    "cosim": {"description", "hdl", "reference", "plant", "firmware_model", "formal"},
+    "cosim": {"description", "hdl", "reference", "plant", "firmware_model", "formal",
+              "controllers"},
     "verification": {"description"},
     "formal": {"description", "hdl"},
+    "controllers": {"description", "reference", "plant"},
 }
 
 
@@ -146,7 +150,8 @@ def test_no_package_imports_upward(graph):
 def test_the_firmware_and_the_references_need_no_amaranth():
     """The Nios side, the float references and the testbench library import no gateware,
     so no Amaranth."""
-    for package in ("description", "reference", "firmware_model", "plant", "verification"):
+    for package in ("description", "reference", "firmware_model", "plant", "verification",
+                    "controllers"):
         for path in _package_dir(package).rglob("*.py"):
             tree = ast.parse(path.read_text())
             for node in ast.walk(tree):
