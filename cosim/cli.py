@@ -11,6 +11,7 @@ import sys
 
 from description.errors import MotionICError
 from description.plan import IK_VARIANTS
+from firmware_model.scenarios import FEEDFORWARD_MODES
 
 
 __all__ = ["main", "build_parser"]
@@ -137,6 +138,8 @@ def run_summary(result):
         "scenario": result.scenario.name,
         "robot": result.scenario.robot,
         "controller": result.options.controller,
+        "feedforward": result.scenario.options.feedforward,
+        "feedforward_gain": result.scenario.options.feedforward_gain,
         "engine": result.engine,
         "clk_freq_hz": result.clk_freq,
         "quantum_cycles": result.options.quantum,
@@ -178,6 +181,9 @@ def cmd_run(args):
                          duration=args.duration, progress=not args.no_progress)
     if args.current_loop:
         scenario = replace(scenario, options=replace(scenario.options, current_loop=True))
+    if args.feedforward is not None:
+        scenario = replace(scenario, options=replace(scenario.options,
+                                                     feedforward=args.feedforward))
     result = run_scenario(scenario, options)
     summary = run_summary(result)
     if args.output:
@@ -224,14 +230,21 @@ def cmd_report(args):
     scenarios = [_scenario(name) for name in args.scenarios.split(",") if name]
     if not scenarios:
         raise CLIError("--scenarios must name at least one scenario")
+    modes = [mode for mode in args.feedforward.split(",") if mode]
+    bad = [mode for mode in modes if mode not in FEEDFORWARD_MODES]
+    if bad or not modes:
+        raise CLIError(f"--feedforward must list modes among {', '.join(FEEDFORWARD_MODES)}, "
+                       f"not {args.feedforward!r}")
     options = RunOptions(engine=args.engine, duration=args.duration, settle=args.settle,
                          progress=False)
-    report = build_report(scenarios, args.output, options=options)
+    report = build_report(scenarios, args.output, options=options, feedforward=modes)
     if args.json:
         print(json.dumps(report))
         return
     for s in report["scenarios"]:
-        print(f"{s['scenario']:<7} joints within {s['max_joint_diff_counts']:.0f} counts of the "
+        print(f"{s['scenario']:<7} ff {s['feedforward']:<8} joints within "
+              f"{s['max_joint_diff_counts']:.0f} counts (bound "
+              f"{'met' if s['within_bound'] else 'EXCEEDED'}) of the "
               f"float controller, Cartesian {s['max_cartesian_diff_mm']:.3f} mm; IK unit within "
               f"{s['ik_max_diff_counts']:.2f} counts ({s['ik_max_diff_mm']:.4f} mm) of the float IK")
     print(f"{args.output}/report.md")
@@ -414,6 +427,10 @@ def build_parser():
                    help="seconds of motion (default: the scenario's)")
     p.add_argument("--current-loop", action="store_true",
                    help="build the IC with the inner PI current loop")
+    p.add_argument("--feedforward", choices=FEEDFORWARD_MODES, default=None,
+                   help="speed feedforward: off, firmware (the planned speed written with "
+                        "each command) or ic (the IC's difference of successive commands); "
+                        "default: the scenario's (firmware, but off for a step)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
@@ -429,6 +446,9 @@ def build_parser():
     p.add_argument("--duration", type=float, default=None,
                    help="seconds of motion per scenario (default: each scenario's)")
     p.add_argument("--settle", type=float, default=0.3)
+    p.add_argument("--feedforward", default="off,firmware",
+                   help="comma-separated feedforward modes to run each scenario with "
+                        "(off, firmware, ic; default: off,firmware)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_report)
 

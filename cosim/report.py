@@ -11,6 +11,7 @@ For every scenario three things are run or planned:
 """
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +44,7 @@ def controller_bound(plan):
     }
 
 
-def position_bound(plan):
+def position_bound(plan, *, feedforward=None):
     """Per joint, how far the two controllers' positions may drift apart, counts.
 
     Both read the same encoder, so their positions are equal counts until the plants drift
@@ -51,13 +52,36 @@ def position_bound(plan):
     controller than by the other, which shifts its loop's response by up to one
     position-loop period. At the commanded peak speed ``v`` that is ``v / rate`` counts, on
     top of the one-count limit cycle of the integer position loop: ``1 + v / rate``.
+
+    With speed feedforward (``feedforward``: one ``(ff_gain, kp_pos)`` pair of register
+    values per joint, the position loop's effective gain ``Gp = kp_pos 2**scale_log2``) the
+    fixed-point speed reference carries two more roundings: the firmware's speed to the
+    Q15.8 ``FF_CMD`` (half an LSB, times the gain) and the term to the speed reference's
+    LSB (half of one). That speed offset of at most ``(ff_gain + 1) / 2`` LSB is what the
+    position loop must hold against, which it does with an error of that offset over
+    ``Gp``: the bound grows by its ceiling.
     """
     speed = np.max(np.abs(np.diff(plan.counts, axis=0)), axis=0) if len(plan.counts) > 1 \
         else np.zeros(plan.dof)
-    return 1.0 + np.ceil(speed)
+    bound = 1.0 + np.ceil(speed)
+    if feedforward is not None:
+        lsb, scale = feedforward["lsb"], feedforward["scale"]
+        extra = [math.ceil((g + 1) / 2 * lsb / (kp * scale)) if kp > 0 else 0
+                 for g, kp in feedforward["gains"]]
+        bound = bound + np.array(extra, dtype=float)
+    return bound
 
 
-def compare_runs(hdl, flt, *, hdl_plan, float_ik_plan):
+def _ff_bound_inputs(scenario, ic_plan):
+    """:func:`position_bound`'s ``feedforward`` argument for a scenario (None without)."""
+    if scenario.options.feedforward == "off":
+        return None
+    axis = ic_plan.axis
+    return {"lsb": 2.0 ** -axis.pos_loop.out_frac_bits, "scale": 2.0 ** axis.pos_scale_log2,
+            "gains": [(scenario.options.feedforward_gain, g.kp_pos) for g in scenario.gains]}
+
+
+def compare_runs(hdl, flt, *, hdl_plan, float_ik_plan, ic_plan=None):
     """Figures of one scenario: gateware vs float controller, and IC IK vs float IK."""
     robot = hdl.trace.robot
     a, b = hdl.trace.arrays(), flt.trace.arrays()
@@ -71,7 +95,8 @@ def compare_runs(hdl, flt, *, hdl_plan, float_ik_plan):
     ik_mm = np.linalg.norm(kinematics.tool_position(robot, hdl_plan.counts[:m] / cpu)
                            - kinematics.tool_position(robot, float_ik_plan.counts[:m] / cpu),
                            axis=1) * 1e3
-    bounds = position_bound(hdl_plan)
+    bounds = position_bound(hdl_plan, feedforward=None if ic_plan is None
+                            else _ff_bound_inputs(hdl.scenario, ic_plan))
     joints = []
     for i, joint in enumerate(robot.joints):
         d = dpos[:, i]
@@ -84,6 +109,7 @@ def compare_runs(hdl, flt, *, hdl_plan, float_ik_plan):
         })
     return {
         "scenario": hdl.scenario.name,
+        "feedforward": hdl.scenario.options.feedforward,
         "joints": joints,
         "max_joint_diff_counts": max(j["max_diff_counts"] for j in joints),
         "within_bound": all(j["max_diff_counts"] <= j["bound_counts"] for j in joints),
@@ -120,8 +146,12 @@ def _difference_plot(hdl, flt, path, title):
     return path
 
 
-def build_report(scenarios, out_dir, *, options=RunOptions(progress=False)):
+def build_report(scenarios, out_dir, *, options=RunOptions(progress=False), feedforward=None):
     """Run every scenario both ways; write ``report.md``, ``report.json`` and the figures.
+
+    ``feedforward``: the feedforward modes to run each scenario with (default: the
+    scenario's own); each gives a section of its own, named ``scenario`` for the first
+    mode and ``scenario-ff-MODE`` after it.
 
     Returns the report as a dict.
     """
@@ -131,7 +161,11 @@ def build_report(scenarios, out_dir, *, options=RunOptions(progress=False)):
     out_dir.mkdir(parents=True, exist_ok=True)
     sections, figures = [], {}
     bound = None
+    runs = []
     for scenario in scenarios:
+        for mode in feedforward or (scenario.options.feedforward,):
+            runs.append(replace(scenario, options=replace(scenario.options, feedforward=mode)))
+    for scenario in runs:
         robot = load_robot(scenario.robot)
         ic_plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop)
         bound = bound or controller_bound(ic_plan)
@@ -139,19 +173,28 @@ def build_report(scenarios, out_dir, *, options=RunOptions(progress=False)):
         flt = run_scenario(scenario, replace(options, controller="float"),
                            trajectory=hdl.trajectory)
         float_ik_plan = float_plan(scenario, robot, ic_plan)
-        figures_dir = out_dir / scenario.name
+        label = _label(scenario)
+        figures_dir = out_dir / label
         figures_dir.mkdir(exist_ok=True)
         write_trace(hdl.trace, figures_dir / "traces_hdl.csv")
         write_trace(flt.trace, figures_dir / "traces_float.csv")
         files = write_plots(hdl.trace, figures_dir, title=f"{scenario.name} (gateware)")
-        files.append(_difference_plot(hdl, flt, figures_dir / "difference.png", scenario.name))
-        figures[scenario.name] = [str(p.relative_to(out_dir)) for p in files]
-        sections.append(compare_runs(hdl, flt, hdl_plan=hdl.trajectory,
-                                     float_ik_plan=float_ik_plan))
+        files.append(_difference_plot(hdl, flt, figures_dir / "difference.png", label))
+        figures[label] = [str(p.relative_to(out_dir)) for p in files]
+        section = compare_runs(hdl, flt, hdl_plan=hdl.trajectory, float_ik_plan=float_ik_plan,
+                               ic_plan=ic_plan)
+        section["label"] = label
+        sections.append(section)
     report = {"bound": bound, "scenarios": sections, "figures": figures}
     (out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out_dir / "report.md").write_text(_markdown(report))
     return report
+
+
+def _label(scenario):
+    """A report section's name: the scenario, with its feedforward mode unless off."""
+    mode = scenario.options.feedforward
+    return scenario.name if mode == "off" else f"{scenario.name}-ff-{mode}"
 
 
 def _markdown(report):
@@ -171,7 +214,10 @@ def _markdown(report):
         "drifted by a fraction of a count, one controller may see a count a tick before the "
         "other, which shifts its response by up to one position-loop period: the stated bound "
         "per joint is 1 + v/rate counts, v the joint's peak commanded speed and rate the "
-        "position-loop rate (762.9 Hz).",
+        "position-loop rate (762.9 Hz). With speed feedforward the speed reference carries two "
+        "more roundings (the firmware's speed to FF_CMD, the term to the speed reference's LSB), "
+        "a speed offset of at most (ff_gain + 1)/2 LSB that the position loop holds with an "
+        "error of that offset over its gain: the bound grows by its ceiling.",
         "",
         "| scenario | max joint diff (counts) | rms (counts, worst joint) | max Cartesian diff (mm) "
         "| IK max diff (counts) | IK max diff (mm) | gateware max tracking error (mm) "
@@ -180,12 +226,12 @@ def _markdown(report):
     ]
     for s in report["scenarios"]:
         rms = max(j["rms_diff_counts"] for j in s["joints"])
-        lines.append(f"| {s['scenario']} | {s['max_joint_diff_counts']:.0f} | {rms:.2f} | "
+        lines.append(f"| {s['label']} | {s['max_joint_diff_counts']:.0f} | {rms:.2f} | "
                      f"{s['max_cartesian_diff_mm']:.3f} | {s['ik_max_diff_counts']:.2f} | "
                      f"{s['ik_max_diff_mm']:.4f} | {s['hdl']['max_cartesian_error_mm']:.3f} | "
                      f"{s['float']['max_cartesian_error_mm']:.3f} |")
     for s in report["scenarios"]:
-        lines += ["", f"## {s['scenario']}", "",
+        lines += ["", f"## {s['label']}", "",
                   "| joint | max diff (counts) | bound (counts) | rms diff (counts) "
                   "| IK max diff (counts) |",
                   "|---|---|---|---|---|"]
@@ -196,6 +242,6 @@ def _markdown(report):
         lines += ["", "Saturations and overflows seen by the gateware (position ticks): "
                   + (", ".join(f"{k} x{v}" for k, v in faults.items()) if faults else "none"),
                   ""]
-        for fig in report["figures"][s["scenario"]]:
+        for fig in report["figures"][s["label"]]:
             lines.append(f"![{fig}]({fig})")
     return "\n".join(lines) + "\n"

@@ -305,6 +305,12 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks):
             driver.set_position(n, trajectory.counts[0][n])
         driver.clear_faults()
         driver.configure_axes(scenario.gains)
+        ff_mode = scenario.options.feedforward
+        for n in range(robot.dof):
+            driver.configure_feedforward(n, ff_mode, scenario.options.feedforward_gain)
+        # The firmware's feedforward: each sample's planned speed, counts per speed period.
+        ff_speeds = (trajectory.feedforward() / plan.timer.speed_hz
+                     if ff_mode == "firmware" else None)
         hooks.arm(driver, plan)
         for n in range(robot.dof):
             driver.enable(n, "position")
@@ -350,10 +356,12 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks):
                             pos=pos, speed=spd, duty=duty, q=state.q, current=state.current,
                             xyz_cmd=_cartesian(robot, trajectory,
                                                min(jprev, len(trajectory.counts) - 1)))
+                    jk = min(j, len(trajectory.counts) - 1)
                     setpoints = hooks.tick(k - settle_ticks, driver, engine,
-                                           trajectory.counts[min(j, len(trajectory.counts) - 1)])
+                                           trajectory.counts[jk])
                     if setpoints is not None:
-                        driver.write_setpoints(setpoints)
+                        driver.write_setpoints(
+                            setpoints, None if ff_speeds is None else ff_speeds[jk])
                     k += 1
                 coupling.step()
                 if announce and engine.cycle - cycle_start >= CALIBRATION_CYCLES:
@@ -397,7 +405,11 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
         trajectory = float_plan(scenario, robot, plan)
     duration = options.duration or scenario.duration
     plant.reset(_start_pose(robot, trajectory.counts[0]))
-    cascades = float_cascades(plan, scenario.gains)
+    ff_mode = scenario.options.feedforward
+    cascades = float_cascades(plan, scenario.gains, feedforward=ff_mode,
+                              ff_gain=scenario.options.feedforward_gain)
+    ff_speeds = (trajectory.feedforward() / plan.timer.speed_hz if ff_mode == "firmware"
+                 else np.zeros_like(trajectory.counts))
     scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
     counts0 = np.floor(plant.state.theta_m * scales)
     for c, cascade in zip(counts0, cascades):
@@ -440,7 +452,8 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
                         speed=[c.speed for c in cascades], duty=applied.copy(), q=state.q,
                         current=state.current, xyz_cmd=_cartesian(robot, trajectory, jprev))
                 for n, cascade in enumerate(cascades):
-                    cascade.pos_tick(counts[n], np.rint(trajectory.counts[j][n]))
+                    cascade.pos_tick(counts[n], np.rint(trajectory.counts[j][n]),
+                                     ff_speeds[j][n])
                 k += 1
             while next_speed < cycle + quantum:
                 for n, cascade in enumerate(cascades):

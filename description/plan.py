@@ -589,6 +589,10 @@ class AxisPlan:
         Give the axis the inner PI current loop; the speed loop then commands a current.
     current_limit : int
         Current reference limit in ADC counts (current loop only).
+    pos_ratio : int
+        Speed ticks per position tick (the loop timer's, :attr:`TimerPlan.pos_ratio`): the
+        feedforward the IC computes, a position command's difference per position tick, is
+        a speed in counts per ``pos_ratio`` speed periods. A power of two in [1, 256].
 
     Attributes
     ----------
@@ -609,6 +613,7 @@ class AxisPlan:
     cur_scale_log2: int = 0
     current_loop: bool = False
     current_limit: int = 1800
+    pos_ratio: int = 2
     pwm: PWMPlan = field(init=False, repr=False, compare=False)
     qep: QEPPlan = field(init=False, repr=False, compare=False)
     speed_estimator: SpeedPlan = field(init=False, repr=False, compare=False)
@@ -625,6 +630,12 @@ class AxisPlan:
         if not 1 <= self.speed_width <= SPEED_REF_FORMAT.int_bits + 1:
             raise ValueError(f"speed_width must be in [1, {SPEED_REF_FORMAT.int_bits + 1}], "
                              f"not {self.speed_width!r}")
+        ratio = self.pos_ratio
+        if (isinstance(ratio, bool) or not isinstance(ratio, int) or not 1 <= ratio <= 256
+                or ratio & (ratio - 1)):
+            raise ValueError(f"pos_ratio must be a power of two in [1, 256] speed ticks per "
+                             f"position tick (the IC's feedforward divides by it with a "
+                             f"shift), not {ratio!r}")
         current_loop = bool(self.current_loop)
         if current_loop and not (isinstance(self.current_limit, int)
                                  and 1 <= self.current_limit <= CURRENT_FORMAT.max_raw):
@@ -651,6 +662,19 @@ class AxisPlan:
         """Whether the axis's loops are pipelined (:meth:`ClockPlan.loop_pipelined`: above
         :data:`DEFAULT_CLOCK_HZ`) and the duty is registered once more before the PWM."""
         return self.clk_freq > DEFAULT_CLOCK_HZ
+
+    @property
+    def speed_ref_latency(self):
+        """Cycles from a position tick to the new speed reference of a lone axis: the
+        position loop's latency and one for the feedforward sum's register."""
+        return self.pos_loop.latency + 1
+
+    @property
+    def ff_delta_shift(self):
+        """Left shift that turns a position command's difference per position tick (counts)
+        into the speed-reference format (counts per speed period, ``SPEED_REF_FORMAT``'s
+        fraction bits): ``frac_bits - log2(pos_ratio)``."""
+        return SPEED_REF_FORMAT.frac_bits - (self.pos_ratio.bit_length() - 1)
 
     @property
     def duty_format(self):
@@ -786,16 +810,18 @@ class ICPlan:
         if unknown:
             raise TypeError(f"unknown axis parameter {unknown[0]!r}; the axis takes "
                             f"{', '.join(_AXIS_FIELDS)}")
-        axis = AxisPlan(clk_freq, current_loop=current_loop,
-                        **{**clock.axis_defaults(bool(current_loop)), **axis_kwargs})
         if speed_log2 is None:
             speed_log2 = clock.speed_log2
         timer = TimerPlan(clk_freq, speed_log2=speed_log2, pos_ratio=pos_ratio)
-        # The position loop's new speed reference must be out before the speed loop samples
-        # it, one cycle after the speed tick.
-        if timer.pos_lead < axis.pos_loop.latency:
+        axis = AxisPlan(clk_freq, current_loop=current_loop, pos_ratio=timer.pos_ratio,
+                        **{**clock.axis_defaults(bool(current_loop)), **axis_kwargs})
+        # The position loop's new speed reference (its output plus the feedforward,
+        # registered one cycle later) must be out before the speed loop samples it, one
+        # cycle after the speed tick.
+        if timer.pos_lead < axis.speed_ref_latency:
             raise ValueError(f"the loop timer's pos_lead ({timer.pos_lead} cycles) must be "
-                             f">= the position loop latency ({axis.pos_loop.latency})")
+                             f">= the speed reference's latency ({axis.speed_ref_latency}: "
+                             f"the position loop's and one cycle for the feedforward sum)")
         ik_regs = ()
         if robot is not None:
             ik_regs = ik_registers(dof=robot.dof, kinematics=robot.kinematics)

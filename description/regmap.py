@@ -30,7 +30,7 @@ from .formats import (ANGLE_FORMAT, CURRENT_FORMAT, FERR_LIMIT_FORMAT, GAIN_FORM
 
 __all__ = [
     "Access", "Register", "Field", "RegisterMap", "AXIS_FAULT_FIELDS", "GLOBAL_FAULT_FIELDS", "AXIS_FAULTS", "GLOBAL_FAULTS", "AXIS_MODES",
-    "IC_ID", "GLOBAL_BASE", "IK_BASE", "AXIS_BASE", "AXIS_STRIDE",
+    "FF_SOURCES", "IC_ID", "GLOBAL_BASE", "IK_BASE", "AXIS_BASE", "AXIS_STRIDE",
     "POSITION_FORMAT", "SPEED_REF_FORMAT", "CURRENT_FORMAT", "ANGLE_FORMAT", "LENGTH_FORMAT",
     "ik_registers",
 ]
@@ -55,6 +55,11 @@ AXIS_STRIDE = 0x80
 #: Axis operating modes (CTRL.mode).
 AXIS_MODES = {"position": 0, "speed": 1, "duty": 2}
 
+#: Sources of an axis's speed feedforward (CTRL.ff): none; FF_CMD, written by the firmware
+#: before each POS_CMD and taken with it; or the IC's own difference of successive position
+#: commands at the position ticks.
+FF_SOURCES = {"off": 0, "firmware": 1, "ic": 2}
+
 #: Sticky per-axis fault bits (axis FAULT and TRIP_MASK), in bit order.
 AXIS_FAULTS = (
     ("pos_sat", "position-loop output (speed reference) clipped"),
@@ -70,6 +75,7 @@ AXIS_FAULTS = (
     ("following", "|POS_CMD - POSITION| over FERR_LIMIT for FERR_TIME position ticks"),
     ("stall", "duty at +/- duty_max with |SPEED| <= 1 for STALL_TIME position ticks"),
     ("overcurrent", "|current sample| over OC_LIMIT (current-loop ICs only)"),
+    ("ff_sat", "speed feedforward term, or the speed reference with it, clipped"),
     ("tripped", "a fault in TRIP_MASK disabled the axis (clear FAULT to re-arm)"),
 )
 
@@ -181,12 +187,14 @@ GLOBAL_REGISTERS = (
 
 def axis_registers(*, current_loop, duty_format, gain_format=GAIN_FORMAT):
     regs = [
-        Register("CTRL", 0x00, Access.RW, "axis control", width=6, fields=(
+        Register("CTRL", 0x00, Access.RW, "axis control", width=8, fields=(
             ("enable", 0, 1, "1: PWM runs and loops close; 0: all gates off, loops reset"),
             ("brake", 1, 1, "1: both low sides on (dynamic brake), loops reset"),
             ("mode", 2, 2, "0 position, 1 speed, 2 duty (3 is saturated to 2 with a cfg fault)"),
             ("hold", 4, 1, "hold the loop integrators at zero"),
             ("index_clear", 5, 1, "write 1: clear the index latch (reads 0)"),
+            ("ff", 6, 2, "speed feedforward: 0 off, 1 FF_CMD, 2 the IC's difference of "
+             "successive POS_CMD (3 is saturated to 2 with a cfg fault)"),
         )),
         Register("POS_CMD", 0x04, Access.RW, "position command (position mode), counts",
                  fmt=POSITION_FORMAT),
@@ -245,6 +253,12 @@ def axis_registers(*, current_loop, duty_format, gain_format=GAIN_FORMAT):
         regs.append(Register("OC_LIMIT", 0x60, Access.RW, "overcurrent limit on |CURRENT|, "
                              "ADC counts (0: trip off; current-loop ICs only)",
                              fmt=OC_LIMIT_FORMAT))
+    regs += [
+        Register("FF_CMD", 0x64, Access.RW, "speed feedforward (CTRL.ff = 1), counts/speed "
+                 "period; taken by the next POS_CMD write", fmt=SPEED_REF_FORMAT),
+        Register("FF_GAIN", 0x68, Access.RW, "speed feedforward gain (1.0: full feedforward)",
+                 fmt=gain_format),
+    ]
     return tuple(regs)
 
 

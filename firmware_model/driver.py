@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from description.errors import MotionICError
 from description.fixed import Rounding
 from description.regmap import (
-    ANGLE_FORMAT, AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, Access, RegisterMap,
+    ANGLE_FORMAT, AXIS_FAULTS, AXIS_MODES, FF_SOURCES, GLOBAL_FAULTS, IC_ID, Access,
+    RegisterMap,
 )
 
 
@@ -234,6 +235,8 @@ class ICDriver:
         self._ik_inputs = tuple(reg.name for reg in regmap.ik_registers
                                 if reg.access is Access.RW and reg.fmt is not None)
         self._ik_dof = sum(1 for reg in regmap.ik_registers if reg.name.startswith("COUNTS"))
+        #: Each axis's feedforward source (CTRL.ff), written with every CTRL the driver writes.
+        self._ff = [FF_SOURCES["off"]] * regmap.n_axes
 
     # ------------------------------------------------------------------ raw access
     @property
@@ -444,6 +447,37 @@ class ICDriver:
         for reg, value in values.items():
             self.write(p + reg, int(value))
 
+    def configure_feedforward(self, n, source="off", gain=1.0):
+        """Choose axis ``n``'s speed feedforward and load its gain.
+
+        Parameters
+        ----------
+        source : str
+            A key of :data:`description.regmap.FF_SOURCES`: ``"off"``; ``"firmware"``, the
+            speeds :meth:`write_setpoints` writes with each position command; ``"ic"``, the
+            IC's own difference of successive position commands.
+        gain : float
+            ``FF_GAIN``, in its register's format (1.0: the whole feedforward).
+
+        The source takes effect with the next :meth:`enable` of the axis (it is a field of
+        ``CTRL``); the gain at once.
+
+        Raises
+        ------
+        DriverError
+            An unknown source, or a gain outside its format (the message names both).
+        """
+        p = self._axis(n)
+        if source not in FF_SOURCES:
+            raise DriverError(f"axis {n} feedforward source must be one of "
+                              f"{', '.join(FF_SOURCES)}, not {source!r}")
+        try:
+            raw = self.regmap.register(p + "FF_GAIN").fmt.quantize(f"axis {n} ff_gain", gain)
+        except ValueError as exc:
+            raise DriverError(str(exc)) from None
+        self.write(p + "FF_GAIN", raw)
+        self._ff[n] = FF_SOURCES[source]
+
     def enable(self, n, mode="position", *, hold=False):
         """Close the loops of axis ``n`` in ``mode`` (a key of :data:`description.regmap.AXIS_MODES`).
 
@@ -454,7 +488,7 @@ class ICDriver:
             raise DriverError(f"axis {n} mode must be one of {', '.join(AXIS_MODES)}, "
                               f"not {mode!r}")
         self.write(p + "CTRL", self._ctrl_word(enable=1, mode=AXIS_MODES[mode],
-                                               hold=int(bool(hold))))
+                                               hold=int(bool(hold)), ff=self._ff[n]))
 
     def disable(self, n):
         """Open the loops of axis ``n``: all gates off, loops reset."""
@@ -490,9 +524,12 @@ class ICDriver:
         p = self._axis(n)
         self.write(p + "POS_LOAD", self._counts(n, "position preset", counts))
 
-    def write_setpoints(self, counts_per_axis):
+    def write_setpoints(self, counts_per_axis, feedforward=None):
         """Write one position command per axis (one position-loop sample of a trajectory).
 
+        ``feedforward``, one speed per axis in counts per speed period, is written to
+        ``FF_CMD`` before each axis's ``POS_CMD``, which the IC takes it with (an axis whose
+        source is ``"firmware"`` adds it, times ``FF_GAIN``, to its position loop's output).
         Every value is checked before the first write, so a bad sample moves no axis.
         """
         values = list(counts_per_axis)
@@ -500,7 +537,23 @@ class ICDriver:
             raise DriverError(f"write_setpoints needs {self.n_axes} values (one per axis), "
                               f"got {len(values)}")
         raws = [self._counts(n, "position command", c) for n, c in enumerate(values)]
+        ff_raws = None
+        if feedforward is not None:
+            speeds = list(feedforward)
+            if len(speeds) != self.n_axes:
+                raise DriverError(f"feedforward needs {self.n_axes} values (one per axis), "
+                                  f"got {len(speeds)}")
+            fmt = self.regmap.register("axis0.FF_CMD").fmt
+            ff_raws = []
+            for n, v in enumerate(speeds):
+                try:
+                    ff_raws.append(fmt.quantize(f"axis {n} feedforward (counts/speed period)",
+                                                v))
+                except ValueError as exc:
+                    raise DriverError(str(exc)) from None
         for n, raw in enumerate(raws):
+            if ff_raws is not None:
+                self.write(f"axis{n}.FF_CMD", ff_raws[n])
             self.write(f"axis{n}.POS_CMD", raw)
 
     # ------------------------------------------------------------------ state

@@ -140,6 +140,9 @@ class JointTrajectory:
         Commanded joint acceleration, counts/s^2, where the profile defines it.
     cartesian : ndarray, shape (T, 3), or None
         Commanded tool point, mm (Cartesian paths).
+    smooth : bool
+        The commands follow a motion with a finite speed (not a step): see
+        :meth:`feedforward`.
     """
 
     times: np.ndarray
@@ -148,6 +151,22 @@ class JointTrajectory:
     velocity: np.ndarray | None = None
     acceleration: np.ndarray | None = None
     cartesian: np.ndarray | None = None
+    smooth: bool = True
+
+    def feedforward(self):
+        """The speed feedforward of each sample, counts/s, shape (T, dof).
+
+        Sample ``k``'s is the commanded motion's mean speed over the sample period that
+        ends at it, ``(counts[k] - counts[k - 1]) * rate_hz`` (0 for the first): the IC's
+        own feedforward (``CTRL.ff = ic``) is the same difference of the rounded commands.
+        For the trapezoid and quintic profiles it is their speed integrated over that
+        period; for the Cartesian paths, whose joints move linearly between IK points, the
+        slope of the segment. A step has no finite speed: a trajectory that is not
+        :attr:`smooth` gives zeros, and the position loop alone answers it.
+        """
+        if not self.smooth:
+            return np.zeros_like(self.counts)
+        return np.diff(self.counts, axis=0, prepend=self.counts[:1]) * self.rate_hz
 
     @property
     def dof(self):
@@ -183,7 +202,8 @@ class JointTrajectory:
             rate_hz=self.rate_hz,
             velocity=join(self.velocity, other.velocity),
             acceleration=join(self.acceleration, other.acceleration),
-            cartesian=join(self.cartesian, other.cartesian))
+            cartesian=join(self.cartesian, other.cartesian),
+            smooth=self.smooth and other.smooth)
 
 
 @dataclass(frozen=True)
@@ -391,7 +411,7 @@ def square_wave(start, amplitude, *, period, duration, rate_hz, delay=0.0):
     phase = np.floor((times - delay) / (0.5 * period))
     sign = np.where(times < delay, 0.0, np.where(phase % 2 == 0, 1.0, -1.0))
     return JointTrajectory(times=times, counts=start + np.outer(sign, amplitude),
-                           rate_hz=float(rate_hz))
+                           rate_hz=float(rate_hz), smooth=False)
 
 
 def hold(position, *, duration, rate_hz, cartesian_mm=None):

@@ -69,7 +69,7 @@ from . import planner
 
 __all__ = [
     "ScenarioError", "AxisGains", "Pose", "StepSpec", "PTPSpec", "LineSpec", "CircleSpec",
-    "ScenarioOptions", "Scenario", "TRAJECTORY_KINDS", "IK_ENGINES",
+    "ScenarioOptions", "Scenario", "TRAJECTORY_KINDS", "IK_ENGINES", "FEEDFORWARD_MODES",
     "SEED_KP_POS", "SEED_SPEED_PI",
     "scenario_from_table", "load_scenario", "builtin_scenarios", "build_trajectory",
 ]
@@ -78,6 +78,8 @@ __all__ = [
 TRAJECTORY_KINDS = ("step", "ptp", "line", "circle")
 #: Who solves the Cartesian points of a scenario.
 IK_ENGINES = ("hdl", "float")
+#: Speed feedforward modes of a scenario (``options.feedforward``).
+FEEDFORWARD_MODES = ("off", "firmware", "ic")
 #: Point-to-point profiles.
 PTP_PROFILES = ("trapezoid", "quintic")
 
@@ -181,11 +183,20 @@ class ScenarioOptions:
         reference.
     current_loop : bool
         Build the IC with the inner PI current loop.
+    feedforward : str
+        The speed feedforward of every axis (:data:`FEEDFORWARD_MODES`): ``"off"``;
+        ``"firmware"``, the planned speed written with each position command; ``"ic"``,
+        the IC's own difference of successive commands. A scenario file's default is
+        ``"firmware"``, but ``"off"`` for a step (a step has no finite derivative).
+    feedforward_gain : float
+        ``FF_GAIN`` of every axis, in :data:`GAIN_FORMAT` (1.0: the whole feedforward).
     """
 
     elbow: int = 1
     ik: str = "hdl"
     current_loop: bool = False
+    feedforward: str = "off"
+    feedforward_gain: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -311,10 +322,10 @@ def _gains(t, dof, current_loop):
     return tuple(out)
 
 
-def _gain(g, key):
+def _gain(g, key, default=...):
     """A gain as its register holds it: a number in :data:`GAIN_FORMAT` (checked here, so
     that the file's field is named before any IC is built)."""
-    value = g.number(key, nonnegative=True)
+    value = g.number(key, default, nonnegative=True)
     try:
         GAIN_FORMAT.quantize(g.name(key), value)
     except ValueError as exc:
@@ -337,18 +348,23 @@ def scenario_from_table(table, path="scenario"):
         robot = load_robot(robot_name)
     except ValueError as exc:
         raise ScenarioError(f"{t.name('robot')}: {exc}") from None
+    trajectory = _trajectory(t.sub("trajectory"), robot)
     o = t.sub("options", {})
-    o.only(("elbow", "ik", "current_loop"))
+    o.only(("elbow", "ik", "current_loop", "feedforward", "feedforward_gain"))
     elbow = o.raw("elbow", 1)
     if isinstance(elbow, bool) or not isinstance(elbow, int) or elbow not in (1, -1):
         raise ScenarioError(f"{o.name('elbow')} must be 1 or -1, got {elbow!r}")
+    feedforward = o.text("feedforward", "off" if trajectory.kind == "step" else "firmware",
+                         choices=FEEDFORWARD_MODES)
     options = ScenarioOptions(elbow=elbow, ik=o.text("ik", "hdl", choices=IK_ENGINES),
-                              current_loop=o.flag("current_loop", False))
+                              current_loop=o.flag("current_loop", False),
+                              feedforward=feedforward,
+                              feedforward_gain=_gain(o, "feedforward_gain", 1.0))
     return Scenario(
         name=t.text("name"),
         robot=robot_name,
         duration=t.number("duration_s", positive=True),
-        trajectory=_trajectory(t.sub("trajectory"), robot),
+        trajectory=trajectory,
         gains=_gains(t, robot.dof, options.current_loop),
         options=options,
         description=t.text("description", ""))

@@ -20,11 +20,12 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
+from .fixed import Rounding, hdl_shift_round
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
 from .qep import QEP
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
-                                POSITION_FORMAT, SPEED_REF_FORMAT)
+                                FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT)
 from .plans import AxisPlan, Planned, plan_of
 from .registers import layout
 from .speed import SpeedEstimator
@@ -73,6 +74,13 @@ cur_scale_log2, current_loop, current_limit
         :data:`description.regmap.AXIS_MODES`.
     pos_cmd, spd_cmd, duty_cmd : In
         Commands for the position, speed and duty modes.
+    ff_source : In(2)
+        :data:`description.regmap.FF_SOURCES`: the speed feedforward added to the position
+        loop's output (position mode).
+    ff_cmd : In(SPEED_REF_FORMAT)
+        The firmware's feedforward, counts per speed period (``ff_source`` firmware).
+    ff_gain : In(UQ4.12)
+        Feedforward gain; 1.0 adds the whole feedforward.
     kp_pos, kp_spd, ki_spd, kp_cur, ki_cur : In(UQ4.12)
     load, load_value, index_clear : In
         Encoder preset and index-latch clear.
@@ -122,6 +130,8 @@ cur_scale_log2, current_loop, current_limit
             "pos_cmd": In(POSITION_FORMAT.shape),
             "spd_cmd": In(SPEED_REF_FORMAT.shape),
             "duty_cmd": In(self.duty_format.shape),
+            "ff_source": In(2), "ff_cmd": In(SPEED_REF_FORMAT.shape),
+            "ff_gain": In(GAIN_FORMAT.shape),
             "kp_pos": In(GAIN_FORMAT.shape), "kp_spd": In(GAIN_FORMAT.shape),
             "ki_spd": In(GAIN_FORMAT.shape),
             "load": In(1), "load_value": In(POSITION_FORMAT.shape), "index_clear": In(1),
@@ -226,17 +236,19 @@ cur_scale_log2, current_loop, current_limit
         in_speed = mode == AXIS_MODES["speed"]
         in_duty = mode == AXIS_MODES["duty"]
 
-        # Position loop -> speed reference.
+        # Position loop (+ speed feedforward) -> speed reference.
         speed_ref = Signal(SPEED_REF_FORMAT.shape)
+        pos_reset = loops_reset | ~in_position
         m.d.comb += [
             pos_loop.setpoint.eq(self.pos_cmd), pos_loop.feedback.eq(qep.position),
             pos_loop.kp.eq(self.kp_pos), pos_loop.strobe.eq(self.pos_tick),
-            pos_loop.reset.eq(loops_reset | ~in_position),
+            pos_loop.reset.eq(pos_reset),
         ]
+        position_ref, ff_event = self._feedforward(m, pos_loop, pos_reset)
         with m.If(in_speed):
             m.d.comb += speed_ref.eq(self.spd_cmd)
         with m.Else():
-            m.d.comb += speed_ref.eq(pos_loop.out)
+            m.d.comb += speed_ref.eq(position_ref)
         m.d.comb += self.speed_ref.eq(speed_ref)
 
         # Speed loop, evaluated when a fresh speed estimate is out.
@@ -302,6 +314,7 @@ cur_scale_log2, current_loop, current_limit
             events.qep_overflow.eq(qep.overflow),
             events.spd_overflow.eq(speed.overflow),
             events.cfg.eq(self.cfg_error),
+            events.ff_sat.eq(ff_event),
         ]
         self._trips(m, events, closed=closed, in_position=in_position, qep=qep, duty=duty)
 
@@ -314,6 +327,85 @@ cur_scale_log2, current_loop, current_limit
             tripped.eq(faults.fault[FAULT_BIT["tripped"]]),
         ]
         return m
+
+    def _feedforward(self, m, pos_loop, pos_reset):
+        """The speed reference of position mode: ``clip(out + term)``, registered one cycle
+        after the position loop's output, with ``term = clip(round(FF_GAIN * src))`` formed
+        from the source sampled at the position tick (:data:`FF_SOURCES`):
+
+        * ``firmware``: ``src = ff_cmd`` (counts per speed period, Q15.8);
+        * ``ic``: ``src = (pos_cmd - previous pos_cmd) << ff_delta_shift``, the command's
+          difference since the last tick of a closed position loop as a speed (0 at the
+          first tick after the loop closes, so that no stale command makes a jump);
+        * ``off``: ``src = 0``, and the speed reference is the loop's output.
+
+        Both clips are to the speed-reference format; either raises the ``ff_sat`` event
+        with the result. Returns the speed reference and the event.
+        """
+        plan = self._plan
+        fmt = SPEED_REF_FORMAT
+        limit = fmt.max_raw
+        gain_frac = GAIN_FORMAT.frac_bits
+        # |src| >= 2**(frac + int_bits_of_ref) saturates the term whatever the (non-zero)
+        # gain, so the source is clamped to 36 bits first without changing any result.
+        src_bits = fmt.width + gain_frac + 1
+        src_max = (1 << (src_bits - 1)) - 1
+        tick = self.pos_tick
+        source = self.ff_source
+        live = Signal(name="ff_live")           # the last tick's loop was closed
+        previous = Signal(POSITION_FORMAT.shape, name="ff_previous_cmd")
+        delta = Signal(signed(POSITION_FORMAT.width + 1 + plan.ff_delta_shift),
+                       name="ff_delta")
+        m.d.comb += delta.eq(Mux(live, self.pos_cmd - previous, 0) << plan.ff_delta_shift)
+        wanted = Mux(source == FF_SOURCES["ic"], delta,
+                     Mux(source == FF_SOURCES["firmware"], self.ff_cmd, 0))
+        src = Signal(signed(src_bits), name="ff_src")
+        on = Signal(name="ff_on")
+        with m.If(tick):
+            m.d.sync += [
+                src.eq(Mux(wanted > src_max, src_max, Mux(wanted < -src_max, -src_max, wanted))),
+                on.eq(source != FF_SOURCES["off"]),
+                previous.eq(self.pos_cmd), live.eq(~pos_reset),
+            ]
+        with m.If(pos_reset):
+            m.d.sync += live.eq(0)
+
+        gain = Signal.like(self.ff_gain, name="ff_gain_sampled")
+        with m.If(tick):
+            m.d.sync += gain.eq(self.ff_gain)
+        product_bits = src_bits + GAIN_FORMAT.width + 1
+        product = Signal(signed(product_bits), name="ff_product")
+        if plan.pipelined:
+            # Two limbs, each in a multiplier of its own, summed a cycle later.
+            lo = Signal(signed(18 + GAIN_FORMAT.width + 1), name="ff_product_lo")
+            hi = Signal(signed(src_bits - 18 + GAIN_FORMAT.width + 1), name="ff_product_hi")
+            m.d.sync += [lo.eq(src[:18] * gain), hi.eq(src[18:].as_signed() * gain),
+                         product.eq(lo + (hi << 18))]
+        else:
+            m.d.sync += product.eq(src * gain)
+        term = Signal(fmt.shape, name="ff_term")
+        term_clip = Signal(name="ff_term_clipped")
+        rounded = hdl_shift_round(product, gain_frac, Rounding.NEAREST)
+        if plan.pipelined:
+            # The rounding adder registered before the clip.
+            rounded_r = Signal(signed(product_bits - gain_frac + 1), name="ff_rounded")
+            m.d.sync += rounded_r.eq(rounded)
+            rounded = rounded_r
+        m.d.sync += [term.eq(Mux(rounded > limit, limit, Mux(rounded < -limit, -limit, rounded))),
+                     term_clip.eq(on & ((rounded > limit) | (rounded < -limit)))]
+
+        # The sum with the loop's new output, in the cycle that output appears.
+        ref = Signal(fmt.shape, name="position_speed_ref")
+        event = Signal(name="ff_sat_event")
+        total = pos_loop.out + term
+        sum_clip = (total > limit) | (total < -limit)
+        m.d.sync += event.eq(0)
+        with m.If(pos_loop.valid):
+            m.d.sync += [ref.eq(Mux(total > limit, limit, Mux(total < -limit, -limit, total))),
+                         event.eq(term_clip | sum_clip)]
+        with m.If(pos_reset):
+            m.d.sync += [ref.eq(0), event.eq(0)]
+        return ref, event
 
     def _trips(self, m, events, *, closed, in_position, qep, duty):
         """Following-error and stall trips, judged on the position-loop tick (the event one

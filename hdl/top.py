@@ -16,7 +16,8 @@ from .bus import RegisterBank, avalon_signature
 from .ik import IKPlan, ik_signature
 from .ik_folded import ik_unit
 from .registers import layout
-from description.regmap import AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULT_FIELDS, GLOBAL_FAULTS, IC_ID
+from description.regmap import (AXIS_FAULTS, AXIS_MODES, FF_SOURCES, GLOBAL_FAULT_FIELDS,
+                                GLOBAL_FAULTS, IC_ID)
 
 #: Bit index of each global fault, by name.
 GLOBAL_FAULT_BIT = {name: bit for bit, (name, _) in enumerate(GLOBAL_FAULTS)}
@@ -143,18 +144,23 @@ class _ICLogic(Planned):
         ctrl = Signal(layout(ctrl_reg, without=["index_clear"]), name=f"axis{n}_ctrl")
         mode_max = max(AXIS_MODES.values())
 
+        ff_max = max(FF_SOURCES.values())
+
         def write_ctrl(m, data):
             w = written(data[:written.size])
             too_big = w.mode > mode_max
+            ff_too_big = w.ff > ff_max
             m.d.sync += [ctrl.enable.eq(w.enable), ctrl.brake.eq(w.brake),
-                         ctrl.mode.eq(Mux(too_big, mode_max, w.mode)), ctrl.hold.eq(w.hold)]
+                         ctrl.mode.eq(Mux(too_big, mode_max, w.mode)), ctrl.hold.eq(w.hold),
+                         ctrl.ff.eq(Mux(ff_too_big, ff_max, w.ff))]
             m.d.comb += [axis.index_clear.eq(w.index_clear),
-                         cfg.eq(too_big | data[written.size:].any())]
+                         cfg.eq(too_big | ff_too_big | data[written.size:].any())]
         bank.action(p + "CTRL", write_ctrl)
         bank.read(p + "CTRL", ctrl.as_value())
         m.d.comb += [axis.enable.eq(ctrl.enable & ~watchdog_off),
                      axis.brake.eq(ctrl.brake),
-                     axis.mode.eq(ctrl.mode), axis.hold.eq(ctrl.hold)]
+                     axis.mode.eq(ctrl.mode), axis.hold.eq(ctrl.hold),
+                     axis.ff_source.eq(ctrl.ff)]
 
         stored = {"POS_CMD": axis.pos_cmd, "SPD_CMD": axis.spd_cmd, "DUTY_CMD": axis.duty_cmd,
                   "KP_POS": axis.kp_pos, "KP_SPD": axis.kp_spd, "KI_SPD": axis.ki_spd,
@@ -171,9 +177,23 @@ class _ICLogic(Planned):
             bank.store(p + name, reg, cfg, mirror=name != "POS_CMD" or not self._plan.has_ik)
             storage[name] = reg
 
-        # Trip limits: only the bus writes them, so they read from its memory.
+        # Speed feedforward: FF_CMD is taken by the axis with the next POS_CMD write, so
+        # the pair the firmware writes is consistent at the tick (an IK apply of POS_CMD
+        # leaves it as it is).
+        ff_shape = axis.ff_cmd.shape()
+        ff_written = Signal(ff_shape, name=f"axis{n}_ff_cmd")
+        bank.store(p + "FF_CMD", ff_written, cfg, mirror=True)
+        ff_taken = Signal(ff_shape, name=f"axis{n}_ff_cmd_taken")
+        pos_written = Signal(name=f"axis{n}_pos_cmd_taken")
+        bank.on_write(p + "POS_CMD", pos_written)
+        with m.If(pos_written):
+            m.d.sync += ff_taken.eq(ff_written)
+        m.d.comb += axis.ff_cmd.eq(ff_taken)
+
+        # Trip limits and the feedforward gain: only the bus writes them, so they read from
+        # its memory.
         limits = {"FERR_LIMIT": axis.ferr_limit, "FERR_TIME": axis.ferr_time,
-                  "STALL_TIME": axis.stall_time}
+                  "STALL_TIME": axis.stall_time, "FF_GAIN": axis.ff_gain}
         if self._plan.current_loop:
             limits["OC_LIMIT"] = axis.oc_limit
         for name, port in limits.items():

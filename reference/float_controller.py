@@ -5,7 +5,9 @@ Same structure, same sample instants, same gains, same limits, same anti-windup 
 the gateware, and no quantization:
 
 * P position loop at every position tick: ``speed_ref = clip(Gp * (command - position))``
-  in counts per speed period, ``|speed_ref| <=`` the largest Q15.8 speed reference;
+  in counts per speed period, ``|speed_ref| <=`` the largest Q15.8 speed reference; with
+  speed feedforward ``speed_ref = clip(clip(Gp * e) + clip(Gf * v))``, ``v`` the firmware's
+  planned speed or the difference of successive commands over ``pos_ratio`` speed periods;
 * PI speed loop at every speed tick on ``speed = position - previous position`` (counts per
   speed period, saturated like the gateware's estimator): output the duty in PWM counts,
   ``|duty| <= duty_max`` (or, with the current loop, a current reference in ADC counts);
@@ -40,6 +42,9 @@ sample for sample.
 """
 
 from dataclasses import dataclass
+
+from description.formats import GAIN_FORMAT
+from description.regmap import FF_SOURCES
 
 
 __all__ = ["FloatLoopStep", "FloatPI", "FloatCascade", "float_cascades"]
@@ -157,6 +162,12 @@ class FloatCascade:
         Cycles by which this axis's loops answer later than a lone axis's
         (:meth:`description.plan.ICPlan.loop_offset`: the shared servo takes the axes in
         turn); it adds to the latencies below.
+    feedforward : str
+        The speed feedforward source (a key of :data:`description.regmap.FF_SOURCES`):
+        ``"off"``, ``"firmware"`` (the speed :meth:`pos_tick` is given) or ``"ic"`` (the
+        difference of successive commands at closed ticks, as the IC forms it).
+    ff_gain : float
+        Feedforward gain register value, rounded to its format with ``register_gains``.
 
     Attributes
     ----------
@@ -176,7 +187,7 @@ class FloatCascade:
     """
 
     def __init__(self, axis, kp_pos, kp_spd, ki_spd, kp_cur=None, ki_cur=None, *,
-                 register_gains=True, offset=0):
+                 register_gains=True, offset=0, feedforward="off", ff_gain=1.0):
         has_cur = axis.cur_loop is not None
         if has_cur and (kp_cur is None or ki_cur is None):
             raise ValueError("kp_cur and ki_cur are required: the axis has the current loop")
@@ -192,6 +203,14 @@ class FloatCascade:
                                 register_gains=register_gains)
         self.cur_loop = (FloatPI(axis.cur_loop, kp_cur, ki_cur, name="current loop",
                                  register_gains=register_gains) if has_cur else None)
+        if feedforward not in FF_SOURCES:
+            raise ValueError(f"feedforward must be one of {', '.join(FF_SOURCES)}, "
+                             f"not {feedforward!r}")
+        self.feedforward = feedforward
+        if register_gains:
+            ff_gain = GAIN_FORMAT.from_raw(GAIN_FORMAT.quantize("feedforward gain", ff_gain))
+        self.ff_gain = float(ff_gain)
+        self._pos_ratio = axis.pos_ratio
         fmt = axis.speed_estimator.speed_format
         self._speed_min, self._speed_max = fmt.min, fmt.max
         self.reset()
@@ -204,7 +223,7 @@ class FloatCascade:
     @property
     def position_latency(self):
         """Cycles from a position tick to the gateware's new speed reference."""
-        return self._axis.pos_loop.latency + self._offset
+        return self._axis.speed_ref_latency + self._offset
 
     @property
     def current_latency(self):
@@ -226,13 +245,27 @@ class FloatCascade:
         self.current_ref = 0.0 if self.cur_loop is not None else None
         self.duty = 0.0
         self.events = {}
+        self._last_command = None
 
-    def pos_tick(self, position, command):
-        """Position loop on the position sample of this tick; returns the speed reference,
-        counts per speed period."""
+    def pos_tick(self, position, command, feedforward=0.0):
+        """Position loop on the position sample of this tick, plus the speed feedforward;
+        returns the speed reference, counts per speed period.
+
+        ``feedforward`` is the firmware's speed, counts per speed period (used with
+        ``feedforward="firmware"``)."""
         step = self.pos_loop.step(command, position)
-        self.speed_ref = step.out
-        self.events = {"pos_sat": step.sat}
+        if self.feedforward == "ic":
+            last = self._last_command
+            v = 0.0 if last is None else (float(command) - last) / self._pos_ratio
+        elif self.feedforward == "firmware":
+            v = float(feedforward)
+        else:
+            v = 0.0
+        self._last_command = float(command)
+        limit = self.pos_loop.out_limit
+        term, term_sat = _clip(self.ff_gain * v, limit)
+        self.speed_ref, sum_sat = _clip(step.out + term, limit)
+        self.events = {"pos_sat": step.sat, "ff_sat": term_sat or sum_sat}
         return self.speed_ref
 
     def speed_tick(self, position, speed_ref=None):
@@ -286,7 +319,7 @@ class FloatCascade:
         return self.cur_loop.bound([speed_out] * int(current_ticks))
 
 
-def float_cascades(plan, gains, *, register_gains=True):
+def float_cascades(plan, gains, *, register_gains=True, feedforward="off", ff_gain=1.0):
     """One :class:`FloatCascade` per axis of the IC of ``plan``.
 
     Parameters
@@ -298,6 +331,8 @@ def float_cascades(plan, gains, *, register_gains=True):
         ``ki_cur``).
     register_gains : bool
         See :class:`FloatPI`.
+    feedforward, ff_gain
+        Every axis's speed feedforward, see :class:`FloatCascade`.
 
     Returns
     -------
@@ -312,5 +347,6 @@ def float_cascades(plan, gains, *, register_gains=True):
     if len(gains) != plan.n_axes:
         raise ValueError(f"gains must hold one set per axis ({plan.n_axes}), got {len(gains)}")
     return tuple(FloatCascade(plan.axis, g.kp_pos, g.kp_spd, g.ki_spd, g.kp_cur, g.ki_cur,
-                              register_gains=register_gains, offset=plan.loop_offset(n))
+                              register_gains=register_gains, offset=plan.loop_offset(n),
+                              feedforward=feedforward, ff_gain=ff_gain)
                  for n, g in enumerate(gains))

@@ -7,8 +7,9 @@ the evaluation has finished: speed estimate, speed reference and duty.
 
 from dataclasses import dataclass
 
-from hdl.fixed import saturate_int
-from description.regmap import AXIS_MODES, SPEED_REF_FORMAT
+from hdl.fixed import Rounding, saturate_int, shift_round
+from description.formats import GAIN_FORMAT
+from description.regmap import AXIS_MODES, FF_SOURCES, SPEED_REF_FORMAT
 
 from .loops import PIModel
 
@@ -24,10 +25,17 @@ class AxisState:
     spd_sat: bool
     spd_windup: bool
     pos_sat: bool
+    ff_sat: bool = False
 
 
 class AxisModel:
-    """Integer cascade: speed = count difference, P position loop, PI speed loop.
+    """Integer cascade: speed = count difference, P position loop plus speed feedforward,
+    PI speed loop.
+
+    The speed reference of position mode is ``clip(out + term)`` with
+    ``term = clip(round(ff_gain * src / 2**12))`` and ``src`` the firmware's ``ff_cmd``, or
+    the command's difference since the last closed tick shifted by ``ff_delta_shift`` (see
+    :meth:`hdl.axis.Axis._feedforward`); both clips to the speed-reference format.
 
     Parameters
     ----------
@@ -44,6 +52,8 @@ class AxisModel:
         self.spd_loop = PIModel.like(axis.spd_loop)
         self.speed_format = axis.speed_estimator.speed_format
         self.duty_max = axis.pwm.duty_max
+        plan = getattr(axis, "plan", axis)
+        self.ff_delta_shift = plan.ff_delta_shift
         self.reset()
 
     def reset(self):
@@ -53,17 +63,34 @@ class AxisModel:
         self.speed = 0
         self.p_out = 0
         self.duty_loop = 0
-        self.flags = dict(pos_sat=False, spd_sat=False, spd_windup=False)
+        self.last_cmd = None        # the command of the last closed tick
+        self.flags = dict(pos_sat=False, spd_sat=False, spd_windup=False, ff_sat=False)
 
-    def pos_tick(self, *, position, pos_cmd, kp_pos, closed=True, mode=AXIS_MODES["position"]):
+    def pos_tick(self, *, position, pos_cmd, kp_pos, closed=True, mode=AXIS_MODES["position"],
+                 ff_source=FF_SOURCES["off"], ff_cmd=0, ff_gain=0):
         """One position-loop strobe."""
         if not closed or mode != AXIS_MODES["position"]:
             self.p_out = 0
-            self.flags["pos_sat"] = False
+            self.last_cmd = None
+            self.flags.update(pos_sat=False, ff_sat=False)
             return
         step = self.pos_loop.step(pos_cmd, position, kp_pos)
-        self.p_out = step.out
+        if ff_source == FF_SOURCES["ic"]:
+            delta = 0 if self.last_cmd is None else pos_cmd - self.last_cmd
+            src = delta << self.ff_delta_shift
+        elif ff_source == FF_SOURCES["firmware"]:
+            src = ff_cmd
+        else:
+            src = 0
+        self.last_cmd = pos_cmd
+        limit = SPEED_REF_FORMAT.max_raw
+        term = shift_round(ff_gain * src, GAIN_FORMAT.frac_bits, Rounding.NEAREST)
+        term_clip = abs(term) > limit
+        term = max(-limit, min(limit, term))
+        total = step.out + term
+        self.p_out = max(-limit, min(limit, total))
         self.flags["pos_sat"] = step.sat
+        self.flags["ff_sat"] = term_clip or abs(total) > limit
 
     def speed_ref(self, *, mode, spd_cmd):
         return spd_cmd if mode == AXIS_MODES["speed"] else self.p_out
@@ -85,16 +112,24 @@ class AxisModel:
         duty = duty_cmd if mode == AXIS_MODES["duty"] else self.duty_loop
         return AxisState(speed=self.speed, speed_ref=ref, duty=duty if closed else 0,
                          spd_sat=self.flags["spd_sat"], spd_windup=self.flags["spd_windup"],
-                         pos_sat=self.flags["pos_sat"])
+                         pos_sat=self.flags["pos_sat"], ff_sat=self.flags["ff_sat"])
 
 
-def random_program(seed, periods, *, gain_format, duty_max, max_step=40):
+def random_program(seed, periods, *, gain_format, duty_max, max_step=40, feedforward=False):
     """Random stimulus for comparing an axis with :class:`AxisModel`: one dict per loop
     period (encoder move in counts, mode, enable, commands and gains), covering every mode,
-    enable toggling, saturating gains and direction changes."""
+    enable toggling, saturating gains and direction changes.
+
+    With ``feedforward`` each period also sets ``ff_source``, ``ff_cmd`` and ``ff_gain``
+    (every source, gains up to the format's largest, commands and command steps that clip
+    the term and the sum), drawn from a stream of their own: the other fields are the same
+    as without."""
     import random
 
     rng = random.Random(seed)
+    ff_rng = random.Random(seed + 0x5EED)
+    ff = dict(ff_source=FF_SOURCES["off"], ff_cmd=0, ff_gain=0)
+    limit = SPEED_REF_FORMAT.max_raw
     program = []
     position = 0
     mode, enable = AXIS_MODES["position"], True
@@ -113,13 +148,26 @@ def random_program(seed, periods, *, gain_format, duty_max, max_step=40):
             kp_pos = rng.choice([gain_format.max_raw, rng.randint(0, gain_format.max_raw)])
         if rng.random() < 0.2:
             pos_cmd = rng.choice([rng.randint(-5000, 5000), rng.randint(-(1 << 30), 1 << 30)])
+        if feedforward:
+            if ff_rng.random() < 0.15:
+                ff["ff_source"] = ff_rng.choice(list(FF_SOURCES.values()))
+            if ff_rng.random() < 0.15:
+                ff["ff_gain"] = ff_rng.choice([0, gain_format.max_raw,
+                                               gain_format.quantize("ff_gain", 1.0),
+                                               ff_rng.randint(0, gain_format.max_raw)])
+            ff["ff_cmd"] = ff_rng.choice([ff_rng.randint(-(40 << 8), 40 << 8),
+                                          ff_rng.randint(-limit, limit), limit, -limit])
+            if ff_rng.random() < 0.7:
+                # A command near the position: the loop's output stays inside its limit and
+                # the IC's difference is a moderate feedforward.
+                pos_cmd = position + ff_rng.randint(-300, 300)
         delta = rng.randint(-max_step, max_step)
         position += delta
         program.append(dict(
             delta=delta, position=position, mode=mode, enable=enable, pos_cmd=pos_cmd,
             spd_cmd=rng.randint(-(40 << SPEED_REF_FORMAT.frac_bits), 40 << SPEED_REF_FORMAT.frac_bits),
             duty_cmd=rng.randint(-duty_max, duty_max),
-            kp_pos=kp_pos, kp_spd=kp_spd, ki_spd=ki_spd))
+            kp_pos=kp_pos, kp_spd=kp_spd, ki_spd=ki_spd, **ff))
     return program
 
 
@@ -130,7 +178,9 @@ def expected(axis, program):
     for step in program:
         closed = step["enable"]
         model.pos_tick(position=step["position"], pos_cmd=step["pos_cmd"],
-                       kp_pos=step["kp_pos"], closed=closed, mode=step["mode"])
+                       kp_pos=step["kp_pos"], closed=closed, mode=step["mode"],
+                       ff_source=step.get("ff_source", FF_SOURCES["off"]),
+                       ff_cmd=step.get("ff_cmd", 0), ff_gain=step.get("ff_gain", 0))
         states.append(model.speed_tick(position=step["position"], kp_spd=step["kp_spd"],
                                        ki_spd=step["ki_spd"], mode=step["mode"],
                                        spd_cmd=step["spd_cmd"], duty_cmd=step["duty_cmd"],

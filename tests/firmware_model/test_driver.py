@@ -18,7 +18,8 @@ from firmware_model.scenarios import builtin_scenarios
 from hdl.fixed import saturate_int
 from hdl.loops import GAIN_FORMAT
 from description.regmap import (
-    AXIS_FAULTS, AXIS_MODES, GLOBAL_FAULTS, IC_ID, LENGTH_FORMAT, Access, RegisterMap,
+    AXIS_FAULTS, AXIS_MODES, FF_SOURCES, GLOBAL_FAULTS, IC_ID, LENGTH_FORMAT, SPEED_REF_FORMAT,
+    Access, RegisterMap,
 )
 from description.plan import ICPlan
 from hdl.ik import IKPlan
@@ -101,10 +102,13 @@ class FakeBus:
             self.words[addr] = value & ~1
         elif reg.name == "CTRL":
             mode = value >> 2 & 3
-            if mode > max(AXIS_MODES.values()) or value >> reg.width:
+            ff = value >> 6 & 3
+            if mode > max(AXIS_MODES.values()) or ff > max(FF_SOURCES.values()) \
+                    or value >> reg.width:
                 self._fault(cfg_block, "cfg")
             mode = min(mode, max(AXIS_MODES.values()))
-            self.words[addr] = value & 0b10011 | mode << 2
+            ff = min(ff, max(FF_SOURCES.values()))
+            self.words[addr] = value & 0b10011 | mode << 2 | ff << 6
         elif reg.fmt is not None:
             data = value - (1 << 32) if reg.fmt.signed and value >> 31 else value
             raw, overflow = saturate_int(data, reg.fmt)
@@ -235,6 +239,56 @@ def test_setpoints_round_and_check_range(driver, ic):
         driver.set_position(5, 0)
     with pytest.raises(DriverError, match=r"axis 0 position command must be a finite"):
         driver.set_position(0, float("nan"))
+
+
+def test_feedforward_configuration_and_speeds(driver, ic):
+    driver.configure_feedforward(2, "firmware", 0.75)
+    assert driver.read("axis2.FF_GAIN") == GAIN_FORMAT.quantize("g", 0.75)
+    driver.enable(2)
+    ctrl = ic.regmap.register("axis2.CTRL")
+    fields = {name: (lsb, width) for name, lsb, width, _ in ctrl.fields}
+    lsb, width = fields["ff"]
+    assert driver.read("axis2.CTRL") >> lsb & (1 << width) - 1 == FF_SOURCES["firmware"]
+    driver.write_setpoints([0, 0, 100, 0, 0], feedforward=[0, 0, -12.5, 0, 1 / 512])
+    assert driver.read("axis2.FF_CMD") == -12.5 * 256       # raw Q15.8
+    assert driver.read("axis4.FF_CMD") == 1                 # half an LSB rounds up
+    with pytest.raises(DriverError, match=r"axis 1 feedforward source must be one of off, "
+                                          r"firmware, ic, not 'on'"):
+        driver.configure_feedforward(1, "on")
+    with pytest.raises(DriverError, match=r"axis 1 ff_gain = 16.0 does not fit its format "
+                                          r"UQ4.12"):
+        driver.configure_feedforward(1, "ic", 16.0)
+    too_fast = SPEED_REF_FORMAT.max + 1
+    with pytest.raises(DriverError, match=r"axis 0 feedforward \(counts/speed period\) = "
+                                          r".* does not fit its format Q15.8"):
+        driver.write_setpoints([0] * 5, feedforward=[too_fast, 0, 0, 0, 0])
+    with pytest.raises(DriverError, match=r"feedforward needs 5 values \(one per axis\), got 2"):
+        driver.write_setpoints([0] * 5, feedforward=[0, 0])
+    # A refused sample moved no axis.
+    assert driver.read("axis2.POS_CMD") == 100
+
+
+def test_firmware_feedforward_is_taken_with_the_position_command(ic):
+    """FF_CMD alone changes nothing; the POS_CMD write after it hands it to the axis, and
+    the speed reference is the loop's output plus gain times it."""
+    axis = ic.axes[0]
+    error = 200
+    kp = GAIN_FORMAT.quantize("kp", KP_POS)
+    p_out = PIModel.like(axis.pos_loop).step(error, 0, kp).out
+    ff_raw = 5 << SPEED_REF_FORMAT.frac_bits
+    with AmaranthEngine(ic) as bus:
+        drv = ICDriver(bus, ic.regmap)
+        drv.configure_axis(0, KP_POS, KP_SPD, KI_SPD)
+        drv.configure_feedforward(0, "firmware", 2.0)
+        drv.set_position(0, error)
+        drv.enable(0)
+        drv.write("axis0.FF_CMD", ff_raw)           # not taken: no position command yet
+        bus.run(ic.timer.pos_period)
+        assert drv.read_axis(0).speed_ref == p_out * 2.0 ** -SPEED_REF_FORMAT.frac_bits
+        drv.write_setpoints([error, 0, 0, 0, 0], feedforward=[5.0, 0, 0, 0, 0])
+        bus.run(ic.timer.pos_period)
+        state = drv.read_axis(0)
+    assert state.speed_ref == (p_out + 2 * ff_raw) * 2.0 ** -SPEED_REF_FORMAT.frac_bits
 
 
 def test_preset_and_readout(driver):

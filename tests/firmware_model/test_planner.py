@@ -239,3 +239,21 @@ def test_path_input_errors(robot):
                                rate_hz=RATE)
     with pytest.raises(PlannerError, match=r"rate_hz must be a finite number > 0, not -1"):
         planner.hold([0.0], duration=MOVE, rate_hz=-1)
+
+
+def test_feedforward_is_the_mean_speed_of_the_sample_period(robot, ptp):
+    start, end = ptp
+    traj = planner.trapezoid(start, end, accel_time=RAMP, decel_time=RAMP, total_time=MOVE,
+                             rate_hz=RATE)
+    ff = traj.feedforward()
+    assert ff.shape == traj.counts.shape and np.all(ff[0] == 0)
+    # Summed over the move the speeds give back the displacement, sample by sample.
+    np.testing.assert_allclose(start + np.cumsum(ff, axis=0) / RATE, traj.counts, atol=1e-6)
+    # Within a sample period of the profile's own speed (counts/s).
+    dv = np.max(np.abs(np.diff(traj.velocity, axis=0)), axis=0)
+    assert np.all(np.abs(ff[1:] - traj.velocity[1:]) <= dv + 1e-9)
+    # A step has no finite speed: no feedforward, and joined trajectories keep that.
+    step = planner.square_wave(start, 100.0, period=1.0, duration=2.0, rate_hz=RATE)
+    assert not step.smooth and not np.any(step.feedforward())
+    joined = step.then(planner.hold(step.final, duration=0.1, rate_hz=RATE))
+    assert not joined.smooth and not np.any(joined.feedforward())

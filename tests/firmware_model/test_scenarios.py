@@ -171,6 +171,10 @@ def test_toml_file_loads_and_plans(tmp_path, robot):
      r"scenario.trajectory.accel_time_s is missing"),
     (("kp_spd = 3.0\nki_spd = 0.1\n", "kp_spd = 3.0\n"),
      r"scenario.gains\[4\].ki_spd is missing"),
+    (('ik = "float"', 'ik = "float"\nfeedforward = "on"'),
+     r"scenario.options.feedforward must be one of off, firmware, ic, got 'on'"),
+    (('ik = "float"', 'ik = "float"\nfeedforward_gain = 16'),
+     r"scenario.options.feedforward_gain = 16.0 does not fit its format UQ4.12"),
 ])
 def test_field_errors_are_named(tmp_path, change, match):
     old, new = change
@@ -231,3 +235,14 @@ def test_ic_solved_points_need_the_ic(builtins, robot):
         build_trajectory(builtins["circle"], rate_hz=RATE, robot=robot)
     # The step test has no Cartesian points.
     build_trajectory(builtins["step"], rate_hz=RATE, robot=robot)
+
+
+def test_feedforward_defaults_to_the_firmware_but_not_for_a_step(tmp_path, builtins):
+    assert builtins["step"].options.feedforward == "off"
+    for name in ("ptp", "line", "circle"):
+        assert builtins[name].options.feedforward == "firmware"
+        assert builtins[name].options.feedforward_gain == 1.0
+    sc = load_scenario(write(tmp_path, CUSTOM.replace('ik = "float"', 'ik = "float"\n'
+                                                      'feedforward = "ic"\n'
+                                                      'feedforward_gain = 0.5')))
+    assert (sc.options.feedforward, sc.options.feedforward_gain) == ("ic", 0.5)

@@ -5,7 +5,7 @@ from amaranth.sim import Simulator
 
 from hdl.axis import Axis, FAULT_BIT
 from hdl.loops import GAIN_FORMAT
-from description.regmap import AXIS_MODES
+from description.regmap import AXIS_MODES, FF_SOURCES, SPEED_REF_FORMAT
 from hdl.models.axis import expected, random_program
 from hdl.models.qep import GRAY_UP
 
@@ -41,13 +41,15 @@ def run_program(axis, program):
         await ctx.tick().repeat(4)
         count = 0
         for step in program:
-            for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd"):
-                ctx.set(getattr(axis, name), step[name])
+            for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd",
+                         "ff_source", "ff_cmd", "ff_gain"):
+                if name in step:
+                    ctx.set(getattr(axis, name), step[name])
             ctx.set(axis.enable, step["enable"])
             count = await move(ctx, axis, count, step["delta"])
             await ctx.tick().repeat(settle_cycles(axis))
             assert ctx.get(axis.position) == step["position"]
-            await pulse(ctx, axis.pos_tick, axis.pos_loop.latency + 1)
+            await pulse(ctx, axis.pos_tick, axis.plan.speed_ref_latency + 1)
             await pulse(ctx, axis.speed_tick, 1 + axis.spd_loop.latency + 1)
             got.append((ctx.get(axis.speed), ctx.get(axis.speed_ref), ctx.get(axis.duty)))
 
@@ -71,6 +73,76 @@ def test_cascade_bit_exact():
     assert any(w.spd_windup for w in want)
     assert {p["mode"] for p in program} == set(AXIS_MODES.values())
     assert len(set(duties)) > 20
+
+
+def test_feedforward_bit_exact():
+    """The speed reference with every feedforward source, a random command stream and gains
+    up to the format's largest, against the model."""
+    axis = Axis(qep_filter=2)
+    program = random_program(17, 80, gain_format=GAIN_FORMAT, duty_max=axis.pwm.duty_max,
+                             feedforward=True)
+    want = expected(axis, program)
+    got = run_program(axis, program)
+    for k, (g, w) in enumerate(zip(got, want)):
+        assert g == (w.speed, w.speed_ref, w.duty), f"period {k}: {program[k]}"
+    assert {p["ff_source"] for p in program} == set(FF_SOURCES.values())
+    assert any(w.ff_sat for w in want)
+
+
+def test_feedforward_beyond_its_format_saturates_and_flags():
+    """A feedforward term past the speed-reference format is clipped to its limit and raises
+    the sticky ff_sat fault; so is a sum with the loop's output past it. A first tick after
+    the loop closes takes no difference from a stale command."""
+    axis = Axis(qep_filter=1)
+    limit = SPEED_REF_FORMAT.max_raw
+    ff_sat = 1 << FAULT_BIT["ff_sat"]
+    wait = axis.plan.speed_ref_latency + 1
+
+    async def bench(ctx):
+        ctx.set(axis.kp_pos, GAIN_FORMAT.quantize("kp", 2.4))
+        ctx.set(axis.ff_gain, GAIN_FORMAT.quantize("ff_gain", 2.0))
+        ctx.set(axis.ff_source, FF_SOURCES["firmware"])
+        ctx.set(axis.ff_cmd, limit // 2 + 10)
+        ctx.set(axis.enable, 1)
+        await ctx.tick().repeat(4)
+        await pulse(ctx, axis.pos_tick, wait)
+        assert ctx.get(axis.speed_ref) == limit
+        assert ctx.get(axis.fault) & ff_sat
+        ctx.set(axis.fault_clear, ff_sat)
+        await ctx.tick()
+        ctx.set(axis.fault_clear, 0)
+        # Inside the format: the term is gain * ff_cmd, no flag.
+        ctx.set(axis.ff_cmd, -1000)
+        await pulse(ctx, axis.pos_tick, wait)
+        assert ctx.get(axis.speed_ref) == -2000
+        assert not ctx.get(axis.fault) & ff_sat
+        # The IC's own difference: a jump of 2**30 counts between ticks is far past it.
+        ctx.set(axis.ff_source, FF_SOURCES["ic"])
+        ctx.set(axis.ff_gain, GAIN_FORMAT.quantize("ff_gain", 1.0))
+        await pulse(ctx, axis.pos_tick, wait)
+        assert ctx.get(axis.speed_ref) == 0            # no step: no feedforward
+        ctx.set(axis.pos_cmd, 1 << 30)
+        await pulse(ctx, axis.pos_tick, wait)
+        assert ctx.get(axis.speed_ref) == limit
+        assert ctx.get(axis.fault) & ff_sat
+        # A step of 100 counts per position tick is 50 counts per speed period; the loop's
+        # error (1 << 30 + 100 counts) clips its own output first: the sum then clips too.
+        ctx.set(axis.enable, 0)
+        await ctx.tick().repeat(2)
+        ctx.set(axis.pos_cmd, 100)
+        ctx.set(axis.kp_pos, 0)
+        ctx.set(axis.enable, 1)
+        await ctx.tick()
+        await pulse(ctx, axis.pos_tick, wait)      # first tick after closing: no difference
+        assert ctx.get(axis.speed_ref) == 0
+        ctx.set(axis.pos_cmd, 200)
+        await pulse(ctx, axis.pos_tick, wait)
+        assert ctx.get(axis.speed_ref) == 50 << SPEED_REF_FORMAT.frac_bits
+
+    sim = Simulator(axis)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
 
 
 def test_trip_mask_disables_axis_until_cleared():

@@ -12,7 +12,7 @@ from amaranth.sim import Simulator
 
 from description.fixed import Q
 from description.plan import AxisPlan, ClockPlan, LoopPlan
-from description.regmap import AXIS_MODES
+from description.regmap import AXIS_MODES, FF_SOURCES
 from hdl.axis import AxisGroup
 from hdl.loops import GAIN_FORMAT, PI, SharedLoops
 from hdl.models.axis import expected, random_program
@@ -157,8 +157,9 @@ def _run_group(group, programs):
             for k, axis in enumerate(axes):
                 step = programs[k][period]
                 for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd",
-                             "ki_spd"):
-                    ctx.set(getattr(axis, name), step[name])
+                             "ki_spd", "ff_source", "ff_cmd", "ff_gain"):
+                    if name in step:
+                        ctx.set(getattr(axis, name), step[name])
                 ctx.set(axis.enable, step["enable"])
                 counts[k] = await move(ctx, axis, counts[k], step["delta"])
             await ctx.tick().repeat(settle_cycles(first))
@@ -199,6 +200,28 @@ def test_shared_servo_cascade_bit_exact_on_every_axis(clk_freq):
             assert g == (w.speed, w.speed_ref, w.duty), f"axis {k} period {period}"
         assert {p["mode"] for p in programs[k]} == set(AXIS_MODES.values())
         assert len({w.duty for w in want}) > 5
+
+
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
+def test_shared_servo_feedforward_bit_exact_on_every_axis(clk_freq):
+    """The speed feedforward of every source, on axes taking the shared position datapath
+    in turn: the speed reference (loop output + feedforward, clipped) as the model's."""
+    plan = AxisPlan(clk_freq, qep_filter=1)
+    group = AxisGroup(plan, 3)
+    programs = [random_program(seed, 60, gain_format=GAIN_FORMAT, duty_max=plan.pwm.duty_max,
+                               max_step=25, feedforward=True) for seed in (5, 23, 42)]
+    got = _run_group(group, programs)
+    ff_sat, moved = False, 0
+    for k, axis in enumerate(group.axes):
+        want = expected(axis, programs[k])
+        for period, (g, w) in enumerate(zip(got[k], want)):
+            assert g == (w.speed, w.speed_ref, w.duty), f"axis {k} period {period}"
+        assert {p["ff_source"] for p in programs[k]} == set(FF_SOURCES.values())
+        ff_sat |= any(w.ff_sat for w in want)
+        bare = expected(axis, [{**p, "ff_source": FF_SOURCES["off"]} for p in programs[k]])
+        moved += sum(a.speed_ref != b.speed_ref for a, b in zip(want, bare))
+    # The feedforward moved the speed reference off the bare loop's, and clipped.
+    assert moved > 10 and ff_sat
 
 
 @pytest.mark.parametrize("clk_freq", [50e6, 100e6])

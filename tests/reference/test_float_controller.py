@@ -187,7 +187,8 @@ def test_shared_servo_offsets_reach_the_latencies():
         cascades = float_cascades(plan, gains)
         base = plan.axis.speed_estimator.latency + plan.axis.spd_loop.latency
         assert [c.speed_latency for c in cascades] == [base + step * k for k in range(3)]
+        # The speed reference (loop output plus feedforward) is registered once more.
         assert [c.position_latency for c in cascades] == \
-            [plan.axis.pos_loop.latency + step * k for k in range(3)]
+            [plan.axis.pos_loop.latency + 1 + step * k for k in range(3)]
     with pytest.raises(ValueError, match=r"offset must be an integer >= 0 cycles, not -1"):
         FloatCascade(AxisPlan(), *SEED_GAINS, offset=-1)
