@@ -117,6 +117,15 @@ class ArmModel:
         self.data = self.model.createData()
         self.dof = robot.dof
         self._tool = self.model.getFrameId("tool")
+        # Pinocchio's RNEA counts the armature in some releases (4.1 does) and not in
+        # others; its ABA (the plant's forward dynamics) does. Probe once whether the
+        # reflected rotor inertia must be added for inverse_dynamics to invert it.
+        q0, zero = pin.neutral(self.model), np.zeros(self.model.nv)
+        unit = np.ones(self.model.nv)
+        tau = pin.rnea(self.model, self.data, q0, zero, unit).copy()
+        inverts = np.allclose(pin.aba(self.model, self.data, q0, zero, tau), unit)
+        self._rnea_armature = np.zeros(self.model.nv) if inverts \
+            else self.model.armature.copy()
 
     def inertia(self, q):
         """``D(q)``, shape (dof, dof), kg m^2 / kg, symmetric."""
@@ -136,9 +145,9 @@ class ArmModel:
 
     def inverse_dynamics(self, q, qd, qdd):
         """``D q'' + H + G``, shape (dof,)."""
+        qdd = np.asarray(qdd, dtype=float)
         return pin.rnea(self.model, self.data, np.asarray(q, dtype=float),
-                        np.asarray(qd, dtype=float), np.asarray(qdd, dtype=float)).copy() \
-            + self.model.armature * np.asarray(qdd, dtype=float)
+                        np.asarray(qd, dtype=float), qdd).copy() + self._rnea_armature * qdd
 
     def forward_dynamics(self, q, qd, tau):
         """``q'' = D^-1 (tau - H - G)`` (articulated-body algorithm), shape (dof,)."""

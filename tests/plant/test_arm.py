@@ -192,3 +192,21 @@ def test_payload_adds_its_weight_at_the_tool():
     extra = ArmModel(robot).gravity(q) - ArmModel(robot, payload=False).gravity(q)
     # J2 holds +m g lever (the weight pulls the arm down, J2 positive is up).
     assert extra[1] == pytest.approx(robot.payload.mass * robot.gravity * lever, rel=1e-12)
+
+
+@pytest.mark.parametrize("armature", (False, True))
+@pytest.mark.parametrize("name", ROBOTS)
+def test_inverse_dynamics_inverts_the_forward_dynamics(name, armature):
+    """With or without the reflected rotor inertia, the torque inverse_dynamics gives for an
+    acceleration produces that acceleration (Pinocchio's RNEA counts the armature in some
+    releases and not in others)."""
+    robot = load_robot(name)
+    arm = ArmModel(robot, armature=armature)
+    rng = np.random.default_rng(3)
+    for q in _random_configurations(robot, 3, seed=2):
+        qd, qdd = rng.uniform(-1, 1, robot.dof), rng.uniform(-1, 1, robot.dof)
+        tau = arm.inverse_dynamics(q, qd, qdd)
+        np.testing.assert_allclose(arm.forward_dynamics(q, qd, tau), qdd, rtol=1e-9,
+                                   atol=1e-9)
+        np.testing.assert_allclose(tau, arm.inertia(q) @ qdd + arm.coriolis_centrifugal(q, qd)
+                                   + arm.gravity(q), rtol=1e-9, atol=1e-9)
