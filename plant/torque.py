@@ -54,6 +54,10 @@ class TorquePlant:
         P = Plant._parameters(robot, friction, disturbance or Disturbance(), coulomb_width)
         P[kernel.MOTOR_VISCOUS] = 0.0           # no motor between torque and joint
         self._P = P
+        # Terms that are identically zero are skipped in the RK4 stages: the friction
+        # table costs more than the arm dynamics themselves.
+        self._frictional = bool(friction)
+        self._disturbed = disturbance is not None
         self.reset(robot.home)
 
     def reset(self, q, qd=None, t=0.0):
@@ -77,24 +81,30 @@ class TorquePlant:
 
     def accelerations(self, t, q, qd, tau):
         """``q''`` at a state under the torque ``tau``."""
-        return self.arm.forward_dynamics(q, qd, tau + self.disturbance(t, qd)
-                                         - self.friction(qd))
+        if self._disturbed:
+            tau = tau + self.disturbance(t, qd)
+        if self._frictional:
+            tau = tau - self.friction(qd)
+        return self.arm.forward_dynamics(q, qd, tau)
 
     def step(self, dt, tau):
         """Advance by ``dt`` s (> 0) with the joint torques ``tau`` held; returns ``q, qd``."""
         if not dt > 0:
             raise PlantConfigError(f"dt must be > 0, got {dt!r}")
-        tau = _per_axis("tau", tau, self.dof)
-        t, q, qd = self.t, self.q, self.qd
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (self.dof,) or not np.isfinite(tau).all():
+            tau = _per_axis("tau", tau, self.dof)
+        n, t = self.dof, self.t
+        y = np.concatenate((self.q, self.qd))
 
-        def f(t, q, qd):
-            return qd, self.accelerations(t, q, qd, tau)
+        def f(t, y):
+            return np.concatenate((y[n:], self.accelerations(t, y[:n], y[n:], tau)))
 
-        k1q, k1v = f(t, q, qd)
-        k2q, k2v = f(t + dt / 2, q + dt / 2 * k1q, qd + dt / 2 * k1v)
-        k3q, k3v = f(t + dt / 2, q + dt / 2 * k2q, qd + dt / 2 * k2v)
-        k4q, k4v = f(t + dt, q + dt * k3q, qd + dt * k3v)
-        self.q = q + dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
-        self.qd = qd + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        k1 = f(t, y)
+        k2 = f(t + dt / 2, y + dt / 2 * k1)
+        k3 = f(t + dt / 2, y + dt / 2 * k2)
+        k4 = f(t + dt, y + dt * k3)
+        y = y + dt / 6 * (k1 + 2 * (k2 + k3) + k4)
+        self.q, self.qd = y[:n], y[n:]
         self.t = t + dt
         return self.q, self.qd
