@@ -15,8 +15,10 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from description.errors import ConfigError
 
-__all__ = ["Controller", "Reference", "OUTPUTS"]
+
+__all__ = ["Controller", "ControllerConfigError", "Reference", "OUTPUTS", "gains"]
 
 #: What a controller's command is: joint torques (N m, N) or armature voltages (V).
 OUTPUTS = ("torque", "voltage")
@@ -49,3 +51,40 @@ class Controller(Protocol):
     def __call__(self, t, q, qd, reference):
         """The command at time ``t`` from the measured ``q, qd`` and a :class:`Reference`:
         a numpy array of shape (dof,)."""
+
+
+class ControllerConfigError(ConfigError):
+    """A controller parameter is out of range; the message names it."""
+
+
+def gains(name, value, dof, *, positive=False):
+    """A gain per joint: ``value`` as a float array of shape (dof,).
+
+    Parameters
+    ----------
+    name : str
+        The gain's name, as the errors say it (``"kp"``).
+    value : float or array_like
+        One gain for every joint, or one per joint.
+    dof : int
+    positive : bool
+        Require every gain > 0 (else >= 0).
+
+    Raises
+    ------
+    ControllerConfigError
+        If ``value`` has the wrong size, is not finite, or is out of range.
+    """
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        array = np.full(dof, float(array))
+    if array.shape != (dof,):
+        raise ControllerConfigError(f"{name} must be a number or have {dof} elements, "
+                                    f"got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ControllerConfigError(f"{name} must be finite, got {value!r}")
+    if positive and not np.all(array > 0):
+        raise ControllerConfigError(f"{name} must be > 0, got {value!r}")
+    if not np.all(array >= 0):
+        raise ControllerConfigError(f"{name} must be >= 0, got {value!r}")
+    return array
