@@ -10,7 +10,7 @@ from controllers import ControllerConfigError, Reference, gains
 from controllers.ctc import ComputedTorque
 from controllers.drive import TorqueToVoltage
 from controllers.joint import PD, PID
-from cosim.lab.ctc import ideal_ctc_error
+from cosim.lab.ctc import ideal_ctc_error, ideal_ctc_rms
 from cosim.lab.loop import simulate
 from description.robot import load_robot
 from plant.arm import ArmModel
@@ -67,6 +67,15 @@ def test_the_error_equation_solution_is_the_closed_form():
         assert np.allclose(ideal_ctc_error(KP, KD, e0, ed0, t),
                            underdamped(t, np.array([e0]), np.array([ed0]))[:, 0],
                            rtol=0, atol=1e-12)
+
+
+def test_the_rms_formula_is_the_integral_of_the_closed_form():
+    """ideal_ctc_rms's finite-horizon Gramian against a quadrature of the closed form."""
+    horizon, duration, step = 0.7, 1.0, 0.3
+    t = np.linspace(0.0, horizon, 70001)
+    e = step * underdamped(t, np.array([1.0]), np.array([0.0]))[:, 0]
+    assert ideal_ctc_rms(KP, KD, [step], horizon, duration) == pytest.approx(
+        np.sqrt(np.trapezoid(e ** 2, t) / duration), rel=1e-8)
 
 
 def test_exact_ctc_decays_like_the_error_equation(scara):
