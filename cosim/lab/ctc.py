@@ -375,7 +375,7 @@ def _gain_text(values):
 
 
 def _row(label, what, ss, rms):
-    return f"| {label} | {what} | " + " | ".join(_g(e) for e in ss) + f" | {rms:.4f} |"
+    return f"| {label} | {what} | " + " | ".join(_g(e) for e in ss) + f" | {_g(rms)} |"
 
 
 def _table_head(s, first):
@@ -413,8 +413,8 @@ def _markdown(s, figures, ideal, plots):
         if paper is not None and np.all(gains.kp == paper["kp"]) \
                 and np.all(gains.kd == paper["kd"]):
             lines.append(_row(label, "paper", paper["ss_error"], paper["rms"]))
-        lines.append(f"| {label} | error equation | " + " | ".join(
-            _g(abs(v)) for v in ideal[name]["ss_error"]) + f" | {ideal[name]['rms']:.4f} |")
+        lines.append(_row(label, "error equation", ideal[name]["ss_error"],
+                          ideal[name]["rms"]))
         for column in cols:
             f = figures[name][column]
             lines.append(_row(label, COLUMNS[column], f["ss_error"], f["rms"]))
@@ -473,7 +473,11 @@ def _notes(s, figures):
         "is linear in the step), scaled to keep J3 inside its 0.24 m stroke.",
         "'error equation' rows: ``e'' + Kd e' + Kp e = 0`` solved for the step, what an "
         "exact CTC must give; the ideal-torque rows match it to the sample's zero-order "
-        "hold.",
+        "hold. Where the equation's residual is below 1e-12 the simulated steady-state "
+        "errors are float rounding. The paper's steady-state errors of about 1e-5 for its "
+        "cases 1-3 compare with the equation's largest residual per case of " + ", ".join(
+            f"case {k} {_g(max(figures[f'ctc_case{k}']['error_equation']['ss_error']))}"
+            for k in range(1, min(len(s.cases), 3) + 1)) + ".",
     ]
     for k in vertical:
         j = robot.joints[k]
@@ -486,6 +490,12 @@ def _notes(s, figures):
                 text += (f"; its integral (Ki {g.ki[k]:.3g}) removes that at the pace Ki/Kp "
                          f"= {g.ki[k] / g.kp[k]:.2g} /s, a time constant of "
                          f"{g.kp[k] / g.ki[k]:.3g} s against a {s.duration:g} s run")
+                share = [np.asarray(figures[name][c]["rms_joint"]) ** 2 for c in s.columns]
+                text += (f"; {j.name} makes up " + " and ".join(
+                    f"{100 * sq[k] / sq.sum():.3g} %" for sq in share)
+                    + f" of PID's mean square error ({', '.join(map(COLUMNS.get, s.columns))})")
+                if all(figures["pid"][c]["rms"] > figures["pd"][c]["rms"] for c in s.columns):
+                    text += ", which puts PID behind PD here (the paper has it ahead)"
             elif name == "pd":
                 text += f" (paper's PD: {PAPER['table5']['pd']['ss_error'][k]:g} m)"
             for column in s.columns:
@@ -518,6 +528,9 @@ def _notes(s, figures):
         peaks = {name: max(figures[name]["motor"]["peak_current_A"])
                  for name in ("ctc", "pd", "pid")}
         nominal = max(j.motor.nominal_current for j in robot.joints)
+        names = [f"ctc_case{k}" for k in range(1, len(s.cases) + 1)] + ["pd", "pid"]
+        spread = max(abs(figures[n]["motor"]["rms"] / figures[n]["torque"]["rms"] - 1)
+                     for n in names)
         notes.append(
             "DC motors: the CTC model there includes the rotor inertia reflected through "
             "the gears (Jm n^2, e.g. " + ", ".join(
@@ -529,7 +542,13 @@ def _notes(s, figures):
             + "; peak armature current: " + ", ".join(f"{n.upper()} {v:.3g} A"
                                                     for n, v in peaks.items())
             + f", against the motors' {nominal:g} A nominal (no current limit is "
-            "modelled, only the voltage).")
+            "modelled, only the voltage). The RMS errors on the DC motors differ from the "
+            "ideal torque's by at most " + f"{100 * spread:.2g} % over all controllers"
+            + (": the drives deliver the torque asked for, but for the few samples at the "
+               "voltage limit and the current's lag of L/R = "
+               f"{min(j.motor.electrical_time_constant for j in robot.joints) * 1e3:.3g} ms"
+               + (" (the plant's friction is not compensated)" if s.friction else "")
+               + "." if spread < 0.1 else "."))
     return notes
 
 
