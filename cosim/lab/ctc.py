@@ -506,6 +506,20 @@ def _notes(s, figures):
                              "(the plant has no end stops)")
                     break
             notes.append(text + ".")
+    level = [j.name for k, j in enumerate(robot.joints) if k not in vertical]
+    if not s.friction and s.disturbance is None:
+        table5 = PAPER["table5"]
+        notes.append(
+            f"{', '.join(level)} carry no weight, and this plant has no friction and no "
+            "disturbance: there a PD's or PID's only equilibrium is e = 0 "
+            "(the error the SS columns approach). The paper's PD and PID steady-state errors on "
+            f"{', '.join(level)} (PD " + ", ".join(
+                _g(table5["pd"]["ss_error"][k]) for k in range(robot.dof) if k not in vertical)
+            + "; PID " + ", ".join(
+                _g(table5["pid"]["ss_error"][k]) for k in range(robot.dof)
+                if k not in vertical)
+            + ") would need a load on those joints that its model does not have, or runs "
+            "that had not settled.")
     slowest, integral = [], []
     for g in s.cases:
         # The slow root of s^2 + Kd s + Kp sets how long a case takes; the integral of the
