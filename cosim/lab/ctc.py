@@ -244,7 +244,7 @@ def parse(study):
         case = type(study)(item, path)
         case.only(("kp", "kd"))
         cases.append(Gains(kp=_gain(case, "kp", dof, positive=True),
-                           kd=_gain(case, "kd", dof), ki=np.zeros(dof)))
+                           kd=_gain(case, "kd", dof, positive=True), ki=np.zeros(dof)))
     if not cases:
         raise StudyError("ctc.case must list at least one gain case")
 
@@ -472,8 +472,12 @@ def _notes(s, figures):
         "joint's steady-state error in the paper's cases 1-3 (for an exact CTC the error "
         "is linear in the step), scaled to keep J3 inside its 0.24 m stroke.",
         "'error equation' rows: ``e'' + Kd e' + Kp e = 0`` solved for the step, what an "
-        "exact CTC must give; the ideal-torque rows match it to the sample's zero-order "
-        "hold. Where the equation's residual is below 1e-12 the simulated steady-state "
+        "exact CTC must give; "
+        + ("the ideal-torque rows match it to the sample's zero-order hold. "
+           if not s.friction and s.disturbance is None else
+           "the plant's friction and disturbance, which the CTC's model leaves out, "
+           "move the ideal-torque rows away from it. ")
+        + "Where the equation's residual is below 1e-12 the simulated steady-state "
         "errors are float rounding. The paper's steady-state errors of about 1e-5 for its "
         "cases 1-3 compare with the equation's largest residual per case of " + ", ".join(
             f"case {k} {_g(max(figures[f'ctc_case{k}']['error_equation']['ss_error']))}"

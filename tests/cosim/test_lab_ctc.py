@@ -57,6 +57,14 @@ def test_the_built_in_study_is_the_papers(built_in):
     assert (study.table5_case, study.table4_case) == (1, 2)
     assert list(study.pid.kp) == [300, 200, 36, 30]
     assert study.columns == ("torque", "motor")
+    assert study.disturbance is None
+
+
+def test_a_disturbance_is_read_per_joint_or_for_all(built_in):
+    table = edit(built_in, "plant.disturbance", {"gain": 0.5, "amplitude": [0.1, 0, 0, 0]})
+    disturbance = parse(StudyTable(table, "")).disturbance
+    assert (disturbance.gain, disturbance.amplitude, disturbance.offset) == (
+        0.5, (0.1, 0.0, 0.0, 0.0), 0.0)
 
 
 def edit(table, path, value):
@@ -79,6 +87,7 @@ def edit(table, path, value):
     ("ctc.case.1.ki", 1.0, r"^ctc\.case\[1\]\.ki is not a field here; the fields of "
                            r"ctc\.case\[1\] are kp, kd$"),
     ("ctc.case.0.kp", -3.0, r"^ctc\.case\[0\]\.kp must be > 0, got -3\.0$"),
+    ("ctc.case.2.kd", 0, r"^ctc\.case\[2\]\.kd must be > 0, got 0\.0$"),
     ("pid.ki", [0.1, 0.2, 0.3], r"^pid\.ki must have 4 elements, got 3$"),
     ("pd.kd", [60.0, 60.0, -1.0, 60.0], r"^pd\.kd\[2\] must be >= 0, got -1\.0$"),
     ("trajectory.step", [0.1, 0.1, 0.2, 0.1],
@@ -110,7 +119,7 @@ def test_a_bad_study_file_is_a_one_line_error(tmp_path, capsys):
     assert cli.main(["lab", "ctc", "--study", str(study), "--json"]) == 2
     out, err = capsys.readouterr()
     assert out == ""
-    assert err == "motion-ic lab: error: ctc.case[1].kd must be >= 0, got -2.0\n"
+    assert err == "motion-ic lab: error: ctc.case[1].kd must be > 0, got -2.0\n"
 
 
 @pytest.fixture(scope="module")
