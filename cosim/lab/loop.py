@@ -75,6 +75,8 @@ def simulate(plant, controller, reference, *, duration, sample, substeps=1):
         The first for a controller whose ``output`` is ``"torque"``, the second for
         ``"voltage"``.
     controller : controllers.Controller
+        A voltage controller also gives the joint torque it asked for as ``torque`` after
+        each call, as :class:`controllers.drive.TorqueToVoltage` does.
     reference : callable
         ``reference(t) -> controllers.Reference``.
     duration, sample : float
