@@ -129,6 +129,12 @@ class ArmModel:
         return pin.nonLinearEffects(self.model, self.data, q, np.asarray(qd, dtype=float)) \
             - self.gravity(q)
 
+    def coriolis_matrix(self, q, qd):
+        """``C(q, q')`` with ``H = C q'`` and ``D' = C + C^T`` (Christoffel symbols), shape
+        (dof, dof): the generalised-momentum derivative ``p' = tau + C^T q' - G`` needs it."""
+        return pin.computeCoriolisMatrix(self.model, self.data, np.asarray(q, dtype=float),
+                                         np.asarray(qd, dtype=float)).copy()
+
     def gravity(self, q):
         """``G(q)``: the holding torques, shape (dof,), N m / N."""
         return pin.computeGeneralizedGravity(self.model, self.data,
