@@ -15,8 +15,10 @@ generalised momentum ``p = D q'``, whose derivative is ``p' = tau + tau_d + C^T 
 
     tau_d_hat = L (p - p(0) - integral(tau + C^T q' - G + tau_d_hat) dt),
 
-which differentiates to the line above. The integral is a forward-Euler sum over the
-controller's samples (the torque is held between them).
+which differentiates to the line above. The integral is summed over the controller's
+samples: the torque exactly (it is held between them), the drift ``C^T q' - G`` by the
+trapezoidal rule and the estimate by forward Euler (so a constant disturbance is found as
+the discrete lag ``1 - (1 - L dt)^k``).
 """
 
 import numpy as np
@@ -77,10 +79,11 @@ class DisturbanceObserver:
         dt = float(t) - self.t
         if dt < 0:
             raise ValueError(f"t must not go back: {t!r} after {self.t!r}")
-        self._integral += dt * (np.asarray(tau, dtype=float) + self._drift_last
+        drift = self._drift(q, qd)
+        self._integral += dt * (np.asarray(tau, dtype=float) + (self._drift_last + drift) / 2
                                 + self.estimate)
         self.estimate = self.gain * (self._momentum(q, qd) - self._p0 - self._integral)
-        self._drift_last = self._drift(q, qd)
+        self._drift_last = drift
         self.t = float(t)
         return self.estimate
 

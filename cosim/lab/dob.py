@@ -71,7 +71,7 @@ def _range(table, key, low, high, *, low_open=False, default=...):
     if below or value > high:
         bracket = "(" if low_open else "["
         raise StudyError(f"{table.name(key)} must be in {bracket}{low:g}, {high:g}], "
-                         f"got {value!r}")
+                         f"got {table.raw(key, default)!r}")
     return value
 
 
@@ -364,31 +364,39 @@ def _slug(name):
 
 
 def _plot(name, runs, output):
+    """One figure of a disturbance: estimates against the truth, and tracking errors, per
+    joint; ``runs`` holds the runs of every case by sensor set (:data:`SENSORS`)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    dof = runs["without_dob"]["error"].shape[1]
+    noisy, exact = runs["sensor_noise"], runs["exact_sensors"]
+    t = exact["without_dob"]["t"]
+    dof = exact["without_dob"]["error"].shape[1]
     fig, axes = plt.subplots(dof, 2, figsize=(11, 2.2 * dof), sharex=True)
     for j in range(dof):
         ax = axes[j, 0]
-        t = runs["with_dob"]["t"]
-        ax.plot(t, runs["with_dob"]["truth"][:, j], "k", label="true")
-        ax.plot(t, runs["with_dob"]["estimate"][:, j], label="DOB")
-        ax.plot(t, runs["akf_dob"]["estimate"][:, j], label="AKF + DOB", alpha=0.8)
+        ax.plot(t, exact["with_dob"]["truth"][:, j], "k", lw=2, label="true")
+        ax.plot(t, exact["with_dob"]["estimate"][:, j], label="DOB, exact sensors")
+        ax.plot(t, noisy["with_dob"]["estimate"][:, j], lw=0.5, alpha=0.6,
+                label="DOB, noisy sensors")
+        ax.plot(t, noisy["akf_dob"]["estimate"][:, j], label="AKF + DOB, noisy sensors")
         ax.set_ylabel(f"J{j + 1} disturbance")
         ax = axes[j, 1]
-        for case, label in CASES.items():
-            ax.plot(t, runs[case]["error"][:, j], label=label)
-        ax.set_ylabel(f"J{j + 1} error")
+        for sensors, style in (("exact_sensors", "--"), ("sensor_noise", "-")):
+            for case, label in CASES.items():
+                ax.plot(t, runs[sensors][case]["error"][:, j] * 1e3, style, lw=1,
+                        label=f"{label}, {SENSORS[sensors]}")
+        ax.set_ylabel(f"J{j + 1} error (m{'m' if j == 2 else 'rad'})")
     axes[0, 0].legend(fontsize=7)
-    axes[0, 1].legend(fontsize=7)
+    axes[0, 1].legend(fontsize=6, ncol=2)
     axes[-1, 0].set_xlabel("t (s)")
     axes[-1, 1].set_xlabel("t (s)")
-    fig.suptitle(f"seed 002, disturbance {name}: estimate vs truth, tracking error")
-    fig.tight_layout()
+    fig.suptitle(f"seed 002, disturbance {name}: estimate against truth, tracking error")
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.95, bottom=0.06, hspace=0.15,
+                        wspace=0.25)
     path = output / f"dob_{_slug(name)}.png"
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
 
@@ -402,15 +410,13 @@ def run(study, output=None):
              "exact_sensors": (np.zeros((samples, study.robot.dof)),) * 2}
     results, plots = {}, []
     for name, disturbance in study.disturbances:
-        result = {}
-        for sensors in SENSORS:
-            runs = {case: simulate(study, disturbance, case, noise[sensors])
-                    for case in CASES}
-            result[sensors] = _figures(runs, study.settle)
-            if output is not None:
-                plots.append(_plot(f"{name}, {SENSORS[sensors]} sensors", runs, output))
-        result["truth_peak"] = _peak(runs["without_dob"]["truth"])
-        results[name] = result
+        runs = {sensors: {case: simulate(study, disturbance, case, noise[sensors])
+                          for case in CASES} for sensors in SENSORS}
+        results[name] = {sensors: _figures(runs[sensors], study.settle)
+                         for sensors in SENSORS}
+        results[name]["truth_peak"] = _peak(runs["exact_sensors"]["without_dob"]["truth"])
+        if output is not None:
+            plots.append(_plot(name, runs, output))
     figures = {case: {name: {sensors: r[sensors][case] for sensors in SENSORS}
                       for name, r in results.items()} for case in CASES}
     figures["truth_peak"] = {name: r["truth_peak"] for name, r in results.items()}
