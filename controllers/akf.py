@@ -26,6 +26,7 @@ equal to eq. 3.99 for this gain and symmetric positive definite in floating poin
 """
 
 import numpy as np
+import scipy.linalg
 
 
 __all__ = ["AdaptiveKalmanFilter", "TABLE_3_2"]
@@ -89,19 +90,38 @@ class AdaptiveKalmanFilter:
         self.reset(np.zeros(n))
 
     @classmethod
-    def joints(cls, dof, dt, *, P0=TABLE_3_2["P0"], Q0=TABLE_3_2["Q0"], R0=TABLE_3_2["R0"],
-               n_r=TABLE_3_2["N_R"], n_q=TABLE_3_2["N_Q"]):
-        """The filter of ``dof`` joints sampled every ``dt`` s: ``x = [q, q']``,
-        ``u = q''`` held over the sample, ``z = q``; ``P0``, ``Q0`` and ``R0`` are
-        multiples of the identity (Table 3.2's by default)."""
+    def joints(cls, dof, dt, *, augmented=True, P0=TABLE_3_2["P0"], Q0=TABLE_3_2["Q0"],
+               R0=TABLE_3_2["R0"], n_r=TABLE_3_2["N_R"], n_q=TABLE_3_2["N_Q"]):
+        """The filter of ``dof`` joints sampled every ``dt`` s, measuring ``z = q``, with
+        the input ``u = q''`` (the commanded acceleration) held over the sample.
+
+        ``augmented`` adds to ``x = [q, q']`` the acceleration the input misses, ``w``
+        (a random walk), as Table 3.2's sizes have it: ``x(0)`` of 2 dof, the disturbance
+        of dof, the state error of 3 dof. ``P0``, ``Q0`` and ``R0`` are multiples of the
+        identity (Table 3.2's by default)."""
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, not {dt!r}")
         eye, zero = np.eye(dof), np.zeros((dof, dof))
-        A = np.block([[eye, dt * eye], [zero, eye]])
-        B = np.vstack([dt ** 2 / 2 * eye, dt * eye])
-        H = np.hstack([eye, zero])
-        return cls(A, B, H, P0=P0 * np.eye(2 * dof), Q0=Q0 * np.eye(2 * dof),
-                   R0=R0 * np.eye(dof), n_r=n_r, n_q=n_q)
+        if augmented:
+            A = np.block([[eye, dt * eye, dt ** 2 / 2 * eye], [zero, eye, dt * eye],
+                          [zero, zero, eye]])
+            B = np.vstack([dt ** 2 / 2 * eye, dt * eye, zero])
+            H = np.hstack([eye, zero, zero])
+        else:
+            A = np.block([[eye, dt * eye], [zero, eye]])
+            B = np.vstack([dt ** 2 / 2 * eye, dt * eye])
+            H = np.hstack([eye, zero])
+        n = A.shape[0]
+        return cls(A, B, H, P0=P0 * np.eye(n), Q0=Q0 * np.eye(n), R0=R0 * np.eye(dof),
+                   n_r=n_r, n_q=n_q)
+
+    def steady_gain(self):
+        """The Kalman gain the filter settles to while ``Q`` and ``R`` stay as they are now
+        (the discrete algebraic Riccati equation's), shape (n, r): what the filter does
+        once its windows are too long for the noise estimates to move."""
+        prior = scipy.linalg.solve_discrete_are(self.A.T, self.H.T, self.Q, self.R)
+        S = self.H @ prior @ self.H.T + self.R
+        return np.linalg.solve(S, self.H @ prior).T
 
     def reset(self, x0):
         """Start from the state estimate ``x0`` and the initial covariances; the residual

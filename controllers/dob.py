@@ -138,16 +138,21 @@ class DOBController:
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
         if self.kalman is not None:
-            self.kalman.reset(np.concatenate([q, qd]))
+            x0 = np.zeros(self.kalman.A.shape[0])
+            x0[:2 * dof] = np.concatenate([q, qd])
+            self.kalman.reset(x0)
         self.observer.reset(t, q, qd)
         self.state = (q, qd)
         self._tau = None
         self._acceleration = np.zeros(dof)
 
     def __call__(self, t, q, qd, reference):
+        dof = self.observer.dof
         if self.kalman is not None:
-            x = self.kalman.update(np.asarray(q, dtype=float), self._acceleration)
-            q, qd = x[:self.observer.dof], x[self.observer.dof:]
+            # The first sample is the reset state's: no time has passed to predict over.
+            x = (self.kalman.x if self._tau is None
+                 else self.kalman.update(np.asarray(q, dtype=float), self._acceleration))
+            q, qd = x[:dof], x[dof:2 * dof]
         if self._tau is not None:           # the first sample has no torque applied yet
             self.observer.update(t, q, qd, self._tau)
         acceleration = self.baseline.acceleration(q, qd, reference)

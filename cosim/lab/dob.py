@@ -54,6 +54,7 @@ PAPER = {
     },
     "akf_dob": "AKF+DOB: J3's estimate starts at -0.06 with a large oscillation at the "
                "start; the DOB alone is better on the nonlinear arm",
+    "joint_move": {"values": [0.1, 0.9, 0.3, -0.9], "source": "Fig. 3.6"},
 }
 
 
@@ -138,7 +139,7 @@ def parse(table):
     obs = table.sub("observer")
     obs.only(("gain",))
     akf = table.sub("akf")
-    akf.only(("p0", "q0", "r0", "n_r", "n_q"))
+    akf.only(("augmented", "p0", "q0", "r0", "n_r", "n_q"))
     noise = table.sub("noise")
     noise.only(("seed", "position_std", "speed_std"))
 
@@ -163,6 +164,7 @@ def parse(table):
         poses=poses, start=joints[0], end=joints[1], move_time=move_time, elbow=elbow,
         kp=_per_joint(ctl, "kp", dof, 0.0, 1e6), kd=_per_joint(ctl, "kd", dof, 0.0, 1e6),
         gain=_per_joint(obs, "gain", dof, 0.0, 0.5 / step),
+        augmented=akf.flag("augmented", True),
         p0=_range(akf, "p0", 0.0, 1e6, low_open=True),
         q0=_range(akf, "q0", 0.0, 1e6, low_open=True),
         r0=_range(akf, "r0", 0.0, 1e6, low_open=True),
@@ -201,7 +203,8 @@ def controller(study, case):
     observer = DisturbanceObserver(baseline.arm, study.gain)
     kalman = None
     if case == "akf_dob":
-        kalman = AdaptiveKalmanFilter.joints(study.robot.dof, study.step, P0=study.p0,
+        kalman = AdaptiveKalmanFilter.joints(study.robot.dof, study.step,
+                                             augmented=study.augmented, P0=study.p0,
                                              Q0=study.q0, R0=study.r0, n_r=study.n_r,
                                              n_q=study.n_q)
     return DOBController(baseline, observer, kalman)
@@ -350,9 +353,28 @@ def _markdown(study, results):
                              f"{_fmt(f['estimate_error_max'])} | "
                              f"{_fmt(f['estimate_error_rms'])} |")
         f = result["sensor_noise"]["akf_dob"]
-        lines += ["", f"AKF at the end (noisy sensors): R diagonal {_fmt(f['final_R'])}, "
-                      f"Q diagonal {_fmt(f['final_Q'])}.", ""]
+        lines += ["", f"AKF at the end (noisy sensors): R {min(f['final_R']):.4g} to "
+                      f"{max(f['final_R']):.4g}, Q {min(f['final_Q']):.4g} to "
+                      f"{max(f['final_Q']):.4g} (from {study.r0:g} and {study.q0:g}).", ""]
+    gain = controller(study, "akf_dob").kalman.steady_gain()[0, 0]
+    lines += [
+        "## Why the AKF does not help here",
+        "",
+        f"With R0 = {study.r0:g} I against a position noise of "
+        f"{max(study.position_std):g} and windows of {study.n_r:g} samples, R and Q hardly "
+        f"move in {study.duration:g} s, and the filter settles to the Riccati gain of its "
+        f"initial covariances: it moves its position estimate by {gain:.3g} of the "
+        f"innovation per sample, following the sensors with a time constant of "
+        f"{study.step / gain * 1e3:.3g} ms (the observer's own, 1/L, is "
+        f"{1e3 / max(study.gain):.3g} ms). The controller and the observer act on "
+        f"a state that trusts the linear model; the disturbance reaches them late through "
+        f"the innovations, and the loop oscillates (see the plots).",
+        "",
+    ]
+    move = PAPER["joint_move"]
     lines += ["## Paper", "", f"- {PAPER['tracking']}.", f"- {PAPER['akf_dob']}.",
+              f"- Its joints move by {_fmt(move['values'])} ({move['source']}); ours by "
+              f"{_fmt(study.end - study.start)}, so its 0.5 w peaks differ from ours.",
               f"- Disturbance peaks read off {PAPER['source']}: "
               + "; ".join(f"{k}: {_fmt(v['values'])} at {v['at_s']:g} s"
                           for k, v in PAPER["disturbance_peak"].items()) + ".", ""]
@@ -376,11 +398,17 @@ def _plot(name, runs, output):
     fig, axes = plt.subplots(dof, 2, figsize=(11, 2.2 * dof), sharex=True)
     for j in range(dof):
         ax = axes[j, 0]
-        ax.plot(t, exact["with_dob"]["truth"][:, j], "k", lw=2, label="true")
-        ax.plot(t, exact["with_dob"]["estimate"][:, j], label="DOB, exact sensors")
-        ax.plot(t, noisy["with_dob"]["estimate"][:, j], lw=0.5, alpha=0.6,
+        # The noisy DOB estimate is drawn behind and clipped to the other curves' range.
+        shown = [exact["with_dob"]["truth"][:, j], exact["with_dob"]["estimate"][:, j],
+                 noisy["akf_dob"]["estimate"][:, j]]
+        ax.plot(t, noisy["with_dob"]["estimate"][:, j], color="0.8", lw=0.5,
                 label="DOB, noisy sensors")
-        ax.plot(t, noisy["akf_dob"]["estimate"][:, j], label="AKF + DOB, noisy sensors")
+        ax.plot(t, shown[2], "C2", label="AKF + DOB, noisy sensors")
+        ax.plot(t, shown[1], "C0", lw=2, label="DOB, exact sensors")
+        ax.plot(t, shown[0], "k--", lw=1, label="true")
+        low, high = min(c.min() for c in shown), max(c.max() for c in shown)
+        margin = 0.1 * (high - low) or 0.1
+        ax.set_ylim(low - margin, high + margin)
         ax.set_ylabel(f"J{j + 1} disturbance")
         ax = axes[j, 1]
         for sensors, style in (("exact_sensors", "--"), ("sensor_noise", "-")):

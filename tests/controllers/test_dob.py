@@ -133,25 +133,27 @@ def double_integrator_run(kalman, sigma, steps, *, process=0.0, seed=0):
     """Feed the filter a measured double integrator under a known input: white
     measurement noise of ``sigma`` and process noise of variance ``process`` per state."""
     rng = np.random.default_rng(seed)
-    dof = kalman.H.shape[0]
-    x = np.zeros(2 * dof)
+    dof, n = kalman.H.shape
+    x = np.zeros(n)
     kalman.reset(x)
     for k in range(steps):
         u = np.full(dof, math.sin(k * DT * 7))
-        x = kalman.A @ x + kalman.B @ u + math.sqrt(process) * rng.standard_normal(2 * dof)
+        x = kalman.A @ x + kalman.B @ u + math.sqrt(process) * rng.standard_normal(n)
         kalman.update(x[:dof] + sigma * rng.standard_normal(dof), u)
         yield x
 
 
-def test_the_filter_reaches_the_riccati_covariance_when_the_noise_is_fixed():
+@pytest.mark.parametrize("augmented", [True, False])
+def test_the_filter_reaches_the_riccati_covariance_when_the_noise_is_fixed(augmented):
     # Windows of 1e12 samples freeze Q and R; a coarse sample and a process noise this
     # large against R let the covariance settle in a few hundred samples.
     Q0, R0 = 0.1, 0.01
-    kalman = AdaptiveKalmanFilter.joints(1, 0.05, Q0=Q0, R0=R0, n_r=1e12, n_q=1e12)
+    kalman = AdaptiveKalmanFilter.joints(1, 0.05, augmented=augmented, Q0=Q0, R0=R0,
+                                         n_r=1e12, n_q=1e12)
     for _ in double_integrator_run(kalman, 0.0, 400):
         pass
     A, H = kalman.A, kalman.H
-    Q, R = Q0 * np.eye(2), R0 * np.eye(1)
+    Q, R = Q0 * np.eye(A.shape[0]), R0 * np.eye(1)
     prior = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)
     posterior = prior - prior @ H.T @ np.linalg.solve(H @ prior @ H.T + R, H @ prior)
     assert np.allclose(kalman.P, posterior, rtol=1e-6)
@@ -171,8 +173,9 @@ def test_the_measurement_noise_adapts_to_the_true_noise():
     assert np.allclose(settled.mean(axis=0), sigma ** 2, rtol=3 * scatter)
 
 
-def test_the_covariance_stays_symmetric_positive_definite():
-    kalman = AdaptiveKalmanFilter.joints(4, DT, n_r=50.0, n_q=50.0)
+@pytest.mark.parametrize("augmented", [True, False])
+def test_the_covariance_stays_symmetric_positive_definite(augmented):
+    kalman = AdaptiveKalmanFilter.joints(4, DT, augmented=augmented, n_r=50.0, n_q=50.0)
     errors = []
     for x in double_integrator_run(kalman, 1e-3, 1500):
         P = kalman.P

@@ -151,8 +151,9 @@ def mutate(path, value):
     (("observer", "gain"), [50, 50], "observer.gain must be a number or an array of 4, "
                                      "got [50, 50]"),
     (("akf", "n_r"), 1, "akf.n_r must be in (1, 1e+12], got 1"),
-    (("akf", "speed"), 1, "akf.speed is not a field here; the fields of akf are p0, q0, r0, "
-                          "n_r, n_q"),
+    (("akf", "speed"), 1, "akf.speed is not a field here; the fields of akf are augmented, p0, "
+                          "q0, r0, n_r, n_q"),
+    (("akf", "augmented"), 1, "akf.augmented must be true or false, got 1"),
     (("noise", "seed"), -1, "noise.seed must be an integer >= 0, got -1"),
     (("noise", "speed_std"), "high", "noise.speed_std must be a finite number, got 'high'"),
     (("disturbance",), [], "disturbance must list at least one disturbance, got none"),
