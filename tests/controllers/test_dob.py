@@ -191,3 +191,34 @@ def test_the_filter_refuses_a_window_of_one_sample():
     with pytest.raises(ValueError, match=r"^n_q must be a finite number > 1 of samples, "
                                          r"not 1\.0$"):
         AdaptiveKalmanFilter.joints(4, DT, n_q=1.0)
+
+
+def test_with_no_disturbance_the_filtered_loop_tracks_about_as_the_plain_one(scara):
+    # Under computed torque with an exact model the arm's acceleration is the commanded
+    # one, so the filter's prediction is right to the double integrator's error within a
+    # step: its innovations stay far below the measurement noise it assumes, and the loop
+    # tracks about as the unfiltered one does.
+    from firmware_model.planner import quintic
+
+    start = np.array(scara.home)
+    move = quintic(start, start + [0.3, -0.2, 0.05, 0.4], duration=0.3, rate_hz=1 / DT)
+
+    def track(law):
+        plant = TorquePlant(scara)
+        plant.reset(start)
+        law.reset(0.0, plant.q, plant.qd)
+        errors = []
+        for k, t in enumerate(move.times):
+            reference = Reference(move.counts[k], move.velocity[k], move.acceleration[k])
+            errors.append(reference.q - plant.q)
+            plant.step(DT, law(t, plant.q, plant.qd, reference))
+        return np.array(errors)
+
+    plain = track(PDInverseDynamics(scara))
+    baseline = PDInverseDynamics(scara)
+    kalman = AdaptiveKalmanFilter.joints(4, DT)
+    filtered = track(DOBController(baseline, DisturbanceObserver(baseline.arm, 50.0), kalman))
+    # The plain loop's error is the held torque's, O(dt); the observer's sums add errors of
+    # the same order, not the millimetres a misaligned input or a wrong gain would.
+    assert np.abs(filtered).max() < 3 * np.abs(plain).max()
+    assert np.abs(kalman.innovation).max() < 1e-4 * np.sqrt(kalman.R.max())
