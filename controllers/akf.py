@@ -17,12 +17,17 @@ with the fading factors ``a_R = (N_R - 1) / N_R`` and ``a_Q = (N_Q - 1) / N_Q``)
     dQ  = (P - A P_prev A^T) / N_Q + (w - w_m)(w - w_m)^T / (N_Q - 1)  (3.102-3.103)
     Q   = |diag(a_Q Q + dQ)|                          (3.104)
 
+The equation numbers follow the thesis's order; its text is a scan, and two readings are
+ours: the state error ``w`` is the correction ``x - x-`` (the thesis calls it the state
+error without a formula), and Table 3.2's ``N_R``, ``N_Q`` read "106" as 10^6.
 ``|diag(.)|`` keeps the diagonal's magnitudes only, so ``R`` and ``Q`` stay diagonal and
 non-negative. ``P`` is updated in the Joseph form ``(I - K H) P- (I - K H)^T + K R K^T``,
 equal to eq. 3.99 for this gain and symmetric positive definite in floating point too.
 :meth:`AdaptiveKalmanFilter.joints` builds the filter the thesis's AKF+DOB runs: the state
-``x = [q, q']`` of every joint, the input ``u`` the joint acceleration, the measurement
-``z = q``, with Table 3.2's initial covariances.
+``x = [q, q', w]`` of every joint (``w`` the acceleration the input misses: Table 3.2's
+state of 8, disturbance of 4 and state error of 12 on the 4-joint SCARA), the input ``u``
+the commanded joint acceleration, the measurement ``z = q``, with Table 3.2's initial
+covariances.
 """
 
 import numpy as np

@@ -19,6 +19,7 @@ thesis's z), the nearest move that fits.
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -58,11 +59,56 @@ PAPER = {
 }
 
 
+@dataclass(frozen=True)
 class Study:
-    """The parsed study file (see ``cosim/lab/studies/dob.toml`` for every field)."""
+    """The parsed study file (``cosim/lab/studies/dob.toml`` comments every field).
 
-    def __init__(self, **fields):
-        self.__dict__.update(fields)
+    Attributes
+    ----------
+    robot : description.robot.Robot
+    step, duration, settle : float
+        Plant step and controller sample, run length, start of the estimate's error
+        window, s.
+    poses : list of tuple
+        The thesis's start and end poses (x, y, z m, yaw rad).
+    start, end : numpy.ndarray, shape (dof,)
+        The joint positions they map to, rad or m (J3 from ``move.j3_m``).
+    move_time : float
+        s.
+    elbow : int
+    kp, kd, gain : numpy.ndarray, shape (dof,)
+        Controller gains (1/s^2, 1/s) and the observer's L (1/s).
+    augmented : bool
+    p0, q0, r0, n_r, n_q : float
+        The filter's initial covariances (times I) and windows.
+    seed : int
+    position_std, speed_std : numpy.ndarray, shape (dof,)
+        Sensor noise, 1 sigma, joint units and joint units/s.
+    disturbances : list of (str, plant.plant.Disturbance)
+    """
+
+    robot: object
+    step: float
+    duration: float
+    settle: float
+    poses: list
+    start: np.ndarray
+    end: np.ndarray
+    move_time: float
+    elbow: int
+    kp: np.ndarray
+    kd: np.ndarray
+    gain: np.ndarray
+    augmented: bool
+    p0: float
+    q0: float
+    r0: float
+    n_r: float
+    n_q: float
+    seed: int
+    position_std: np.ndarray
+    speed_std: np.ndarray
+    disturbances: list
 
 
 def _range(table, key, low, high, *, low_open=False, default=...):

@@ -18,6 +18,7 @@ from controllers.akf import AdaptiveKalmanFilter
 from controllers.baseline import PDInverseDynamics
 from controllers.dob import DisturbanceObserver, DOBController
 from description.robot import load_robot
+from firmware_model.planner import quintic
 from plant.plant import Disturbance
 from plant.torque import TorquePlant
 
@@ -198,8 +199,6 @@ def test_with_no_disturbance_the_filtered_loop_tracks_about_as_the_plain_one(sca
     # one, so the filter's prediction is right to the double integrator's error within a
     # step: its innovations stay far below the measurement noise it assumes, and the loop
     # tracks about as the unfiltered one does.
-    from firmware_model.planner import quintic
-
     start = np.array(scara.home)
     move = quintic(start, start + [0.3, -0.2, 0.05, 0.4], duration=0.3, rate_hz=1 / DT)
 

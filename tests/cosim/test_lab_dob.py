@@ -12,6 +12,7 @@ import pytest
 
 from cosim import cli
 from cosim.lab import StudyError, StudyTable, dob, load_study
+from reference.kinematics import forward
 
 
 BUILT_IN = Path(dob.__file__).with_name("studies") / "dob.toml"
@@ -115,7 +116,6 @@ def test_the_built_in_study_maps_the_thesis_poses_into_the_joint_ranges():
         assert (q >= robot.position_min).all() and (q <= robot.position_max).all()
     assert (study.start[2], study.end[2]) == (0.0, 0.24)
     # x, y and the yaw are the thesis's, through the forward kinematics.
-    from reference.kinematics import forward
     for q, pose in zip((study.start, study.end), study.poses):
         reached = np.asarray(forward(robot, q))
         assert np.allclose(reached[[0, 1]], pose[:2], atol=1e-12)
