@@ -130,12 +130,12 @@ def _per_joint(table, key, dof, low, high, *, low_open=True, default=...):
     if len(values) not in (1, dof):
         raise StudyError(f"{name} must be a number or an array of {dof}, got {value!r}")
     out = []
-    for i, v in enumerate(values):
+    for i, written in enumerate(values):
         item = f"{name}[{i}]" if isinstance(value, list) else name
-        v = table.check_number(v, item)
+        v = table.check_number(written, item)
         if (v <= low if low_open else v < low) or v > high:
             raise StudyError(f"{item} must be in {'(' if low_open else '['}{low:g}, "
-                             f"{high:g}], got {v!r}")
+                             f"{high:g}], got {written!r}")
         out.append(v)
     return np.broadcast_to(np.array(out), (dof,)).copy()
 

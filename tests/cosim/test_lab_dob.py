@@ -147,7 +147,8 @@ def mutate(path, value):
     (("move", "elbow"), 0, "move.elbow must be 1 or -1, got 0"),
     (("move", "end"), [0.9, 0.2, -0.1, 0.1],
      "move.end [0.9, 0.2, -0.1, 0.1] is out of the SCARA's reach"),
-    (("observer", "gain"), [50, 50, -1, 50], "observer.gain[2] must be in (0, 500], got -1.0"),
+    (("observer", "gain"), [50, 50, -1, 50], "observer.gain[2] must be in (0, 500], got -1"),
+    (("controller", "kd"), 0, "controller.kd must be in (0, 1e+06], got 0"),
     (("observer", "gain"), [50, 50], "observer.gain must be a number or an array of 4, "
                                      "got [50, 50]"),
     (("akf", "n_r"), 1, "akf.n_r must be in (1, 1e+12], got 1"),
