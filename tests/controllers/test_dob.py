@@ -221,3 +221,31 @@ def test_with_no_disturbance_the_filtered_loop_tracks_about_as_the_plain_one(sca
     # the same order, not the millimetres a misaligned input or a wrong gain would.
     assert np.abs(filtered).max() < 3 * np.abs(plain).max()
     assert np.abs(kalman.innovation).max() < 1e-4 * np.sqrt(kalman.R.max())
+
+
+def spinning_estimate_error(scara, dt, T=0.2):
+    """A constant disturbance on the SCARA spinning under a held torque pattern: the
+    largest miss of the estimate against the discrete lag ``d (1 - (1 - L dt)^k)``."""
+    L = 30.0
+    d = np.array([0.4, -0.3, 0.5, 0.2])
+    plant = TorquePlant(scara, disturbance=Disturbance(offset=d))
+    plant.reset(scara.home, qd=[2.0, -3.0, 0.0, 4.0])
+    observer = DisturbanceObserver(plant.arm, L)
+    observer.reset(0.0, plant.q, plant.qd)
+    hold = plant.arm.gravity(plant.q)
+    miss = 0.0
+    for k in range(1, int(round(T / dt)) + 1):
+        tau = hold + np.array([1.0, -0.5, 0.0, 0.3]) * math.sin(20 * k * dt)
+        plant.step(dt, tau)
+        estimate = observer.update(k * dt, plant.q, plant.qd, tau)
+        miss = max(miss, np.abs(estimate - d * (1 - (1 - L * dt) ** k)).max())
+    return miss
+
+
+def test_on_a_spinning_arm_the_estimate_is_the_lag_to_second_order_in_the_step(scara):
+    # The speeds make C^T q' large; the trapezoidal sum of the drift is second order, so
+    # halving the step quarters the miss (a wrong Coriolis term would leave a miss that
+    # does not shrink).
+    coarse, fine = spinning_estimate_error(scara, 2e-3), spinning_estimate_error(scara, 1e-3)
+    assert fine < coarse / 3
+    assert fine < 0.01 * 0.2            # 1 % of the smallest disturbance
