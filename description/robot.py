@@ -35,11 +35,12 @@ import numpy as np
 from .poses import POSE_NAMES
 
 from .errors import ConfigError
+from .formats import GAIN_FORMAT
 from .tables import Table
 
 
 __all__ = [
-    "RobotConfigError", "Motor", "FrictionTable", "Inertial", "Joint", "GeometryValue",
+    "RobotConfigError", "Motor", "FrictionTable", "JointGains", "GAIN_KEYS", "Inertial", "Joint", "GeometryValue",
     "JointFrame", "Robot", "load_robot", "robot_from_table", "ROBOTS_DIR", "KINEMATICS",
     "AXIS_CLEARANCE", "POSE_NAMES",
 ]
@@ -188,6 +189,30 @@ class Inertial:
     assumed: bool
 
 
+#: The loop gains a joint's ``gains`` table holds: the position P, the speed PI and, for
+#: current-loop builds, the current PI.
+GAIN_KEYS = ("kp_pos", "kp_spd", "ki_spd", "kp_cur", "ki_cur")
+
+
+@dataclass(frozen=True)
+class JointGains:
+    """Default loop gains of one axis, register values (each acts as ``K * 2**scale_log2``,
+    see :class:`description.plan.LoopPlan`), in :data:`~description.formats.GAIN_FORMAT`.
+
+    Attributes
+    ----------
+    kp_pos, kp_spd, ki_spd : float
+    kp_cur, ki_cur : float or None
+        Current-loop gains; None when the file gives none.
+    """
+
+    kp_pos: float
+    kp_spd: float
+    ki_spd: float
+    kp_cur: float | None = None
+    ki_cur: float | None = None
+
+
 @dataclass(frozen=True)
 class Joint:
     """One axis: joint, gear, motor, encoder, friction and the link it moves.
@@ -214,6 +239,9 @@ class Joint:
         Joint-side Coulomb friction, N m or N.
     link : Inertial
         The body moved by this joint.
+    gains : JointGains or None
+        Default loop gains (the file's ``gains = {...}``), taken by a scenario that gives
+        none.
     """
 
     name: str
@@ -228,6 +256,7 @@ class Joint:
     viscous_friction: FrictionTable
     coulomb_friction: float
     link: Inertial
+    gains: JointGains | None = None
 
     @property
     def unit(self):
@@ -345,6 +374,12 @@ class Robot:
     def transmissions(self):
         """Motor rad per joint unit for every joint, shape (dof,)."""
         return np.array([j.transmission for j in self.joints])
+
+    @property
+    def default_gains(self):
+        """Every joint's :class:`JointGains`, J1 first, or None when a joint has none."""
+        gains = tuple(j.gains for j in self.joints)
+        return None if any(g is None for g in gains) else gains
 
     @property
     def moving_mass(self):
@@ -505,6 +540,28 @@ def _friction(f):
     return table
 
 
+def _gains(f):
+    f.only(GAIN_KEYS)
+    values = {}
+    for key in GAIN_KEYS:
+        if not f.has(key):
+            continue
+        value = f.number(key, nonnegative=True)
+        try:
+            GAIN_FORMAT.quantize(f.name(key), value)
+        except ValueError as exc:
+            raise RobotConfigError(str(exc)) from None
+        values[key] = value
+    for key in GAIN_KEYS[:3]:
+        if key not in values:
+            raise RobotConfigError(f"{f.name(key)} is missing")
+    if ("kp_cur" in values) != ("ki_cur" in values):
+        missing = "ki_cur" if "kp_cur" in values else "kp_cur"
+        raise RobotConfigError(f"{f.name(missing)} is missing: the current-loop gains come "
+                               f"as a pair")
+    return JointGains(**values)
+
+
 def _joint(f, kind_expected, motors):
     kind = f.text("type")
     if kind not in ("revolute", "prismatic"):
@@ -515,7 +572,8 @@ def _joint(f, kind_expected, motors):
                                f"robot's kinematics, got {kind!r}")
     unit, transmission = ("deg", "gear_ratio") if kind == "revolute" else ("mm", "screw_lead_mm")
     f.only(("name", "type", transmission, f"min_{unit}", f"max_{unit}", f"home_{unit}",
-            "encoder_counts_per_rev", "motor", "coulomb_friction", "viscous_friction", "link"))
+            "encoder_counts_per_rev", "motor", "coulomb_friction", "viscous_friction", "link",
+            "gains"))
     if kind == "revolute":
         scale = math.pi / 180.0
         gear_ratio, screw_lead = f.number("gear_ratio", positive=True), None
@@ -547,6 +605,7 @@ def _joint(f, kind_expected, motors):
         viscous_friction=_friction(f.sub("viscous_friction")),
         coulomb_friction=f.number("coulomb_friction", nonnegative=True),
         link=_inertial(f.sub("link")),
+        gains=_gains(f.sub("gains")) if f.has("gains") else None,
     )
 
 

@@ -22,8 +22,8 @@ File layout (TOML; YAML has the same keys)::
     dwell_s = 0.5
     back = true
 
-    [[gains]]                      # one table per axis, J1 first
-    kp_pos = 2.4
+    [[gains]]                      # one table per axis, J1 first; left out: the
+    kp_pos = 2.4                   # robot file's default gains
     kp_spd = 3.17
     ki_spd = 0.05
 
@@ -201,7 +201,7 @@ class Scenario:
         Simulated time, s (the trajectory is held at its end until then).
     trajectory : StepSpec or PTPSpec or LineSpec or CircleSpec
     gains : tuple of AxisGains
-        One per axis, J1 first.
+        One per axis, J1 first: the file's, or the robot's default gains when it gives none.
     options : ScenarioOptions
     description : str
     """
@@ -293,7 +293,26 @@ def _trajectory(t, robot):
                       move_time_s=t.number("move_time_s", positive=True))
 
 
-def _gains(t, dof, current_loop):
+def _gains(t, robot, current_loop):
+    """The scenario's ``[[gains]]``, or the robot file's defaults when it gives none."""
+    dof = robot.dof
+    if not t.has("gains"):
+        defaults = robot.default_gains
+        if defaults is None:
+            raise ScenarioError(f"{t.name('gains')} is missing and robot {robot.name!r} has "
+                                f"no default gains (a gains table on every joint); give one "
+                                f"[[gains]] table per axis, e.g. from motion-ic tune --robot "
+                                f"{robot.name}")
+        if current_loop and any(g.kp_cur is None for g in defaults):
+            raise ScenarioError(f"{t.name('gains')} is missing and robot {robot.name!r} has "
+                                f"no default current-loop gains (kp_cur, ki_cur) for "
+                                f"options.current_loop = true; give one [[gains]] table per "
+                                f"axis, e.g. from motion-ic tune --robot {robot.name} "
+                                f"--current-loop")
+        return tuple(AxisGains(kp_pos=g.kp_pos, kp_spd=g.kp_spd, ki_spd=g.ki_spd,
+                               **({"kp_cur": g.kp_cur, "ki_cur": g.ki_cur}
+                                  if current_loop else {}))
+                     for g in defaults)
     items = t.items("gains")
     if len(items) != dof:
         raise ScenarioError(f"{t.name('gains')} must hold {dof} tables (one per axis), "
@@ -349,7 +368,7 @@ def scenario_from_table(table, path="scenario"):
         robot=robot_name,
         duration=t.number("duration_s", positive=True),
         trajectory=_trajectory(t.sub("trajectory"), robot),
-        gains=_gains(t, robot.dof, options.current_loop),
+        gains=_gains(t, robot, options.current_loop),
         options=options,
         description=t.text("description", ""))
 
