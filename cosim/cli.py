@@ -6,6 +6,7 @@ on stdout. Errors go to stderr with a non-zero exit status and a message naming 
 
 import argparse
 import json
+import math
 import re
 import sys
 
@@ -148,6 +149,14 @@ def run_summary(result):
         "faults_seen": dict(sorted(result.faults.items())),
         **summarize(trace),
     }
+    if not result.scenario.options.current_loop and len(trace):
+        # Without the current loop the speed loop's output is the duty: a clipped duty is
+        # its spd_sat, counted at every position tick of the motion.
+        from cosim.tune import saturated_ticks
+        from description.plan import PWMPlan
+
+        summary["speed_loop_saturated_ticks"] = saturated_ticks(
+            trace, result.trajectory, PWMPlan(result.clk_freq).duty_max)
     if result.scenario.trajectory.kind == "step" and len(trace):
         a = trace.arrays()
         keep = a["t"] >= 0
@@ -354,6 +363,86 @@ def cmd_lab(args):
             print(path)
 
 
+def _tuning_json(tuned, checks):
+    def loop(g):
+        if g is None:
+            return None
+        out = {"kp": g.kp, "kp_raw": g.kp_raw, "kp_si": g.kp_si,
+               "crossover_hz": round(g.crossover_hz, 3)}
+        if g.ki is not None:
+            out.update(ki=g.ki, ki_raw=g.ki_raw, ki_si=g.ki_si,
+                       phase_margin_deg=round(g.phase_margin_deg, 2))
+        return out
+    axes = []
+    for a in tuned.axes:
+        unit = "rad" if a.kind == "revolute" else "m"
+        axes.append({"name": a.name, "unit": unit, "gains": a.gains,
+                     "position": loop(a.position), "speed": loop(a.speed),
+                     "current": loop(a.current),
+                     "inertia_kgm2": a.plant.inertia, "rise_time_ms": round(a.rise_time_s * 1e3, 2),
+                     "step": a.step, "kv_per_s": a.kv, "tracking_speed": a.tracking_speed,
+                     "tracking_lag": a.tracking_lag})
+    out = {"robot": tuned.robot, "bandwidth_hz": tuned.bandwidth_hz,
+           "phase_margin_deg": tuned.phase_margin_deg,
+           "position_factor": tuned.position_factor, "current_loop": tuned.current_loop,
+           "current_bandwidth_hz": tuned.current_bandwidth_hz, "speed_hz": tuned.speed_hz,
+           "position_hz": tuned.position_hz, "axes": axes}
+    if checks is not None:
+        out["verify"] = [{"name": c.name, "rise_time_ms": round(c.rise_time_s * 1e3, 2),
+                          "simulated_rise_time_ms": round(c.simulated_rise_time_s * 1e3, 2),
+                          "ramp_speed": c.ramp_speed, "lag": c.lag,
+                          "simulated_lag": c.simulated_lag} for c in checks]
+    return out
+
+
+def cmd_tune(args):
+    from cosim.tune import tune_robot, verify
+    from reference.tuning import TRACKING_SPEED_FRACTION
+
+    kwargs = {"bandwidth_hz": args.bandwidth, "phase_margin_deg": args.phase_margin,
+              "position_factor": args.position_factor}
+    if args.current_bandwidth is not None:
+        kwargs["current_bandwidth_hz"] = args.current_bandwidth
+    tuned = tune_robot(args.robot, current_loop=args.current_loop, **kwargs)
+    checks = verify(tuned) if args.verify else None
+    if args.json:
+        print(json.dumps(_tuning_json(tuned, checks)))
+        return 0
+    print(f"{tuned.robot}: speed loop {tuned.bandwidth_hz:g} Hz crossover, "
+          f"{tuned.phase_margin_deg:g} deg phase margin at {tuned.speed_hz:.2f} Hz; position "
+          f"loop {tuned.position_factor:g} times below at {tuned.position_hz:.2f} Hz"
+          + (f"; current loop {tuned.current_bandwidth_hz:g} Hz" if tuned.current_loop else ""))
+    cur = tuned.current_loop
+    print(f"{'joint':<6} {'kp_pos':>8} {'kp_spd':>8} {'ki_spd':>8}"
+          + (f" {'kp_cur':>8} {'ki_cur':>8}" if cur else "")
+          + f"  {'Kv 1/s':>7} {'spd Kp':>9} {'spd Ki':>9} {'fc Hz':>6} {'PM':>5}"
+          f" {'rise ms':>8} {'lag':>13}")
+    for a in tuned.axes:
+        revolute = a.kind == "revolute"
+        si = "V s/rad" if not cur else "A s/rad"
+        lag = (f"{math.degrees(a.tracking_lag):.3f} deg" if revolute
+               else f"{a.tracking_lag * 1e3:.3f} mm")
+        print(f"{a.name:<6} {a.position.kp:>8.4f} {a.speed.kp:>8.4f} {a.speed.ki:>8.4f}"
+              + (f" {a.current.kp:>8.4f} {a.current.ki:>8.4f}" if cur else "")
+              + f"  {a.kv:>7.2f} {a.speed.kp_si:>9.4g} {a.speed.ki_si:>9.4g}"
+              f" {a.speed.crossover_hz:>6.2f} {a.speed.phase_margin_deg:>5.1f}"
+              f" {a.rise_time_s * 1e3:>8.1f} {lag:>13}")
+    print(f"gains: register values (UQ4.12; raw = value * 4096); speed Kp, Ki motor side in "
+          f"{'V' if not cur else 'A'}/(rad/s) and {'V' if not cur else 'A'}/rad; rise: 10-90 % "
+          f"of a 1 deg (1 mm) step; lag: at {TRACKING_SPEED_FRACTION:g} x the no-load speed "
+          f"(" + ", ".join(
+              f"{a.name} {math.degrees(a.tracking_speed):.0f} deg/s" if a.kind == "revolute"
+              else f"{a.name} {a.tracking_speed * 1e3:.0f} mm/s" for a in tuned.axes) + ")")
+    if checks is not None:
+        print("float closed loop on the plant (step, then a ramp at 0.1 x no-load speed):")
+        print(f"{'joint':<6} {'rise ms':>8} {'simulated':>10} {'lag':>13} {'simulated':>13}")
+        for c, a in zip(checks, tuned.axes):
+            scale, unit = (math.degrees(1.0), "deg") if a.kind == "revolute" else (1e3, "mm")
+            print(f"{c.name:<6} {c.rise_time_s * 1e3:>8.1f} {c.simulated_rise_time_s * 1e3:>10.1f}"
+                  f" {c.lag * scale:>9.4f} {unit:<3} {c.simulated_lag * scale:>9.4f} {unit}")
+    return 0
+
+
 def build_parser():
     parser = _Parser(
         prog="motion-ic",
@@ -491,6 +580,29 @@ def build_parser():
                    help="gateware engine (default: the fastest available)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_faults)
+
+    from reference.tuning import (DEFAULT_BANDWIDTH_HZ, DEFAULT_PHASE_MARGIN_DEG,
+                                  DEFAULT_POSITION_FACTOR)
+    p = sub.add_parser("tune", help="loop gains from the motors, gears and arm inertia for a "
+                                    "stated bandwidth and phase margin")
+    p.add_argument("--robot", choices=ROBOTS, required=True)
+    p.add_argument("--bandwidth", type=float, default=DEFAULT_BANDWIDTH_HZ, metavar="HZ",
+                   help=f"speed-loop crossover, Hz (default {DEFAULT_BANDWIDTH_HZ:g})")
+    p.add_argument("--phase-margin", type=float, default=DEFAULT_PHASE_MARGIN_DEG,
+                   metavar="DEG", help=f"phase margin of the speed and current loops, deg "
+                                       f"(default {DEFAULT_PHASE_MARGIN_DEG:g})")
+    p.add_argument("--position-factor", type=float, default=DEFAULT_POSITION_FACTOR,
+                   metavar="F", help=f"speed-loop crossover over position-loop bandwidth "
+                                     f"(default {DEFAULT_POSITION_FACTOR:g})")
+    p.add_argument("--current-loop", action="store_true",
+                   help="gains for the IC with the inner PI current loop (adds its PI)")
+    p.add_argument("--current-bandwidth", type=float, default=None, metavar="HZ",
+                   help="current-loop crossover, Hz (default 1000; with --current-loop)")
+    p.add_argument("--verify", action="store_true",
+                   help="also run the gains with the float cascade on the plant and print the "
+                        "simulated rise times and lags beside the predicted ones")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_tune)
 
     from cosim.lab import LABS
     p = sub.add_parser("lab", help="reproduce a SCARA seed's study beside the paper's figures")
