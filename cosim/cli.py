@@ -429,7 +429,7 @@ def cmd_tune(args):
               f" {a.rise_time_s * 1e3:>8.1f} {lag:>13}")
     print(f"gains: register values (UQ4.12; raw = value * 4096); speed Kp, Ki motor side in "
           f"{'V' if not cur else 'A'}/(rad/s) and {'V' if not cur else 'A'}/rad; rise: 10-90 % "
-          f"of a 1 deg (1 mm) step; lag: at {TRACKING_SPEED_FRACTION:g} x the no-load speed "
+          f"of a step small enough for the loops to stay linear; lag: at {TRACKING_SPEED_FRACTION:g} x the no-load speed "
           f"(" + ", ".join(
               f"{a.name} {math.degrees(a.tracking_speed):.0f} deg/s" if a.kind == "revolute"
               else f"{a.name} {a.tracking_speed * 1e3:.0f} mm/s" for a in tuned.axes) + ")")

@@ -520,7 +520,8 @@ def _register(axis, field_name, effective, scale_log2):
     try:
         raw = GAIN_FORMAT.quantize(f"{axis}.{field_name}", value)
     except ValueError as exc:
-        raise TuningError(f"{exc} (scale 2**{scale_log2}); lower the bandwidth") from None
+        raise TuningError(f"{exc} (scale 2**{scale_log2}): lower the bandwidth, or give "
+                          f"the IC's plan a larger scale_log2 for this loop") from None
     return GAIN_FORMAT.from_raw(raw), raw
 
 

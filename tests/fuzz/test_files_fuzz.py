@@ -100,7 +100,7 @@ with open(ROBOTS_DIR / "rvm1.toml", "rb") as _f:
 #: Keys a file may leave out (they have defaults).
 OPTIONAL = {"description", "options", "elbow", "ik", "current_loop", "delay_s", "profile",
             "dwell_s", "back", "pitch", "roll", "yaw", "notes", "axis_clearance_mm",
-            "assumed"}
+            "assumed", "gains"}
 #: Number fields that must be >= 0 (or > 0), and the arrays whose elements must be.
 NOT_NEGATIVE = {"duration_s", "period_s", "delay_s", "move_time_s", "accel_time_s",
                 "decel_time_s", "dwell_s", "radius_mm", "kp_pos", "kp_spd", "ki_spd",

@@ -109,8 +109,9 @@ def test_overflow_is_refused_naming_axis_and_field(scara):
     robot, plan, _ = scara
     with pytest.raises(tuning.TuningError,
                        match=r"^J1\.kp_spd = [0-9.]+ does not fit its format UQ4\.12: allowed "
-                             r"range is \[0\.0, 15\.999755859375\] \(scale 2\*\*5\); lower the "
-                             r"bandwidth$"):
+                             r"range is \[0\.0, 15\.999755859375\] \(scale 2\*\*5\): lower the "
+                             r"bandwidth, or give the IC's plan a larger scale_log2 for this "
+                             r"loop$"):
         tuning.tune(robot, plan, SCARA_INERTIA, bandwidth_hz=40.0)
 
 
