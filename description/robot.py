@@ -2,8 +2,8 @@
 hardware constants.
 
 A description is a TOML file (``description/robots/rvm1.toml``, ``scara.toml``) holding
-the joints (range, gear, encoder, motor, friction), the link inertias, the payload and a
-named geometry section. Values in the files are in the units engineers read from drawings
+the joints (range, gear, encoder, motor, friction, default loop gains), the link inertias,
+the payload and a named geometry section. Values in the files are in the units engineers read from drawings
 and datasheets (deg, mm, g cm^2 where stated by the key name); the dataclasses returned by
 :func:`load_robot` are in SI units (rad, m, kg, s, A, V, ohm, H).
 
@@ -40,9 +40,9 @@ from .tables import Table
 
 
 __all__ = [
-    "RobotConfigError", "Motor", "FrictionTable", "JointGains", "GAIN_KEYS", "Inertial", "Joint", "GeometryValue",
-    "JointFrame", "Robot", "load_robot", "robot_from_table", "ROBOTS_DIR", "KINEMATICS",
-    "AXIS_CLEARANCE", "POSE_NAMES",
+    "RobotConfigError", "Motor", "FrictionTable", "JointGains", "GAIN_KEYS", "Inertial",
+    "Joint", "GeometryValue", "JointFrame", "Robot", "load_robot", "robot_from_table",
+    "ROBOTS_DIR", "KINEMATICS", "AXIS_CLEARANCE", "POSE_NAMES",
 ]
 
 #: Default clearance of the tool point from the J1 axis, m (:attr:`Robot.axis_clearance`).

@@ -45,7 +45,6 @@ def pulse_response(p, plan, ticks):
     off = solve_ivp(f(0.0), (ts + tau, ticks * ts), on.y[:, -1], method="Radau",
                     rtol=1e-10, atol=1e-16, dense_output=True)
     t = np.arange(ticks + 1) * ts
-    theta = np.where(t <= ts + tau, 0.0, 0.0)
     theta = np.array([0.0 if tk <= tau else (on.sol(tk)[2] if tk <= ts + tau
                                              else off.sol(tk)[2]) for tk in t])
     counts = theta * p.counts_per_rad
