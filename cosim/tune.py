@@ -130,7 +130,10 @@ def verify(tuned, *, settle=0.3, step_s=0.25, ramp_s=0.3, ramp_fraction=0.1):
     out = []
     for n, axis in enumerate(tuned.axes):
         rise = rise_times(t[first - 1:stop], cmd[first - 1:stop, n], pos[first - 1:stop, n])
-        lag_counts = float(np.mean((cmd - pos)[-8:, n]))
+        # The error the position loop saw: a row holds the position of its tick beside the
+        # command of the tick before, and the loop took the next one.
+        k = np.clip(np.rint(t[-8:] * rate).astype(int) + 1, 0, len(trajectory.counts) - 1)
+        lag_counts = float(np.mean(np.rint(trajectory.counts[k, n]) - pos[-8:, n]))
         predicted_lag = axis.tracking_lag * speed[n] / axis.tracking_speed
         out.append(AxisCheck(name=axis.name, rise_time_s=axis.rise_time_s,
                              simulated_rise_time_s=rise[0] if rise else float("nan"),

@@ -87,3 +87,12 @@ def test_saturated_ticks_splits_by_the_commands_acceleration():
     assert got["J1"] == {"ticks": 1, "outside_accelerations": 1}
     assert got["J2"] == {"ticks": 2, "outside_accelerations": 1}
     assert got["J3"] == {"ticks": 0, "outside_accelerations": 0}
+
+
+def test_ramp_lag_matches_the_float_closed_loop_on_the_plant():
+    from cosim.tune import tune_robot, verify
+    # A quarter second of ramp is eight position-loop time constants (1 / Kv = 32 ms); the
+    # step before it is too short to rise, and is not checked here.
+    checks = verify(tune_robot("scara"), settle=0.05, step_s=0.05, ramp_s=0.25)
+    for check in checks:
+        assert check.simulated_lag == pytest.approx(check.lag, rel=0.01)
