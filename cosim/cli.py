@@ -207,8 +207,9 @@ def _print_summary(summary):
         rise = summary.get("rise_time_ms", {}).get(j["name"])
         print(f"{j['name']:<6} {j['max_error_counts']:>17.0f} {j['rms_error_counts']:>17.1f} "
               f"{value:>8.4f} {unit(j):<3}" + (f"  {rise}" if rise is not None else ""))
-    print(f"Cartesian tracking error: max {summary['max_cartesian_error_mm']:.3f} mm, "
-          f"rms {summary['rms_cartesian_error_mm']:.3f} mm; path deviation: max "
+    print(f"Cartesian tracking error at the reading: max {summary['max_cartesian_error_mm']:.3f} "
+          f"mm, rms {summary['rms_cartesian_error_mm']:.3f} mm (against the tick's command: max "
+          f"{summary['max_cartesian_error_vs_tick_command_mm']:.3f} mm); path deviation: max "
           f"{summary['max_path_deviation_mm']:.3f} mm")
     if summary["faults_seen"]:
         print("faults seen (position ticks): " + ", ".join(

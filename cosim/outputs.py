@@ -1,18 +1,49 @@
 """What a closed-loop run leaves behind: the trace, its figures and its summary.
 
-The trace has one row per position-loop tick. Its columns (``traces.csv``):
+The trace has one row per position-loop tick. Time 0 is the position tick that takes the
+trajectory's first sample, the start of the motion; the trajectory's sample ``j`` is the
+command of the tick at ``j / pos_hz``. Row ``i`` is written by the firmware just before the
+tick that follows the row's ``t_s`` (:data:`cosim.run.FIRMWARE_LEAD` cycles and up to one
+co-simulation quantum before it): it holds the command of the tick at ``t_s`` and what was
+read at ``t_read_s``, about one position period (1.31 ms at the default loop rates) later.
+So ``cmd`` and ``pos`` of a row are the IC's command and position registers as the loop
+sees them at its next tick, and the command of the instant of the reading is the next
+row's (interpolated to ``t_read_s``: :func:`command_at`). The columns (``traces.csv``):
 
 ========================  ==================================================================
-``t_s``                   time since the motion started, s (negative while settling)
-``cmd_J<i>``              position command written for the tick, encoder counts
-``pos_J<i>``              position the IC read (its POSITION register), counts
-``speed_J<i>``            the IC's speed estimate, counts per speed-loop period
-``duty_J<i>``             duty applied by the IC, PWM counts (``+/- duty_max``)
-``q_J<i>``                plant joint position, deg (mm for a prismatic joint)
-``current_J<i>``          plant motor current, A
-``x_cmd_mm`` ...          commanded tool point, mm (Cartesian command or FK of ``cmd``)
-``x_mm`` ...              tool point of the plant's joints through the float FK, mm
+``t_s``                   time of the tick whose command the row holds, s since the motion
+                          started (negative while settling)
+``t_read_s``              instant of the row's readout, s, same time base: the plant's
+                          state below is the one at this instant; the IC's registers are
+                          read over the next few bus cycles (two per register)
+``cmd_J<i>``              position command of the tick at ``t_s`` (the POS_CMD register at
+                          the reading), encoder counts
+``pos_J<i>``              the IC's POSITION register at ``t_read_s``, counts
+``speed_J<i>``            the IC's speed estimate at ``t_read_s``, counts per speed-loop
+                          period
+``duty_J<i>``             duty applied by the IC at ``t_read_s``, PWM counts
+                          (``+/- duty_max``)
+``q_J<i>``                plant joint position at ``t_read_s``, deg (mm for a prismatic
+                          joint)
+``current_J<i>``          plant motor current at ``t_read_s``, A
+``x_cmd_mm`` ...          commanded tool point of the tick at ``t_s``, mm (the Cartesian
+                          command, or the float FK of ``cmd``)
+``x_mm`` ...              tool point of ``q`` (at ``t_read_s``) through the float FK, mm
 ========================  ==================================================================
+
+Encoder counts are those of the IC's quadrature decoder after x4 decoding:
+``encoder_counts_per_rev`` per motor revolution (the robot description), times the gear
+ratio per joint revolution (RV-M1: 80,000, 136,000, 88,000, 68,400, 41,800 for J1..J5).
+
+The summary (:func:`summarize`) counts the rows from ``t_s = 0`` on: the motion and the
+hold after it, not the settling before it. Its joint errors are ``cmd - pos`` of a row, the
+following error the position loop acts on at its next tick. Its Cartesian tracking error is
+measured at the instant of the reading: the tool point at ``t_read_s`` against the commanded
+tool point interpolated to ``t_read_s``; the error against the row's own command, one tick
+old, is kept as ``max_cartesian_error_vs_tick_command_mm``. The path deviation is the
+distance of the tool point to the chain of commanded points (the polyline through ``x_cmd``
+of the rows counted), wherever along it. Both leave out the last row, read after the last
+command the trace holds.
 """
 
 import csv
@@ -25,7 +56,8 @@ import numpy as np
 from reference import kinematics
 
 
-__all__ = ["Trace", "write_trace", "summarize", "rise_times", "write_plots", "path_deviation"]
+__all__ = ["Trace", "write_trace", "summarize", "rise_times", "write_plots", "path_deviation",
+           "command_at"]
 
 
 @dataclass
@@ -34,6 +66,7 @@ class Trace:
 
     robot: object
     t: list = field(default_factory=list)
+    t_read: list = field(default_factory=list)
     cmd: list = field(default_factory=list)
     pos: list = field(default_factory=list)
     speed: list = field(default_factory=list)
@@ -42,8 +75,9 @@ class Trace:
     current: list = field(default_factory=list)
     xyz_cmd: list = field(default_factory=list)
 
-    def append(self, *, t, cmd, pos, speed, duty, q, current, xyz_cmd):
+    def append(self, *, t, t_read, cmd, pos, speed, duty, q, current, xyz_cmd):
         self.t.append(t)
+        self.t_read.append(float(t_read))
         self.cmd.append(np.asarray(cmd, dtype=float))
         self.pos.append(np.asarray(pos, dtype=float))
         self.speed.append(np.asarray(speed, dtype=float))
@@ -58,7 +92,7 @@ class Trace:
     def arrays(self):
         """The trace as arrays (time along rows, axes along columns); tool points in mm."""
         out = {name: np.array(getattr(self, name)) for name in
-               ("t", "cmd", "pos", "speed", "duty", "q", "current", "xyz_cmd")}
+               ("t", "t_read", "cmd", "pos", "speed", "duty", "q", "current", "xyz_cmd")}
         out["xyz"] = kinematics.tool_position(self.robot, out["q"]) * 1e3 if len(self) else \
             np.zeros((0, 3))
         return out
@@ -73,7 +107,7 @@ def write_trace(trace, path):
     path = Path(path)
     a = trace.arrays()
     names = [name for name, _ in _joint_units(trace.robot)]
-    header = ["t_s"]
+    header = ["t_s", "t_read_s"]
     for prefix in ("cmd", "pos", "speed", "duty", "q", "current"):
         header += [f"{prefix}_{name}" for name in names]
     header += ["x_cmd_mm", "y_cmd_mm", "z_cmd_mm", "x_mm", "y_mm", "z_mm"]
@@ -83,7 +117,7 @@ def write_trace(trace, path):
         writer = csv.writer(f)
         writer.writerow(header)
         for k in range(len(trace)):
-            writer.writerow([f"{a['t'][k]:.6f}", *(f"{v:.0f}" for v in a["cmd"][k]),
+            writer.writerow([f"{a['t'][k]:.6f}", f"{a['t_read'][k]:.8f}", *(f"{v:.0f}" for v in a["cmd"][k]),
                              *(f"{v:.0f}" for v in a["pos"][k]),
                              *(f"{v:.0f}" for v in a["speed"][k]),
                              *(f"{v:.3f}" for v in a["duty"][k]),
@@ -136,18 +170,78 @@ def path_deviation(points, path):
     return out
 
 
+def command_at(times, t, points):
+    """A command sampled at the instants ``t``, linearly interpolated at ``times``.
+
+    Parameters
+    ----------
+    times : array-like, shape (n,)
+        Instants to evaluate at, s, each within ``[t[0], t[-1]]``.
+    t : array-like, shape (m,)
+        Sample instants, s, increasing (the command holds its sample ``k`` from ``t[k]`` and
+        moves linearly to the next: the planner's Cartesian paths and joint profiles
+        between position ticks).
+    points : array-like, shape (m, d)
+        The samples.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, d)
+
+    Raises
+    ------
+    ValueError
+        If an instant lies outside the samples (the command there is not known), or the
+        shapes disagree.
+    """
+    times, t, points = (np.asarray(x, float) for x in (times, t, points))
+    if t.ndim != 1 or points.ndim != 2 or len(points) != len(t) or not len(t):
+        raise ValueError(f"t and points must be (m,) and (m, d) with m >= 1, not shapes "
+                         f"{t.shape} and {points.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("t must be increasing")
+    outside = (times < t[0]) | (times > t[-1])
+    if outside.any():
+        bad = times[np.argmax(outside)]
+        raise ValueError(f"times must lie within the samples ({t[0]:g} to {t[-1]:g} s), "
+                         f"not {bad:g}")
+    return np.column_stack([np.interp(times, t, points[:, c]) for c in range(points.shape[1])])
+
+
 def summarize(trace, *, moving_only=True):
-    """Tracking figures of a run: per joint max/RMS error in counts and degrees; the
-    Cartesian tracking error (tool point against the command of the same instant) and the
-    path deviation (tool point against the nearest point of the commanded path, whenever
-    it was commanded)."""
+    """Tracking figures of a run (the rows and instants each is taken at: the module
+    docstring).
+
+    Parameters
+    ----------
+    trace : Trace
+    moving_only : bool
+        Count the rows from ``t_s = 0`` on (the motion and the hold after it); False: every
+        row, the settling too.
+
+    Returns
+    -------
+    dict
+        ``joints``: per joint the max/RMS of ``cmd - pos`` in counts and the max in deg
+        (mm); ``max_cartesian_error_mm``, ``rms_cartesian_error_mm``: tool point against
+        the commanded tool point at the instant of the reading; the same against the
+        command of the row's tick (one position period older),
+        ``max_cartesian_error_vs_tick_command_mm`` and ``rms_..._vs_tick_command_mm``;
+        ``max_path_deviation_mm``: tool point against the chain of commanded points.
+    """
     a = trace.arrays()
-    keep = a["t"] >= 0 if moving_only else np.ones(len(a["t"]), bool)
+    t = a["t"]
+    keep = t >= 0 if moving_only else np.ones(len(t), bool)
     err = a["cmd"][keep] - a["pos"][keep]
     counts_per_unit = np.array([j.counts_per_joint_unit for j in trace.robot.joints])
     unit_scale = np.array([180 / math.pi if revolute else 1e3 for _, revolute in
                            _joint_units(trace.robot)])
-    cart = np.linalg.norm(a["xyz"][keep] - a["xyz_cmd"][keep], axis=1)
+    # At the reading instant: the rows whose reading falls before the trace's last command.
+    now = keep & (a["t_read"] <= t[-1]) & (a["t_read"] >= t[0]) if len(t) else keep
+    at_reading = command_at(a["t_read"][now], t, a["xyz_cmd"]) if now.any() else \
+        np.zeros((0, 3))
+    cart = np.linalg.norm(a["xyz"][now] - at_reading, axis=1)
+    tick = np.linalg.norm(a["xyz"][keep] - a["xyz_cmd"][keep], axis=1)
     joints = []
     for i, (name, revolute) in enumerate(_joint_units(trace.robot)):
         e = err[:, i]
@@ -158,12 +252,21 @@ def summarize(trace, *, moving_only=True):
             "max_error_" + ("deg" if revolute else "mm"):
                 float(np.max(np.abs(e)) / counts_per_unit[i] * unit_scale[i]) if e.size else 0.0,
         })
-    deviation = path_deviation(a["xyz"][keep], a["xyz_cmd"][keep])
+    deviation = path_deviation(a["xyz"][now], a["xyz_cmd"][keep])
+
+    def peak(x):
+        return float(x.max()) if x.size else 0.0
+
+    def rms(x):
+        return float(np.sqrt(np.mean(x ** 2))) if x.size else 0.0
+
     return {
         "joints": joints,
-        "max_cartesian_error_mm": float(cart.max()) if cart.size else 0.0,
-        "rms_cartesian_error_mm": float(np.sqrt(np.mean(cart ** 2))) if cart.size else 0.0,
-        "max_path_deviation_mm": float(deviation.max()) if deviation.size else 0.0,
+        "max_cartesian_error_mm": peak(cart),
+        "rms_cartesian_error_mm": rms(cart),
+        "max_cartesian_error_vs_tick_command_mm": peak(tick),
+        "rms_cartesian_error_vs_tick_command_mm": rms(tick),
+        "max_path_deviation_mm": peak(deviation),
     }
 
 
@@ -227,10 +330,15 @@ def write_plots(trace, out_dir, *, title):
     fig.tight_layout()
     save(fig, "path3d.png")
 
+    # The error at the instant of each reading, as the summary measures it.
+    now = (a["t_read"] >= t[0]) & (a["t_read"] <= t[-1]) if len(t) else np.zeros(0, bool)
+    at_reading = command_at(a["t_read"][now], t, a["xyz_cmd"]) if now.any() else \
+        np.zeros((0, 3))
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for k, axis_name in enumerate("xyz"):
-        ax.plot(t, a["xyz"][:, k] - a["xyz_cmd"][:, k], label=f"{axis_name} error", lw=1)
-    ax.set_xlabel("time, s")
+        ax.plot(a["t_read"][now], a["xyz"][now, k] - at_reading[:, k],
+                label=f"{axis_name} error", lw=1)
+    ax.set_xlabel("time of the reading, s")
     ax.set_ylabel("tracking error, mm")
     ax.set_title(f"{title}: Cartesian tracking error")
     ax.grid(alpha=0.3)

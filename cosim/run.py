@@ -310,6 +310,8 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks):
             driver.enable(n, "position")
 
         ticks, settle_ticks = _schedule(plan, engine.cycle, options.settle, duration)
+        # The cycle of the tick that takes the trajectory's first sample: time 0 of the trace.
+        motion_cycle = int(ticks[settle_ticks])
         result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine.name,
                            clk_freq=plan.clk_freq)
         prefix = [f"axis{n}." for n in range(robot.dof)]
@@ -346,7 +348,9 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks):
                     sample = trajectory.counts[min(jprev, len(trajectory.counts) - 1)]
                     if k > 0:
                         result.trace.append(
-                            t=(k - 1 - settle_ticks) / plan.timer.pos_hz, cmd=np.rint(sample),
+                            t=(k - 1 - settle_ticks) / plan.timer.pos_hz,
+                            t_read=(engine.cycle - motion_cycle) / plan.clk_freq,
+                            cmd=np.rint(sample),
                             pos=pos, speed=spd, duty=duty, q=state.q, current=state.current,
                             xyz_cmd=_cartesian(robot, trajectory,
                                                min(jprev, len(trajectory.counts) - 1)))
@@ -436,6 +440,7 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
                 if k > 0:
                     result.trace.append(
                         t=(k - 1 - settle_ticks) / timer.pos_hz,
+                        t_read=(cycle - int(ticks[settle_ticks])) / f,
                         cmd=np.rint(trajectory.counts[jprev]), pos=counts,
                         speed=[c.speed for c in cascades], duty=applied.copy(), q=state.q,
                         current=state.current, xyz_cmd=_cartesian(robot, trajectory, jprev))
