@@ -167,6 +167,7 @@ def cmd_run(args):
     from cosim.run import RunOptions, run_scenario
 
     clk_freq = _clock_hz(args)
+    window = _vcd_window(args)
     scenario = _scenario(args.scenario)
     if args.robot is not None and args.robot != scenario.robot:
         raise CLIError(f"--robot {args.robot}: scenario {scenario.name} is written for "
@@ -178,8 +179,10 @@ def cmd_run(args):
                          duration=args.duration, progress=not args.no_progress)
     if args.current_loop:
         scenario = replace(scenario, options=replace(scenario.options, current_loop=True))
-    result = run_scenario(scenario, options)
+    result = run_scenario(scenario, options, vcd=window)
     summary = run_summary(result)
+    if result.waveforms is not None:
+        summary["waveforms"] = result.waveforms
     if args.output:
         out = Path(args.output)
         out.mkdir(parents=True, exist_ok=True)
@@ -192,6 +195,26 @@ def cmd_run(args):
     else:
         _print_summary(summary)
     return 130 if result.interrupted else 0
+
+
+def _vcd_window(args):
+    """The :class:`cosim.run.VCDWindow` of ``--vcd FILE --window T0:T1``, or None."""
+    from cosim.run import VCDWindow
+
+    if args.vcd is None:
+        if args.window is not None:
+            raise CLIError(f"--window {args.window}: give the file to write it to with --vcd")
+        return None
+    if args.window is None:
+        raise CLIError(f"--vcd {args.vcd}: give the window to write with --window T0:T1 (s of "
+                       f"the t_s of traces.csv, the motion from 0; the whole run's waveforms "
+                       f"would be far too large)")
+    try:
+        start, stop = (float(v) for v in args.window.split(":"))
+    except ValueError:
+        raise CLIError(f"--window must be T0:T1 in seconds (e.g. 0.5:0.51), not "
+                       f"{args.window!r}") from None
+    return VCDWindow(args.vcd, start, stop, label="--window")
 
 
 def _print_summary(summary):
@@ -214,6 +237,11 @@ def _print_summary(summary):
     if summary["faults_seen"]:
         print("faults seen (position ticks): " + ", ".join(
             f"{k} x{v}" for k, v in summary["faults_seen"].items()))
+    waves = summary.get("waveforms")
+    if waves:
+        start, stop = waves["written_s"]
+        print(f"waveforms of t_s {start:.6f} to {stop:.6f} s in {waves['file']} (t_s 0 at "
+              f"{waves['vcd_time_of_t0_s']:.9f} s of the file)")
     for path in summary.get("files", []):
         print(path)
 
@@ -420,6 +448,11 @@ def build_parser():
     p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
                    help="system clock the IC is built for, MHz (default 50; the loop rates, "
                         "the PWM carrier and the dead band are the same in time at each)")
+    p.add_argument("--vcd", default=None, metavar="FILE",
+                   help="write the IC's waveforms of the --window to this VCD file")
+    p.add_argument("--window", default=None, metavar="T0:T1",
+                   help="window of --vcd, s in the t_s of traces.csv (0: the motion starts; "
+                        "from -SETTLE to the duration; --window=-0.1:0 for one in the settling)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("report", help="fixed-point gateware vs float controller report")

@@ -10,6 +10,7 @@ trace. Before the motion the arm is held at the trajectory's first sample for ``
 seconds, so that gravity is taken up by the integrators as on the real robot.
 """
 
+import contextlib
 import math
 import signal
 import sys
@@ -33,8 +34,8 @@ from .engines.workload import quantum_cycles
 from .outputs import Trace
 
 
-__all__ = ["RunOptions", "RunResult", "RunHooks", "run_scenario", "float_plan", "FIRMWARE_LEAD",
-           "DEFAULT_QUANTUM", "CALIBRATION_CYCLES", "expected_wall_message"]
+__all__ = ["RunOptions", "RunResult", "RunHooks", "VCDWindow", "run_scenario", "float_plan",
+           "FIRMWARE_LEAD", "DEFAULT_QUANTUM", "CALIBRATION_CYCLES", "expected_wall_message"]
 
 
 #: Cycles before a position tick by which the firmware has written the tick's setpoint.
@@ -142,10 +143,103 @@ class RunResult:
     engine: str = ""
     counts: list | None = None
     clk_freq: float = DEFAULT_CLOCK_HZ
+    waveforms: dict | None = None
 
     @property
     def cycles_per_s(self):
         return self.cycles / self.wall_s if self.wall_s > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class VCDWindow:
+    """Waveforms of a window of a run of the IC, written to a VCD file.
+
+    The window is given in the trace's time base (``t_s`` of ``traces.csv``: seconds since
+    the motion started, negative while settling), so a run spans ``-settle`` to its
+    ``duration``. The engine writes from the co-simulation quantum boundary at or before
+    ``start`` to the one at or after ``stop`` (10 us at the default quantum), and only then:
+    the rest of the run simulates without waveforms.
+
+    Attributes
+    ----------
+    path : str or os.PathLike
+        The VCD file.
+    start, stop : float
+        The window, s, ``start < stop``.
+    label : str
+        How errors name the window (the command line's ``--window``).
+
+    Raises
+    ------
+    description.errors.ConfigError
+        If ``start`` is not before ``stop``, or either is not a finite number.
+    """
+
+    path: object
+    start: float
+    stop: float
+    label: str = "window"
+
+    def __post_init__(self):
+        if not (math.isfinite(self.start) and math.isfinite(self.stop)
+                and self.start < self.stop):
+            raise ConfigError(f"{self.label} {self.start:g}:{self.stop:g} must be T0:T1 with "
+                              f"finite T0 < T1, s")
+
+    def check(self, settle, duration):
+        """Raise :class:`~description.errors.ConfigError` unless the window lies within a
+        run of ``settle`` s of holding and ``duration`` s of motion."""
+        if not -settle <= self.start < self.stop <= duration:
+            raise ConfigError(f"{self.label} {self.start:g}:{self.stop:g} is outside the run "
+                              f"({-settle:g} to {duration:g} s, the t_s of traces.csv: "
+                              f"negative while settling)")
+
+
+class _Waveforms:
+    """Opens the engine's VCD window of a :class:`VCDWindow` between two quanta of the
+    closed loop and closes it after; without a window it never acts (:attr:`due` is never
+    reached), so the loop pays one comparison per quantum."""
+
+    NEVER = sys.maxsize
+
+    def __init__(self, engine, window, motion_cycle, quantum):
+        self.engine, self.window, self.motion_cycle = engine, window, motion_cycle
+        self._stack = contextlib.ExitStack()
+        self.opened = self.closed = None
+        if window is None:
+            self.due = self.NEVER
+            return
+        f = engine.clk_freq
+        self._stop = motion_cycle + math.ceil(window.stop * f)
+        # Open before the quantum that reaches the start, so that it is covered.
+        self.due = motion_cycle + math.floor(window.start * f) - quantum + 1
+
+    def step(self):
+        """At the quantum boundary where :attr:`due` is reached: open, or close."""
+        if self.opened is None:
+            self._stack.enter_context(self.engine.vcd(self.window.path))
+            self.opened, self.due = self.engine.cycle, self._stop
+        else:
+            self.close()
+
+    def close(self):
+        if self.opened is not None and self.closed is None:
+            self._stack.close()
+            self.closed = self.engine.cycle
+        self.due = self.NEVER
+
+    def summary(self):
+        """What was written, or None: the file, the window asked and the one written (the
+        trace's time base, s), and the time in the file of the trace's time 0."""
+        if self.opened is None:
+            return None
+        f = self.engine.clk_freq
+        closed = self.closed if self.closed is not None else self.engine.cycle
+        return {"file": str(self.window.path),
+                "window_s": [self.window.start, self.window.stop],
+                "written_s": [(self.opened - self.motion_cycle) / f,
+                              (closed - self.motion_cycle) / f],
+                "vcd_time_of_t0_s": self.engine.waveform_time(self.motion_cycle)}
 
 
 class _Interrupt:
@@ -241,20 +335,30 @@ class RunHooks:
         return setpoints
 
 
-def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None):
+def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None, vcd=None):
     """Run ``scenario`` in closed loop; returns a :class:`RunResult`.
 
     ``trajectory`` (float controller only) replaces the planned one, so that the float
     cascade can follow exactly the commands the IC's IK unit planned. ``hooks`` (a
-    :class:`RunHooks`, IC only) changes the run at its hook points.
+    :class:`RunHooks`, IC only) changes the run at its hook points. ``vcd`` (a
+    :class:`VCDWindow`, IC only) writes the waveforms of a window of the run
+    (:attr:`RunResult.waveforms` says what was written).
 
     Raises
     ------
+    description.errors.ConfigError
+        Before anything is built: a ``vcd`` window outside the run, or for the float
+        controller.
     firmware_model.planner.PlannerError, firmware_model.driver.DriverError
         Before anything moves: an unreachable point, a limit, a bad setpoint.
     """
     from plant.plant import Plant
 
+    if vcd is not None:
+        if options.controller != "hdl":
+            raise ConfigError(f"{vcd.label}: waveforms are the IC's; the float controller "
+                              f"has no gateware (run controller 'hdl')")
+        vcd.check(options.settle, options.duration or scenario.duration)
     robot = load_robot(scenario.robot)
     plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop,
                         clk_freq=options.clk_freq)
@@ -262,7 +366,7 @@ def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None)
     if options.controller == "hdl":
         if trajectory is not None:
             raise ValueError("trajectory: the IC plans its own (its IK unit solves the points)")
-        return _run_hdl(scenario, options, robot, plan, plant, hooks or RunHooks())
+        return _run_hdl(scenario, options, robot, plan, plant, hooks or RunHooks(), vcd)
     if hooks is not None:
         raise ValueError("hooks: only a run of the IC (controller 'hdl') takes them")
     return _run_float(scenario, options, robot, plan, plant, trajectory)
@@ -281,10 +385,11 @@ def _schedule(plan, start_cycle, settle, duration):
     return ticks, settle_ticks
 
 
-def _run_hdl(scenario, options, robot, plan, plant, hooks):
+def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
     from .engines import choose_engine
 
-    engine = choose_engine(options.engine)(plan)
+    # With a window the Verilator engine loads its --trace build (built once, then cached).
+    engine = choose_engine(options.engine)(plan, vcd=True if vcd is not None else None)
     try:
         engine.reset()
         driver = ICDriver(engine, plan.regmap)
@@ -312,6 +417,7 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks):
         ticks, settle_ticks = _schedule(plan, engine.cycle, options.settle, duration)
         # The cycle of the tick that takes the trajectory's first sample: time 0 of the trace.
         motion_cycle = int(ticks[settle_ticks])
+        waves = _Waveforms(engine, vcd, motion_cycle, options.quantum)
         result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine.name,
                            clk_freq=plan.clk_freq)
         prefix = [f"axis{n}." for n in range(robot.dof)]
@@ -359,6 +465,8 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks):
                     if setpoints is not None:
                         driver.write_setpoints(setpoints)
                     k += 1
+                if engine.cycle >= waves.due:
+                    waves.step()
                 coupling.step()
                 if announce and engine.cycle - cycle_start >= CALIBRATION_CYCLES:
                     announce = False
@@ -376,6 +484,8 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks):
         if bar is not None:
             bar.close()
         hooks.finish(driver)
+        waves.close()
+        result.waveforms = waves.summary()
         result.interrupted = stop.hit
         result.wall_s = time.perf_counter() - start
         result.cycles = engine.cycle - cycle_start

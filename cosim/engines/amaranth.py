@@ -245,9 +245,14 @@ class AmaranthEngine(Engine):
     def _vcd_open(self, path):
         # Simulator.write_vcd only starts at time 0; the engine's own writer (which it
         # wraps) starts from the present values at any time, as a window needs.
-        self._vcd_writer = self._sim._engine.write_vcd(vcd_file=str(path), gtkw_file=None,
-                                                       traces=(), fs_per_delta=0)
+        engine = self._sim._engine
+        self._vcd_writer = engine.write_vcd(vcd_file=str(path), gtkw_file=None, traces=(),
+                                            fs_per_delta=0)
         self._vcd_writer.__enter__()
+        # pyvcd stamps the initial values at its init_timestamp (0), which Amaranth does not
+        # set: stamp them at the window's start, so that every time in the file is the
+        # window's.
+        engine._vcd_writers[-1].vcd_writer._timestamp = engine.now
 
     def _vcd_close(self):
         writer, self._vcd_writer = self._vcd_writer, None

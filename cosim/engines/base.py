@@ -159,6 +159,8 @@ class Engine(abc.ABC):
         self._cache_dir = Path(cache_dir) if cache_dir is not None else cache_root()
         self._window = None
         self._closed = False
+        # Clock edges since construction before cycle 0 of the present reset.
+        self._edges_before_cycle0 = 0
 
     # --- facts -------------------------------------------------------------------------
     @property
@@ -198,7 +200,20 @@ class Engine(abc.ABC):
         The leg-state counters restart from zero; the reset cycles are not counted.
         """
         self._check_open()
+        self._edges_before_cycle0 += self.cycle + RESET_CYCLES
         self._reset()
+
+    def waveform_time(self, cycle):
+        """Time in the waveforms (s since construction, the time base every engine's VCD
+        shares) of the rising edge after which ``cycle`` cycles of the present reset are
+        complete: the start of cycle ``cycle``, whose registered outputs it sets.
+
+        Parameters
+        ----------
+        cycle : int
+            Cycles since the last reset, as :attr:`cycle` counts them.
+        """
+        return (self._edges_before_cycle0 + cycle - 0.5) / self.clk_freq
 
     def write(self, address, value):
         """One bus write (one cycle).

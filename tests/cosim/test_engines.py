@@ -459,6 +459,26 @@ def test_vcd_window_holds_the_gates(small_ic, tmp_path, name):
     assert len(set(changes)) > 1
 
 
+def test_vcd_window_is_stamped_in_the_shared_time_base(small_ic, tmp_path):
+    """A window's file starts when it was opened and ends when it was closed, at the times
+    :meth:`~cosim.engines.base.Engine.waveform_time` gives (the initial values included)."""
+    from vcdvcd import VCDVCD
+
+    path = tmp_path / "window.vcd"
+    with AmaranthEngine(small_ic) as engine:
+        engine.run(100)
+        engine.reset()
+        engine.run(30)
+        start = engine.cycle
+        with engine.vcd(path):
+            engine.run(50)
+        stop = engine.cycle
+    vcd = VCDVCD(str(path))
+    scale, period = float(vcd.timescale["factor"]), 1 / small_ic.clk_freq
+    assert engine.waveform_time(start) <= vcd.begintime * scale < engine.waveform_time(start) + period
+    assert engine.waveform_time(stop) - period < vcd.endtime * scale <= engine.waveform_time(stop) + period
+
+
 def test_vcd_of_the_whole_run(small_ic, tmp_path):
     path = tmp_path / "whole.vcd"
     with AmaranthEngine(small_ic, vcd=path) as engine:
