@@ -437,6 +437,9 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
             while engine.cycle < end_cycle and not stop.hit:
                 if engine.cycle >= due[k]:
                     # The firmware's tick: read back, log, then the next setpoint.
+                    # The plant's state is the one at this cycle, the registers' a few bus
+                    # cycles later.
+                    read_cycle = engine.cycle
                     state = plant.state
                     pos = [engine.read_signed(plan.regmap.address(p + "POSITION")) for p in prefix]
                     spd = [engine.read_signed(plan.regmap.address(p + "SPEED")) for p in prefix]
@@ -455,7 +458,7 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
                     if k > 0:
                         result.trace.append(
                             t=(k - 1 - settle_ticks) / plan.timer.pos_hz,
-                            t_read=(engine.cycle - motion_cycle) / plan.clk_freq,
+                            t_read=(read_cycle - motion_cycle) / plan.clk_freq,
                             cmd=np.rint(sample),
                             pos=pos, speed=spd, duty=duty, q=state.q, current=state.current,
                             xyz_cmd=_cartesian(robot, trajectory,

@@ -1,13 +1,16 @@
-"""``motion-ic run --vcd FILE --window T0:T1``: the waveforms of a window of a run, and the
-windows refused before anything is simulated."""
+"""``motion-ic run --vcd FILE --window T0:T1``: the waveforms of a window of a run, the
+windows refused before anything is simulated, and the instant of each row's reading on the
+same short run."""
 
+import numpy as np
 import pytest
 from vcdvcd import VCDVCD
 
 from cosim.cli import main
 from cosim.engines import EngineUnavailable
-from cosim.run import RunOptions, VCDWindow, run_scenario
+from cosim.run import FIRMWARE_LEAD, RunOptions, VCDWindow, run_scenario
 from description.errors import ConfigError
+from description.plan import ICPlan
 from firmware_model.scenarios import builtin_scenarios
 
 
@@ -25,12 +28,30 @@ def signal(vcd, name):
     return vcd[min(found, key=lambda s: s.count("."))]
 
 
-def test_vcd_holds_the_gates_and_encoder_pins_of_the_window(tmp_path):
-    path = tmp_path / "line.vcd"
+@pytest.fixture(scope="module")
+def line_run(tmp_path_factory):
+    """The short run with its window, and the file."""
+    path = tmp_path_factory.mktemp("vcd") / "line.vcd"
     try:
-        result = run_scenario(SCENARIOS["line"], OPTIONS, vcd=VCDWindow(path, *WINDOW))
+        return run_scenario(SCENARIOS["line"], OPTIONS, vcd=VCDWindow(path, *WINDOW)), path
     except EngineUnavailable as error:
         pytest.skip(str(error))
+
+
+def test_rows_are_read_just_before_the_next_tick(line_run):
+    """Each row's reading falls in the quantum that ends FIRMWARE_LEAD cycles before the
+    tick after the row's (one position period after ``t_s``)."""
+    result, _ = line_run
+    a = result.trace.arrays()
+    plan = ICPlan.build(robot="rvm1")
+    lead = (a["t"] + 1 / plan.timer.pos_hz - a["t_read"]) * plan.clk_freq
+    assert len(lead) >= 2
+    assert np.all(lead > FIRMWARE_LEAD - 1e-6)
+    assert np.all(lead <= FIRMWARE_LEAD + OPTIONS.quantum + 1e-6)
+
+
+def test_vcd_holds_the_gates_and_encoder_pins_of_the_window(line_run):
+    result, path = line_run
     waves = result.waveforms
     clk = result.clk_freq
     quantum = OPTIONS.quantum / clk
