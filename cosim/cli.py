@@ -207,8 +207,8 @@ def _vcd_window(args):
         return None
     if args.window is None:
         raise CLIError(f"--vcd {args.vcd}: give the window to write with --window T0:T1 (s of "
-                       f"the t_s of traces.csv, the motion from 0; the whole run's waveforms "
-                       f"would be far too large)")
+                       f"the t_s of traces.csv, the motion from 0; a whole run's waveforms "
+                       f"come to some 11 MB per simulated ms)")
     try:
         start, stop = (float(v) for v in args.window.split(":"))
     except ValueError:
