@@ -3,12 +3,13 @@
 The trace has one row per position-loop tick. Time 0 is the position tick that takes the
 trajectory's first sample, the start of the motion; the trajectory's sample ``j`` is the
 command of the tick at ``j / pos_hz``. Row ``i`` is written by the firmware just before the
-tick that follows the row's ``t_s`` (:data:`cosim.run.FIRMWARE_LEAD` cycles and up to one
-co-simulation quantum before it): it holds the command of the tick at ``t_s`` and what was
-read at ``t_read_s``, about one position period (1.31 ms at the default loop rates) later.
-So ``cmd`` and ``pos`` of a row are the IC's command and position registers as the loop
-sees them at its next tick, and the command of the instant of the reading is the next
-row's (interpolated to ``t_read_s``: :func:`command_at`). The columns (``traces.csv``):
+tick that follows the row's ``t_s`` (on the IC from :data:`cosim.run.FIRMWARE_LEAD` cycles
+plus one co-simulation quantum to FIRMWARE_LEAD cycles before it; for the float controller
+within the quantum before it): it holds the command of the tick at ``t_s`` and what was read
+at ``t_read_s``, about one position period (1.31 ms at the default loop rates) later. So
+``cmd`` and ``pos`` of a row are the IC's command and position registers as the loop sees
+them at its next tick, and the command at the instant of the reading lies between the row's
+and the next row's (:func:`command_at` interpolates it). The columns (``traces.csv``):
 
 ========================  ==================================================================
 ``t_s``                   time of the tick whose command the row holds, s since the motion
