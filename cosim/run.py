@@ -130,6 +130,10 @@ class RunResult:
     engine : str
     clk_freq : float
         The IC's system clock, Hz (from its plan).
+    waveforms : dict or None
+        With a :class:`VCDWindow` that was reached: ``file``, ``window_s`` (asked),
+        ``written_s`` (the span written, in the trace's time base) and
+        ``vcd_time_of_t0_s`` (the file's time of ``t_s = 0``, s).
     """
 
     scenario: object
