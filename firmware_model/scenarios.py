@@ -269,7 +269,8 @@ def _trajectory(t, robot):
             "ptp": ("points", "profile", "move_time_s", "dwell_s", "back"),
             "line": ("points", "ik_points", "move_time_s", "dwell_s", "back"),
             "circle": ("centre", "radius_mm", "ik_points", "move_time_s")}[kind]
-    if kind == "ptp" and t.raw("profile", "trapezoid") == "trapezoid":
+    # The profile is checked first: the keys allowed beside it depend on it.
+    if kind == "ptp" and t.text("profile", "trapezoid", choices=PTP_PROFILES) == "trapezoid":
         keys += ("accel_time_s", "decel_time_s")
     t.only(("kind", *keys))
     if kind == "step":

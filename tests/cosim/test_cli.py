@@ -11,7 +11,8 @@ from cosim.cli import build_parser
 #: Negative numbers as Python's repr prints them, in each of its forms.
 NEGATIVE_REPRS = [repr(v) for v in (-3.0, -0.5, -1e-05, -1.5e+300, -math.inf)]
 #: The arguments a subcommand needs besides the option under test.
-REQUIRED = {"run": ["step"], "ik": ["--pose", "0", "0", "0"]}
+REQUIRED = {"run": ["step"], "ik": ["--pose", "0", "0", "0"], "tune": ["--robot", "scara"],
+            "lab": ["ctc"]}
 
 
 def numeric_options():

@@ -146,12 +146,14 @@ class BusModel:
             self.position[axis] = _signed(data, 32)
             return
         if reg.name == "CTRL":
-            mode = _field(name, "mode")
             value = data & ((1 << reg.width) - 1) & ~_field(name, "index_clear").mask
             overflow = bool(data >> reg.width)
-            if (value & mode.mask) >> mode.lsb == 3:
-                value = value & ~mode.mask | 2 << mode.lsb
-                overflow = True
+            # Two-bit selectors with three meanings: 3 saturates to 2 and raises cfg.
+            for selector in ("mode", "ff"):
+                field = _field(name, selector)
+                if (value & field.mask) >> field.lsb == 3:
+                    value = value & ~field.mask | 2 << field.lsb
+                    overflow = True
         elif reg.fmt is not None:
             word = _signed(data, 32) if reg.fmt.signed else data
             value = min(max(word, reg.fmt.min_raw), reg.fmt.max_raw)
