@@ -368,6 +368,9 @@ def scenario_from_table(table, path="scenario"):
         robot = load_robot(robot_name)
     except ValueError as exc:
         raise ScenarioError(f"{t.name('robot')}: {exc}") from None
+    # The scalars first, in the file's reading order, then the tables.
+    name = t.text("name")
+    duration = t.number("duration_s", positive=True)
     trajectory = _trajectory(t.sub("trajectory"), robot)
     o = t.sub("options", {})
     o.only(("elbow", "ik", "current_loop", "feedforward", "feedforward_gain"))
@@ -381,9 +384,9 @@ def scenario_from_table(table, path="scenario"):
                               feedforward=feedforward,
                               feedforward_gain=_gain(o, "feedforward_gain", 1.0))
     return Scenario(
-        name=t.text("name"),
+        name=name,
         robot=robot_name,
-        duration=t.number("duration_s", positive=True),
+        duration=duration,
         trajectory=trajectory,
         gains=_gains(t, robot, options.current_loop),
         options=options,
