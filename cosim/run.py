@@ -26,6 +26,7 @@ from description.regmap import AXIS_FAULTS
 from description.robot import load_robot
 from firmware_model.driver import ICDriver
 from firmware_model.scenarios import build_trajectory
+from plant.inverter import sign_magnitude_voltage
 from reference import kinematics
 from reference.float_controller import float_cascades
 
@@ -591,7 +592,7 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
                         duty[n] = cascade.current_tick(adc[n])
                 applied[:] = duty
                 next_pwm += 2 * half
-            v = _averaged_bridge(applied, state.current, half, dead, dc)
+            v = sign_magnitude_voltage(applied, state.current, half, dead, dc)
             plant.step(dt, v)
             cycle += quantum
             if bar is not None and cycle - last_bar >= 1 << 16:
@@ -603,18 +604,3 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
     result.wall_s = time.perf_counter() - start
     result.cycles = cycle
     return result
-
-
-def _averaged_bridge(duty, current, half, dead, dc):
-    """Average voltage of the sign-magnitude PWM for a real-valued duty: the driving leg's
-    high side conducts ``2|d| - dead`` cycles of ``2 half``, its low side ``2 half - 2|d| -
-    dead``; in the two dead bands the leg follows the current (top diode if the current
-    flows into the leg)."""
-    mag = np.minimum(np.abs(duty), half)
-    high = np.where(mag >= half, 2 * half, np.maximum(0.0, 2 * mag - dead))
-    low = np.where(mag <= 0, 2 * half, np.maximum(0.0, 2 * half - 2 * mag - dead))
-    off = 2 * half - high - low
-    sign = np.where(duty >= 0, 1.0, -1.0)
-    # Current into the driving leg: for leg A (duty >= 0) that is a negative motor current.
-    into = np.where(duty >= 0, current < 0, current > 0)
-    return sign * dc * (high + np.where(into, off, 0.0)) / (2 * half)

@@ -36,7 +36,7 @@ from .kernel import njit
 
 __all__ = ["GATE_BITS", "LegState", "LegCounts", "BridgeCounts", "ShootThroughError",
            "InverterConfigError", "HBridge", "count_states", "state_count_array",
-           "bridge_voltages"]
+           "bridge_voltages", "sign_magnitude_voltage"]
 
 #: Bit position of each gate in a gate word.
 GATE_BITS = {name: bit for bit, name in enumerate(GATE_ORDER)}
@@ -304,3 +304,39 @@ def bridge_voltages(state_counts, currents, dc_link_voltage, out=None):
     if bad >= 0:
         raise _bad_bridge(c, bad)
     return out
+
+
+def sign_magnitude_voltage(duty, current, half, dead, dc):
+    """Average bridge voltage over one carrier period of the IC's sign-magnitude PWM.
+
+    The driving leg (A for ``duty >= 0``, B otherwise) has its high side on for
+    ``2|d| - dead`` cycles of the period ``2 half`` and its low side for
+    ``2 half - 2|d| - dead``; in the two dead bands it follows the current (top diode if
+    the current flows into the leg). The other leg stays low.
+
+    Parameters
+    ----------
+    duty : array_like, shape (n,)
+        Duty of every bridge, carrier counts (real-valued), clipped to ``+/-half``.
+    current : array_like, shape (n,)
+        Motor currents at the start of the period, A, positive out of leg A.
+    half : int
+        Carrier half period, cycles.
+    dead : int
+        Dead band, cycles.
+    dc : float or array_like, shape (n,)
+        DC-link voltage, V.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        V.
+    """
+    mag = np.minimum(np.abs(duty), half)
+    high = np.where(mag >= half, 2 * half, np.maximum(0.0, 2 * mag - dead))
+    low = np.where(mag <= 0, 2 * half, np.maximum(0.0, 2 * half - 2 * mag - dead))
+    off = 2 * half - high - low
+    sign = np.where(duty >= 0, 1.0, -1.0)
+    # Current into the driving leg: for leg A (duty >= 0) that is a negative motor current.
+    into = np.where(duty >= 0, current < 0, current > 0)
+    return sign * dc * (high + np.where(into, off, 0.0)) / (2 * half)
