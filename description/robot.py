@@ -242,6 +242,11 @@ class Joint:
     gains : JointGains or None
         Default loop gains (the file's ``gains = {...}``), taken by a scenario that gives
         none.
+    gear_efficiency : float
+        Share of the motor's torque that reaches the joint through the gear (or ball
+        screw), in (0, 1]; 1 (the default) is an ideal transmission. The file's optional
+        ``gear_efficiency``. The plant applies it to the drive torque in either direction
+        of power flow (no separate back-driving efficiency) and leaves the back EMF alone.
     """
 
     name: str
@@ -257,6 +262,7 @@ class Joint:
     coulomb_friction: float
     link: Inertial
     gains: JointGains | None = None
+    gear_efficiency: float = 1.0
 
     @property
     def unit(self):
@@ -573,7 +579,7 @@ def _joint(f, kind_expected, motors):
     unit, transmission = ("deg", "gear_ratio") if kind == "revolute" else ("mm", "screw_lead_mm")
     f.only(("name", "type", transmission, f"min_{unit}", f"max_{unit}", f"home_{unit}",
             "encoder_counts_per_rev", "motor", "coulomb_friction", "viscous_friction", "link",
-            "gains"))
+            "gains", "gear_efficiency"))
     if kind == "revolute":
         scale = math.pi / 180.0
         gear_ratio, screw_lead = f.number("gear_ratio", positive=True), None
@@ -591,6 +597,10 @@ def _joint(f, kind_expected, motors):
     if isinstance(counts, bool) or not isinstance(counts, int) or counts <= 0 or counts % 4:
         raise RobotConfigError(f"{f.name('encoder_counts_per_rev')} must be a positive "
                                f"multiple of 4 (counts after x4 decoding), got {counts!r}")
+    efficiency = f.number("gear_efficiency", default=1.0)
+    if not 0 < efficiency <= 1:
+        raise RobotConfigError(f"{f.name('gear_efficiency')} must be in (0, 1] (1 = an "
+                               f"ideal transmission), got {efficiency!r}")
     motor_name = f.text("motor")
     if motor_name not in motors:
         raise RobotConfigError(f"{f.name('motor')} names no entry of [motors] "
@@ -606,6 +616,7 @@ def _joint(f, kind_expected, motors):
         coulomb_friction=f.number("coulomb_friction", nonnegative=True),
         link=_inertial(f.sub("link")),
         gains=_gains(f.sub("gains")) if f.has("gains") else None,
+        gear_efficiency=efficiency,
     )
 
 

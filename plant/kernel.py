@@ -5,11 +5,12 @@ The joint-space state of the integrated model (seed 000, eqs. 13-18) is
 joint speeds. Per axis, with ``n`` the transmission (motor rad per joint unit):
 
 * armature: ``La di/dt = Va - Ra i - Kb n q'``;
-* joint torque from the drive: ``tau = n Kt i - fm n^2 q' - tau_f(q') + tau_d(t, q')``,
+* joint torque from the drive: ``tau = eta n Kt i - fm n^2 q' - tau_f(q') + tau_d(t, q')``,
   where ``tau_f = fl(|q'|) q' + Fc tanh(q' / w)`` is the joint friction (viscous
   coefficient ``fl`` from the Lagrange polynomial of the measured table, Coulomb ``Fc``
   smoothed over a speed width ``w``) and ``tau_d = g q' + A sin(omega t + phi) + c`` the
-  external disturbance (seed 002: ``0.5 omega`` and ``0.1 sin t``);
+  external disturbance (seed 002: ``0.5 omega`` and ``0.1 sin t``); ``eta`` is the
+  gear's efficiency (1 for an ideal gear);
 * arm: ``(D(q) + Jm n^2) q'' = tau - H(q, q') - G(q)``, solved by Pinocchio's
   articulated-body algorithm outside these functions.
 
@@ -37,7 +38,7 @@ __all__ = ["NUMBA_VERSION", "FIRST_COEFFICIENT_ROW", "current_rate", "joint_fric
 RESISTANCE = 0         # Ra, ohm
 INV_INDUCTANCE = 1     # 1 / La, 1/H
 EMF = 2                # Kb n: back emf per joint speed
-TORQUE = 3             # Kt n: joint torque per ampere
+TORQUE = 3             # eta Kt n: joint torque per ampere (eta the gear efficiency)
 MOTOR_VISCOUS = 4      # fm n^2
 COULOMB = 5            # Fc
 INV_COULOMB_WIDTH = 6  # 1 / w

@@ -1,7 +1,8 @@
 """The integrated plant: DC motors, gears, friction and arm dynamics of every axis.
 
 Seed 000's integrated model: each axis's armature circuit and motor are coupled to the
-manipulator dynamics through the gear, the rotor inertia reflected as ``Jm n^2`` onto the
+manipulator dynamics through the gear (ideal, or scaled by the joint's
+``gear_efficiency``; no backlash), the rotor inertia reflected as ``Jm n^2`` onto the
 joint-space inertia, the joint friction (speed-dependent viscous table, Lagrange
 interpolated, plus Coulomb) and an external disturbance torque. The state is joint side,
 ``x = [i_a (n), q (n), q' (n)]`` (see :mod:`plant.kernel`); motor angles are ``n q``.
@@ -195,7 +196,8 @@ class Plant:
         P[kernel.RESISTANCE] = [j.motor.armature_resistance for j in joints]
         P[kernel.INV_INDUCTANCE] = [1.0 / j.motor.armature_inductance for j in joints]
         P[kernel.EMF] = [j.motor.back_emf_constant for j in joints] * tr
-        P[kernel.TORQUE] = [j.motor.torque_constant for j in joints] * tr
+        # The gear's efficiency scales the torque it passes on (1 = ideal).
+        P[kernel.TORQUE] = [j.motor.torque_constant * j.gear_efficiency for j in joints] * tr
         P[kernel.INV_COULOMB_WIDTH] = 1.0 / coulomb_width
         P[kernel.SPEED_MIN] = [j.viscous_friction.speeds[0] for j in joints]
         P[kernel.SPEED_MAX] = [j.viscous_friction.speeds[-1] for j in joints]

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from description.robot import KINEMATICS, load_robot
+from description.robot import KINEMATICS, RobotConfigError, load_robot
 
 DEG = math.pi / 180
 
@@ -117,3 +117,13 @@ def test_import_does_not_pull_in_the_dynamics_library():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.split() == ["False", "False"]
+
+
+def test_gear_efficiency_is_optional_and_checked():
+    assert all(j.gear_efficiency == 1.0 for j in load_robot("scara").joints)
+    robot = load_robot("scara", {"joints": {"J1": {"gear_efficiency": 0.8}}})
+    assert robot.joints[0].gear_efficiency == 0.8
+    with pytest.raises(RobotConfigError, match=r"^joints\[1\]\.gear_efficiency must be in "
+                                               r"\(0, 1\] \(1 = an ideal transmission\), "
+                                               r"got 1\.2$"):
+        load_robot("scara", {"joints": {"J2": {"gear_efficiency": 1.2}}})

@@ -255,3 +255,14 @@ def test_plant_options_are_checked():
         Plant(robot, disturbance=Disturbance(gain=[1, 2, 3]))
     with pytest.raises(PlantConfigError, match=r"^q must be a scalar or have 5 elements"):
         Plant(robot).reset([0.0, 1.0])
+
+
+def test_the_gear_efficiency_scales_the_drive_torque():
+    ideal = Plant(load_robot("scara"), payload=False, friction=False)
+    lossy = Plant(load_robot("scara", {"joints": {"J1": {"gear_efficiency": 0.7}}}),
+                  payload=False, friction=False)
+    x = np.zeros(12)
+    x[0] = 2.0                               # 2 A in J1, at rest
+    x[4:8] = ideal.robot.home
+    ratio = lossy.derivatives(0.0, x, np.zeros(4))[8] / ideal.derivatives(0.0, x, np.zeros(4))[8]
+    assert ratio == pytest.approx(0.7)
