@@ -4,7 +4,9 @@ Every ``sample`` seconds the controller reads the plant's joint state (exact: no
 no delay), and its command is held over the sample (zero-order hold) while the plant
 integrates: :class:`plant.torque.TorquePlant` with ``substeps`` RK4 steps for a torque
 controller, :class:`plant.plant.Plant` with ``substeps`` RK4 steps for a voltage one
-(such as :class:`controllers.drive.TorqueToVoltage`).
+(such as :class:`controllers.drive.TorqueToVoltage`). A controller with
+``measures_current = True`` (seed 000's cascade, :class:`controllers.gsis.GsisCascade`)
+is also given the armature currents at each tick, as ``current=``.
 """
 
 from dataclasses import dataclass
@@ -34,6 +36,9 @@ class Trace:
         adaptor's torque (before its voltage limit) for a voltage one.
     current : numpy.ndarray or None, shape (N + 1, dof)
         Armature currents, A (DC-motor plant only).
+    recorded : dict of str to numpy.ndarray, shape (N + 1, dof)
+        The controller attributes asked for by ``simulate(record=...)``, read after each
+        call.
     """
 
     t: np.ndarray
@@ -43,6 +48,7 @@ class Trace:
     command: np.ndarray
     torque: np.ndarray
     current: np.ndarray = None
+    recorded: dict = None
 
     @property
     def error(self):
@@ -66,7 +72,7 @@ class Trace:
         return float(np.sqrt(np.mean(self.error ** 2)))
 
 
-def simulate(plant, controller, reference, *, duration, sample, substeps=1):
+def simulate(plant, controller, reference, *, duration, sample, substeps=1, record=()):
     """Run ``controller`` on ``plant`` from the plant's present state for ``duration`` s.
 
     Parameters
@@ -84,6 +90,9 @@ def simulate(plant, controller, reference, *, duration, sample, substeps=1):
         samples.
     substeps : int
         RK4 steps of the plant per sample.
+    record : sequence of str
+        Controller attributes (arrays of shape (dof,)) to keep at every tick, in
+        :attr:`Trace.recorded`.
 
     Returns
     -------
@@ -97,6 +106,8 @@ def simulate(plant, controller, reference, *, duration, sample, substeps=1):
     t = t0 + sample * np.arange(ticks + 1)
     q, qd, ref, command, torque = (np.empty((ticks + 1, n)) for _ in range(5))
     current = None if torque_plant else np.empty((ticks + 1, n))
+    recorded = {name: np.empty((ticks + 1, n)) for name in record}
+    measures_current = getattr(controller, "measures_current", False)
     if torque_plant:
         state = lambda: (plant.q, plant.qd)                    # noqa: E731
     else:
@@ -109,7 +120,13 @@ def simulate(plant, controller, reference, *, duration, sample, substeps=1):
             q[k], qd[k] = state()
         r = reference(t[k])
         ref[k] = r.q
-        command[k] = u = controller(t[k], q[k], qd[k], r)
+        if measures_current:
+            u = controller(t[k], q[k], qd[k], r, current=x[:n])
+        else:
+            u = controller(t[k], q[k], qd[k], r)
+        command[k] = u
+        for name, values in recorded.items():
+            values[k] = getattr(controller, name)
         if torque_plant:
             torque[k] = u
         else:
@@ -123,4 +140,4 @@ def simulate(plant, controller, reference, *, duration, sample, substeps=1):
         else:
             plant.step(sample, u, substeps)
     return Trace(t=t, q=q, qd=qd, reference=ref, command=command, torque=torque,
-                 current=current)
+                 current=current, recorded=recorded)
