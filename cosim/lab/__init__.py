@@ -26,6 +26,7 @@ __all__ = ["LABS", "LabResult", "StudyError", "StudyTable", "load_study", "run_l
 
 #: The studies ``motion-ic lab`` runs, by the seed they reproduce.
 LABS = {
+    "gsis": "seed 000: the integrated package's PI cascade and PWM drive, payloads 0-4 kg",
     "ctc": "seed 001: computed-torque vs PD vs PID on the SCARA",
     "dob": "seed 002: nonlinear disturbance observer and adaptive Kalman filter on the SCARA",
 }
