@@ -360,10 +360,37 @@ def _markdown(s, figures, gains, plots):
             for k, n in enumerate(names)) + ".",
         f"- Run time {figures['study']['wall_s']:.1f} s for {len(s.payloads) * len(s.profiles)}"
         " cases.",
-    ]
+    ] + [f"- {note}" for note in _notes(s, figures)]
     if plots:
         lines += ["", "Plots: " + ", ".join(p.name for p in plots)]
     return "\n".join(lines) + "\n"
+
+
+def _notes(s, figures):
+    robot = s.robot
+    notes = []
+    transmission = np.array([j.motor.torque_constant * j.gear_efficiency * j.transmission
+                             for j in robot.joints])
+    rated = np.array([j.motor.nominal_current for j in robot.joints])
+    for k, joint in enumerate(robot.joints):
+        holding = [abs(ArmModel(_with_payload(robot, m), payload=True).gravity(s.end)[k])
+                   / transmission[k] / rated[k] for m in s.payloads]
+        if max(holding) > 0:
+            notes.append(
+                f"{joint.name} carries the weight: holding it takes " + ", ".join(
+                    f"{h:.2f}" for h in holding) + " of the rated current at "
+                + ", ".join(f"{m:g}" for m in s.payloads) + " kg, before any acceleration.")
+    arm = ArmModel(robot, payload=False)
+    reach = math.hypot(*arm.tool_position(s.end)[:2])
+    count = 1 / robot.joints[0].counts_per_joint_unit
+    notes.append(
+        f"The position loop reads whole encoder counts: one count of {robot.joints[0].name} "
+        f"is {count:.3g} rad, {count * reach * 1e3:.3g} mm at the tool's {reach:.3g} m "
+        "reach; the loops hunt within a count or two, which sets the final error.")
+    notes.append(
+        "The IC's gateware has a P position loop (seed 003); the PI position loop of "
+        "seed 000 runs here in the float controller only.")
+    return notes
 
 
 def _plots(s, trace, payload, profile, output):
@@ -413,9 +440,11 @@ def _plots(s, trace, payload, profile, output):
     axes[0].set_ylabel("tool - command, mm", fontsize=8)
     axes[0].legend(fontsize=7)
     settle = t >= s.move_time
-    axes[1].plot(t[settle], final[settle, 0] * 1e3, lw=1, label="x")
-    axes[1].plot(t[settle], final[settle, 1] * 1e3, lw=1, label="y")
-    axes[1].set_ylabel("tool - final pose, um", fontsize=8)
+    axes[1].semilogy(t[settle], np.hypot(final[settle, 0], final[settle, 1]), lw=1,
+                     label="|xy|")
+    axes[1].axhline(PAPER["final_error_mm"], color="r", lw=0.8, ls=":",
+                    label=f"paper: < {PAPER['final_error_mm']:g} mm")
+    axes[1].set_ylabel("tool - final pose, mm", fontsize=8)
     axes[1].set_xlabel("time, s", fontsize=8)
     axes[1].legend(fontsize=7)
     for ax in axes:
