@@ -1,7 +1,8 @@
 """Float controllers of the SCARA seeds: the papers' algorithms, not the IC's.
 
-Seed 001's computed-torque, PD and PID controllers and seed 002's disturbance observer and
-adaptive Kalman filter run in float64 on the plant of :mod:`plant`, beside the IC's
+Seed 000's PI position / speed / current cascade with its PWM drive, seed 001's
+computed-torque, PD and PID controllers and seed 002's disturbance observer and adaptive
+Kalman filter run in float64 on the plant of :mod:`plant`, beside the IC's
 fixed-point cascade (whose float twin is :mod:`reference.float_controller`). Every
 controller here has one interface, :class:`Controller`: joint state and reference in, an
 actuator command out (joint torques for the ideal torque actuator of

@@ -9,7 +9,7 @@ import pytest
 from description.robot import load_robot
 from plant.inverter import (GATE_BITS, BridgeCounts, HBridge, InverterConfigError, LegCounts,
                             ShootThroughError, bridge_voltages, count_states,
-                            state_count_array)
+                            sign_magnitude_voltage, state_count_array)
 
 # The IC's PWM (DESIGN.md, seed 003): 50 MHz clock, 18 kHz triangle carrier, 1.28 us dead band.
 CLOCK_HZ = 50e6
@@ -181,3 +181,14 @@ def test_vectorised_average_fills_out_and_checks_shapes():
     with pytest.raises(InverterConfigError, match=r"out must be a contiguous float array of "
                                                   r"shape \(3,\), got float64 \(4,\)"):
         bridge_voltages(counts, currents, VDC, out=np.empty(4))
+
+
+def test_sign_magnitude_pwm_averages_with_the_dead_band_following_the_current():
+    half, dead, dc = 1389, 64, 24.0
+    duty = np.array([half, 0.0, 500.0, 500.0, -500.0])
+    current = np.array([1.0, 1.0, 1.0, -1.0, -1.0])
+    v = sign_magnitude_voltage(duty, current, half, dead, dc)
+    # full on; off; current out of leg A: the dead bands sit low; into leg A: high
+    expected = [dc, 0.0, dc * (1000 - dead) / (2 * half), dc * (1000 + dead) / (2 * half),
+                -dc * (1000 - dead) / (2 * half)]
+    np.testing.assert_allclose(v, expected, rtol=1e-12)
