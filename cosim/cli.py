@@ -141,6 +141,7 @@ def run_summary(result):
         "controller": result.options.controller,
         "feedforward": result.scenario.options.feedforward,
         "feedforward_gain": result.scenario.options.feedforward_gain,
+        "feedforward_accel_s": result.scenario.options.feedforward_accel_s,
         "engine": result.engine,
         "clk_freq_hz": result.clk_freq,
         "quantum_cycles": result.options.quantum,
@@ -194,6 +195,13 @@ def cmd_run(args):
     if args.feedforward is not None:
         scenario = replace(scenario, options=replace(scenario.options,
                                                      feedforward=args.feedforward))
+    if args.feedforward_accel is not None:
+        scenario = replace(scenario, options=replace(
+            scenario.options, feedforward_accel_s=_accel_lead(args.feedforward_accel,
+                                                              scenario.options.feedforward)))
+    elif scenario.options.feedforward != "firmware" and scenario.options.feedforward_accel_s:
+        # --feedforward turned the firmware's feedforward off: its lead goes with it.
+        scenario = replace(scenario, options=replace(scenario.options, feedforward_accel_s=0.0))
     result = run_scenario(scenario, options, vcd=window)
     summary = run_summary(result)
     if result.waveforms is not None:
@@ -210,6 +218,19 @@ def cmd_run(args):
     else:
         _print_summary(summary)
     return 130 if result.interrupted else 0
+
+
+def _accel_lead(value, feedforward):
+    """``--feedforward-accel S``, checked as the scenario file's ``feedforward_accel_s``."""
+    from firmware_model.scenarios import FEEDFORWARD_ACCEL_MAX_S
+
+    if not 0 <= value <= FEEDFORWARD_ACCEL_MAX_S:
+        raise CLIError(f"--feedforward-accel must be within 0 to {FEEDFORWARD_ACCEL_MAX_S:g} "
+                       f"s, not {value!r}")
+    if value and feedforward != "firmware":
+        raise CLIError(f"--feedforward-accel {value:g} needs the firmware's feedforward "
+                       f"(--feedforward firmware; the scenario runs with {feedforward!r})")
+    return value
 
 
 def _vcd_window(args):
@@ -549,6 +570,10 @@ def build_parser():
                    help="speed feedforward: off, firmware (the planned speed written with "
                         "each command) or ic (the IC's difference of successive commands); "
                         "default: the scenario's (firmware, but off for a step)")
+    p.add_argument("--feedforward-accel", type=float, default=None, metavar="S",
+                   help="with --feedforward firmware: add S seconds of the planned "
+                        "acceleration to the speed written (0 to 0.1; default: the "
+                        "scenario's, 0 for the built-in ones)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],

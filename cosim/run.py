@@ -418,8 +418,10 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
         ff_mode = scenario.options.feedforward
         for n in range(robot.dof):
             driver.configure_feedforward(n, ff_mode, scenario.options.feedforward_gain)
-        # The firmware's feedforward: each sample's planned speed, counts per speed period.
-        ff_speeds = (trajectory.feedforward() / plan.timer.speed_hz
+        # The firmware's feedforward: each sample's planned speed (and the lead of its
+        # acceleration), counts per speed period.
+        ff_speeds = (trajectory.feedforward(scenario.options.feedforward_accel_s)
+                     / plan.timer.speed_hz
                      if ff_mode == "firmware" else None)
         hooks.arm(driver, plan)
         for n in range(robot.dof):
@@ -530,7 +532,8 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
     ff_mode = scenario.options.feedforward
     cascades = float_cascades(plan, scenario.gains, feedforward=ff_mode,
                               ff_gain=scenario.options.feedforward_gain)
-    ff_speeds = (trajectory.feedforward() / plan.timer.speed_hz if ff_mode == "firmware"
+    ff_speeds = (trajectory.feedforward(scenario.options.feedforward_accel_s)
+                 / plan.timer.speed_hz if ff_mode == "firmware"
                  else np.zeros_like(trajectory.counts))
     scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
     counts0 = np.floor(plant.state.theta_m * scales)

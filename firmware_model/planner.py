@@ -153,20 +153,31 @@ class JointTrajectory:
     cartesian: np.ndarray | None = None
     smooth: bool = True
 
-    def feedforward(self):
+    def feedforward(self, accel_s=0.0):
         """The speed feedforward of each sample, counts/s, shape (T, dof).
 
         Sample ``k``'s is the commanded motion's mean speed over the sample period that
-        ends at it, ``(counts[k] - counts[k - 1]) * rate_hz`` (0 for the first): the IC's
-        own feedforward (``CTRL.ff = ic``) is the same difference of the rounded commands.
-        For the trapezoid and quintic profiles it is their speed integrated over that
-        period; for the Cartesian paths, whose joints move linearly between IK points, the
-        slope of the segment. A step has no finite speed: a trajectory that is not
+        ends at it, ``v[k] = (counts[k] - counts[k - 1]) * rate_hz`` (0 for the first): the
+        IC's own feedforward (``CTRL.ff = ic``) is the same difference of the rounded
+        commands. For the trapezoid and quintic profiles it is their speed integrated over
+        that period; for the Cartesian paths, whose joints move linearly between IK points,
+        the slope of the segment. A step has no finite speed: a trajectory that is not
         :attr:`smooth` gives zeros, and the position loop alone answers it.
+
+        ``accel_s`` (s, >= 0) adds that many seconds of the planned acceleration,
+        ``v[k] + accel_s * (v[k] - v[k - 1]) * rate_hz``: the speed loop follows a ramp of
+        its reference with a lag, and this lead makes it up (acceleration feedforward
+        through the speed reference, which the firmware alone can form).
         """
         if not self.smooth:
             return np.zeros_like(self.counts)
-        return np.diff(self.counts, axis=0, prepend=self.counts[:1]) * self.rate_hz
+        if not (math.isfinite(accel_s) and accel_s >= 0):
+            raise PlannerError(f"feedforward accel_s must be a finite number >= 0 s, "
+                               f"got {accel_s!r}")
+        speed = np.diff(self.counts, axis=0, prepend=self.counts[:1]) * self.rate_hz
+        if accel_s == 0:
+            return speed
+        return speed + accel_s * np.diff(speed, axis=0, prepend=speed[:1]) * self.rate_hz
 
     @property
     def dof(self):

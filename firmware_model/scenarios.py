@@ -31,6 +31,9 @@ File layout (TOML; YAML has the same keys)::
     elbow = 1                      # sign of the elbow joint
     ik = "hdl"                     # path points solved by the IC's IK unit, or "float"
     current_loop = false
+    feedforward = "firmware"       # off | firmware | ic (default off for a step)
+    feedforward_gain = 1.0         # FF_GAIN
+    feedforward_accel_s = 0.0      # firmware only: s of planned acceleration added
 
 Trajectory kinds and their keys:
 
@@ -70,6 +73,7 @@ from . import planner
 __all__ = [
     "ScenarioError", "AxisGains", "Pose", "StepSpec", "PTPSpec", "LineSpec", "CircleSpec",
     "ScenarioOptions", "Scenario", "TRAJECTORY_KINDS", "IK_ENGINES", "FEEDFORWARD_MODES",
+    "FEEDFORWARD_ACCEL_MAX_S",
     "SEED_KP_POS", "SEED_SPEED_PI",
     "scenario_from_table", "load_scenario", "builtin_scenarios", "build_trajectory",
 ]
@@ -78,6 +82,9 @@ __all__ = [
 TRAJECTORY_KINDS = ("step", "ptp", "line", "circle")
 #: Who solves the Cartesian points of a scenario.
 IK_ENGINES = ("hdl", "float")
+#: Largest acceleration lead of the firmware's feedforward, s (``options.feedforward_accel_s``):
+#: ten position periods, far beyond any speed loop's lag worth making up.
+FEEDFORWARD_ACCEL_MAX_S = 0.1
 #: Speed feedforward modes of a scenario (``options.feedforward``).
 FEEDFORWARD_MODES = ("off", "firmware", "ic")
 #: Point-to-point profiles.
@@ -190,6 +197,10 @@ class ScenarioOptions:
         ``"firmware"``, but ``"off"`` for a step (a step has no finite derivative).
     feedforward_gain : float
         ``FF_GAIN`` of every axis, in :data:`GAIN_FORMAT` (1.0: the whole feedforward).
+    feedforward_accel_s : float
+        Seconds of the planned acceleration the firmware adds to the speed it writes
+        (``feedforward = "firmware"`` only; 0: speed feedforward alone), up to
+        :data:`FEEDFORWARD_ACCEL_MAX_S`.
     """
 
     elbow: int = 1
@@ -197,6 +208,7 @@ class ScenarioOptions:
     current_loop: bool = False
     feedforward: str = "off"
     feedforward_gain: float = 1.0
+    feedforward_accel_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -342,6 +354,19 @@ def _gains(t, robot, current_loop):
     return tuple(out)
 
 
+def _accel_lead(o, feedforward):
+    """``options.feedforward_accel_s``: a lead in s the firmware's feedforward alone takes."""
+    lead = o.number("feedforward_accel_s", 0.0, nonnegative=True)
+    if lead > FEEDFORWARD_ACCEL_MAX_S:
+        raise ScenarioError(f"{o.name('feedforward_accel_s')} must be within 0 to "
+                            f"{FEEDFORWARD_ACCEL_MAX_S:g} s, got {lead:g}")
+    if lead and feedforward != "firmware":
+        raise ScenarioError(f"{o.name('feedforward_accel_s')} = {lead:g} needs "
+                            f"{o.name('feedforward')} = \"firmware\" (the planned "
+                            f"acceleration is the firmware's; got {feedforward!r})")
+    return lead
+
+
 def _gain(g, key, default=...):
     """A gain as its register holds it: a number in :data:`GAIN_FORMAT` (checked here, so
     that the file's field is named before any IC is built)."""
@@ -373,7 +398,8 @@ def scenario_from_table(table, path="scenario"):
     duration = t.number("duration_s", positive=True)
     trajectory = _trajectory(t.sub("trajectory"), robot)
     o = t.sub("options", {})
-    o.only(("elbow", "ik", "current_loop", "feedforward", "feedforward_gain"))
+    o.only(("elbow", "ik", "current_loop", "feedforward", "feedforward_gain",
+            "feedforward_accel_s"))
     elbow = o.raw("elbow", 1)
     if isinstance(elbow, bool) or not isinstance(elbow, int) or elbow not in (1, -1):
         raise ScenarioError(f"{o.name('elbow')} must be 1 or -1, got {elbow!r}")
@@ -382,7 +408,8 @@ def scenario_from_table(table, path="scenario"):
     options = ScenarioOptions(elbow=elbow, ik=o.text("ik", "hdl", choices=IK_ENGINES),
                               current_loop=o.flag("current_loop", False),
                               feedforward=feedforward,
-                              feedforward_gain=_gain(o, "feedforward_gain", 1.0))
+                              feedforward_gain=_gain(o, "feedforward_gain", 1.0),
+                              feedforward_accel_s=_accel_lead(o, feedforward))
     return Scenario(
         name=name,
         robot=robot_name,

@@ -88,6 +88,16 @@ def test_malformed_scenario_names_the_field(tmp_path):
     assert "duration_s" in result.stderr
 
 
+def test_feedforward_accel_is_refused_out_of_range_or_without_the_firmware_feedforward():
+    result = cli("run", "ptp", "--controller", "float", "--feedforward-accel", "0.5")
+    assert result.returncode == 2
+    assert "--feedforward-accel must be within 0 to 0.1 s, not 0.5" in result.stderr
+    result = cli("run", "ptp", "--controller", "float", "--feedforward", "ic",
+                 "--feedforward-accel", "0.008")
+    assert result.returncode == 2
+    assert "--feedforward-accel 0.008 needs the firmware's feedforward" in result.stderr
+
+
 def test_unknown_scenario_is_an_error():
     result = cli("run", "zigzag")
     assert result.returncode == 2

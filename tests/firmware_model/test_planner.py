@@ -252,6 +252,19 @@ def test_feedforward_is_the_mean_speed_of_the_sample_period(robot, ptp):
     # Within a sample period of the profile's own speed (counts/s).
     dv = np.max(np.abs(np.diff(traj.velocity, axis=0)), axis=0)
     assert np.all(np.abs(ff[1:] - traj.velocity[1:]) <= dv + 1e-9)
+    # The acceleration lead: the speeds' own backward difference, times the lead.
+    lead = 0.008
+    ff_lead = traj.feedforward(lead)
+    np.testing.assert_allclose(ff_lead[1:] - ff[1:], lead * np.diff(ff, axis=0) * RATE,
+                               atol=1e-6)
+    # Where the speed held over the last two periods (the trapezoid's cruise) the lead
+    # adds nothing.
+    steady = np.all(np.abs(np.diff(traj.velocity, axis=0)) < 1e-9, axis=1)
+    cruise = steady[1:] & steady[:-1]
+    assert cruise.sum() > len(cruise) // 3
+    np.testing.assert_allclose(ff_lead[2:][cruise], ff[2:][cruise], atol=1e-6)
+    with pytest.raises(planner.PlannerError, match="accel_s must be a finite number >= 0"):
+        traj.feedforward(-0.001)
     # A step has no finite speed: no feedforward, and joined trajectories keep that.
     step = planner.square_wave(start, 100.0, period=1.0, duration=2.0, rate_hz=RATE)
     assert not step.smooth and not np.any(step.feedforward())

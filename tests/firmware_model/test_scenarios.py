@@ -175,6 +175,13 @@ def test_toml_file_loads_and_plans(tmp_path, robot):
      r"scenario.options.feedforward must be one of off, firmware, ic, got 'on'"),
     (('ik = "float"', 'ik = "float"\nfeedforward_gain = 16'),
      r"scenario.options.feedforward_gain = 16.0 does not fit its format UQ4.12"),
+    (('ik = "float"', 'ik = "float"\nfeedforward_accel_s = 0.2'),
+     r"scenario.options.feedforward_accel_s must be within 0 to 0.1 s, got 0.2"),
+    (('ik = "float"', 'ik = "float"\nfeedforward_accel_s = -0.01'),
+     r"scenario.options.feedforward_accel_s must be >= 0"),
+    (('ik = "float"', 'ik = "float"\nfeedforward = "ic"\nfeedforward_accel_s = 0.01'),
+     r"scenario.options.feedforward_accel_s = 0.01 needs scenario.options.feedforward = "
+     r"\"firmware\""),
 ])
 def test_field_errors_are_named(tmp_path, change, match):
     old, new = change
@@ -246,3 +253,7 @@ def test_feedforward_defaults_to_the_firmware_but_not_for_a_step(tmp_path, built
                                                       'feedforward = "ic"\n'
                                                       'feedforward_gain = 0.5')))
     assert (sc.options.feedforward, sc.options.feedforward_gain) == ("ic", 0.5)
+    assert sc.options.feedforward_accel_s == 0.0
+    sc = load_scenario(write(tmp_path, CUSTOM.replace('ik = "float"', 'ik = "float"\n'
+                                                      'feedforward_accel_s = 0.008')))
+    assert (sc.options.feedforward, sc.options.feedforward_accel_s) == ("firmware", 0.008)
