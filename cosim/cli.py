@@ -294,9 +294,12 @@ def cmd_report(args):
     if bad or not modes:
         raise CLIError(f"--feedforward must list modes among {', '.join(FEEDFORWARD_MODES)}, "
                        f"not {args.feedforward!r}")
+    if args.jobs < 1:
+        raise CLIError(f"--jobs must be >= 1 (runs at once, one process each), not {args.jobs}")
     options = RunOptions(engine=args.engine, duration=args.duration, settle=args.settle,
                          progress=False)
-    report = build_report(scenarios, args.output, options=options, feedforward=modes)
+    report = build_report(scenarios, args.output, options=options, feedforward=modes,
+                          jobs=args.jobs)
     if args.json:
         print(json.dumps(report))
         return
@@ -597,6 +600,9 @@ def build_parser():
     p.add_argument("--feedforward", default="off,firmware",
                    help="comma-separated feedforward modes to run each scenario with "
                         "(off, firmware, ic; default: off,firmware)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="runs at once, one process each (default 1; the cores of the "
+                        "machine at most is what pays)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_report)
 

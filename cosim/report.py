@@ -12,6 +12,7 @@ For every scenario three things are run or planned:
 
 import json
 import math
+import multiprocessing
 from pathlib import Path
 
 import numpy as np
@@ -146,49 +147,85 @@ def _difference_plot(hdl, flt, path, title):
     return path
 
 
-def build_report(scenarios, out_dir, *, options=RunOptions(progress=False), feedforward=None):
+def build_report(scenarios, out_dir, *, options=RunOptions(progress=False), feedforward=None,
+                 jobs=1):
     """Run every scenario both ways; write ``report.md``, ``report.json`` and the figures.
 
     ``feedforward``: the feedforward modes to run each scenario with (default: the
     scenario's own); each gives a section of its own, named ``scenario`` for the first
-    mode and ``scenario-ff-MODE`` after it.
+    mode and ``scenario-ff-MODE`` after it. ``jobs``: how many of those runs go at once,
+    each in a process of its own (the compiled model is built once, then loaded from the
+    cache by each); the report is the same for any ``jobs``.
 
     Returns the report as a dict.
     """
+    from concurrent.futures import ProcessPoolExecutor
     from dataclasses import replace
 
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be an integer >= 1, not {jobs!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    sections, figures = [], {}
-    bound = None
     runs = []
     for scenario in scenarios:
         for mode in feedforward or (scenario.options.feedforward,):
             runs.append(replace(scenario, options=replace(scenario.options, feedforward=mode)))
-    for scenario in runs:
-        robot = load_robot(scenario.robot)
-        ic_plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop)
-        bound = bound or controller_bound(ic_plan)
-        hdl = run_scenario(scenario, replace(options, controller="hdl"))
-        flt = run_scenario(scenario, replace(options, controller="float"),
-                           trajectory=hdl.trajectory)
-        float_ik_plan = float_plan(scenario, robot, ic_plan)
-        label = _label(scenario)
-        figures_dir = out_dir / label
-        figures_dir.mkdir(exist_ok=True)
-        write_trace(hdl.trace, figures_dir / "traces_hdl.csv")
-        write_trace(flt.trace, figures_dir / "traces_float.csv")
-        files = write_plots(hdl.trace, figures_dir, title=f"{scenario.name} (gateware)")
-        files.append(_difference_plot(hdl, flt, figures_dir / "difference.png", label))
-        figures[label] = [str(p.relative_to(out_dir)) for p in files]
-        section = compare_runs(hdl, flt, hdl_plan=hdl.trajectory, float_ik_plan=float_ik_plan,
-                               ic_plan=ic_plan)
-        section["label"] = label
-        sections.append(section)
+    if jobs == 1 or len(runs) == 1:
+        done = [_report_run(scenario, options, out_dir) for scenario in runs]
+    else:
+        # Build (or load) the model here first, so that the workers only load it.
+        from .engines import choose_engine
+        if options.engine != "amaranth":
+            for current_loop in sorted({s.options.current_loop for s in runs}):
+                robot = load_robot(runs[0].robot)
+                choose_engine(options.engine)(ICPlan.build(
+                    robot=robot, current_loop=current_loop, clk_freq=options.clk_freq)).close()
+        # Fresh interpreters, not forks of this one with its engine's threads and handles.
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(jobs, len(runs)), mp_context=context) as pool:
+            futures = [pool.submit(_report_run, scenario, options, out_dir)
+                       for scenario in runs]
+            done = [f.result() for f in futures]
+    sections = [section for section, _, _ in done]
+    figures = {label: files for _, label, files in done}
+    bound = _first_bound(runs, options)
     report = {"bound": bound, "scenarios": sections, "figures": figures}
     (out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out_dir / "report.md").write_text(_markdown(report))
     return report
+
+
+def _first_bound(runs, options):
+    """:func:`controller_bound` of the first run's IC (the report's header)."""
+    robot = load_robot(runs[0].robot)
+    return controller_bound(ICPlan.build(robot=robot,
+                                         current_loop=runs[0].options.current_loop,
+                                         clk_freq=options.clk_freq))
+
+
+def _report_run(scenario, options, out_dir):
+    """One section of the report: the gateware and the float cascade on ``scenario``, their
+    traces and figures written under ``out_dir``. Returns ``(section, label, figures)``."""
+    from dataclasses import replace
+
+    robot = load_robot(scenario.robot)
+    ic_plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop,
+                           clk_freq=options.clk_freq)
+    hdl = run_scenario(scenario, replace(options, controller="hdl"))
+    flt = run_scenario(scenario, replace(options, controller="float"),
+                       trajectory=hdl.trajectory)
+    float_ik_plan = float_plan(scenario, robot, ic_plan)
+    label = _label(scenario)
+    figures_dir = out_dir / label
+    figures_dir.mkdir(exist_ok=True)
+    write_trace(hdl.trace, figures_dir / "traces_hdl.csv")
+    write_trace(flt.trace, figures_dir / "traces_float.csv")
+    files = write_plots(hdl.trace, figures_dir, title=f"{scenario.name} (gateware)")
+    files.append(_difference_plot(hdl, flt, figures_dir / "difference.png", label))
+    section = compare_runs(hdl, flt, hdl_plan=hdl.trajectory, float_ik_plan=float_ik_plan,
+                           ic_plan=ic_plan)
+    section["label"] = label
+    return section, label, [str(p.relative_to(out_dir)) for p in files]
 
 
 def _label(scenario):
