@@ -363,10 +363,24 @@ cur_scale_log2, current_loop, current_limit
         on = Signal(name="ff_on")
         with m.If(tick):
             m.d.sync += [
-                src.eq(Mux(wanted > src_max, src_max, Mux(wanted < -src_max, -src_max, wanted))),
                 on.eq(source != FF_SOURCES["off"]),
                 previous.eq(self.pos_cmd), live.eq(~pos_reset),
             ]
+        if plan.pipelined:
+            # The difference registered at the tick and clamped a cycle later, so that its
+            # subtraction and the clamp's comparisons are not one path; the term is still
+            # out when the loop's output is (the product's cycles fit the P's latency).
+            wanted_r = Signal(wanted.shape(), name="ff_wanted")
+            clamp_now = Signal(name="ff_clamp_now")
+            m.d.sync += clamp_now.eq(tick)
+            with m.If(tick):
+                m.d.sync += wanted_r.eq(wanted)
+            wanted, when = wanted_r, clamp_now
+        else:
+            when = tick
+        with m.If(when):
+            m.d.sync += src.eq(Mux(wanted > src_max, src_max,
+                                   Mux(wanted < -src_max, -src_max, wanted)))
         with m.If(pos_reset):
             m.d.sync += live.eq(0)
 
