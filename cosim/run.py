@@ -339,8 +339,15 @@ class RunHooks:
         return setpoints
 
 
-def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None, vcd=None):
+def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None, vcd=None,
+                 plant_robot=None):
     """Run ``scenario`` in closed loop; returns a :class:`RunResult`.
+
+    ``plant_robot`` (a :class:`description.robot.Robot`) is the arm the plant simulates
+    when it differs from the one the controller is built for: the IC's plan, its IK, the
+    float cascade and the trajectory keep ``scenario.robot``'s nominal description, so a
+    tolerance study (:mod:`cosim.sweep`) changes the motors and the load, not the
+    controller. It must have the same joints, gears and encoders.
 
     ``trajectory`` (float controller only) replaces the planned one, so that the float
     cascade can follow exactly the commands the IC's IK unit planned. ``hooks`` (a
@@ -366,7 +373,9 @@ def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None,
     robot = load_robot(scenario.robot)
     plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop,
                         clk_freq=options.clk_freq)
-    plant = Plant(robot)
+    if plant_robot is not None:
+        _check_plant_robot(robot, plant_robot)
+    plant = Plant(robot if plant_robot is None else plant_robot)
     if options.controller == "hdl":
         if trajectory is not None:
             raise ValueError("trajectory: the IC plans its own (its IK unit solves the points)")
@@ -374,6 +383,17 @@ def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None,
     if hooks is not None:
         raise ValueError("hooks: only a run of the IC (controller 'hdl') takes them")
     return _run_float(scenario, options, robot, plan, plant, trajectory)
+
+
+def _check_plant_robot(robot, plant_robot):
+    """Refuse a plant arm whose joints the controller's encoders would misread."""
+    same = (plant_robot.dof == robot.dof and all(
+        (a.name, a.transmission, a.encoder_counts_per_rev)
+        == (b.name, b.transmission, b.encoder_counts_per_rev)
+        for a, b in zip(robot.joints, plant_robot.joints)))
+    if not same:
+        raise ConfigError(f"plant_robot {plant_robot.name!r} must have the joints, gears and "
+                          f"encoders of the controller's robot {robot.name!r}")
 
 
 def _schedule(plan, start_cycle, settle, duration):
