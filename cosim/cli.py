@@ -257,6 +257,33 @@ def cmd_bench(args):
     print_result(result, as_json=args.json)
 
 
+def cmd_sweep(args):
+    from cosim.sweep import load_spec, run_sweep, sweep_summary
+
+    spec = load_spec(args.spec)
+    result = run_sweep(spec, args.output, workers=args.workers, scheduler=args.scheduler,
+                       progress=not args.no_progress, retry_failed=args.retry_failed)
+    summary = sweep_summary(result)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"sweep {summary['sweep']} ({summary['design']}): {summary['points']} points, "
+          f"{summary['ran']} run, {summary['skipped']} found finished, {summary['failed']} "
+          f"failed" + (f"; {summary['ran']} in {summary['wall_s']:.1f} s on "
+                       f"{summary['workers']} workers ({summary['points_per_s']:.3f} "
+                       f"points/s)" if summary["ran"] else ""))
+    stats = summary["stats"]
+    if stats["count"]:
+        print(f"{summary['metric']}: mean {stats['mean']:.4f}, sd {stats['std']:.4f}, min "
+              f"{stats['min']:.4f}, median {stats['p50']:.4f}, 95th percentile "
+              f"{stats['p95']:.4f}, max {stats['max']:.4f} ({stats['count']} points)")
+    for failure in summary["failures"]:
+        print(f"failed {failure['point_id']}: {failure['error']}")
+    for path in summary["files"]:
+        print(path)
+    return 0
+
+
 def _synth_blocks(names, clk_freq=None, ik_variant="pipelined"):
     """The blocks ``motion-ic synth`` sizes (the default ones without ``names``), from an IC
     with the IK unit ``ik_variant``, built for the system clock ``clk_freq`` (Hz; default
@@ -595,6 +622,23 @@ def build_parser():
                    help="gateware engine (default: the fastest available)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_faults)
+
+    p = sub.add_parser("sweep", help="a grid or Monte-Carlo study of closed-loop runs on Dask "
+                                     "(gains, quantum, payload, friction, motor tolerances)")
+    p.add_argument("spec", help="sweep file (TOML: scenario, design, parameters)")
+    p.add_argument("-o", "--output", default=None,
+                   help="results table, .parquet or .csv (finished points are kept in "
+                        "OUTPUT.parts/ and skipped by a rerun); with it, the plot beside it")
+    p.add_argument("--workers", type=int, default=None,
+                   help="workers of the local Dask cluster (default: one per core)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on the Dask cluster of this scheduler (tcp://host:port) "
+                        "instead of a local one")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="run again the points the table records as failed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_sweep)
 
     from reference.tuning import (DEFAULT_BANDWIDTH_HZ, DEFAULT_PHASE_MARGIN_DEG,
                                   DEFAULT_POSITION_FACTOR)

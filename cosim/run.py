@@ -14,6 +14,7 @@ import contextlib
 import math
 import signal
 import sys
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -247,13 +248,17 @@ class _Waveforms:
 
 
 class _Interrupt:
-    """Turns the first Ctrl-C into a flag the loop checks, so the run ends cleanly."""
+    """Turns the first Ctrl-C into a flag the loop checks, so the run ends cleanly; off the
+    main thread (a run in a Dask worker, :mod:`cosim.sweep`), where no signal handler can be
+    set, it never fires."""
 
     def __init__(self):
         self.hit = False
+        self._previous = None
 
     def __enter__(self):
-        self._previous = signal.signal(signal.SIGINT, self._handler)
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
         return self
 
     def _handler(self, signum, frame):
@@ -262,7 +267,8 @@ class _Interrupt:
         self.hit = True
 
     def __exit__(self, *exc):
-        signal.signal(signal.SIGINT, self._previous)
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 def _start_pose(robot, counts):
