@@ -264,11 +264,13 @@ def cmd_sweep(args):
     result = run_sweep(spec, args.output, workers=args.workers, scheduler=args.scheduler,
                        progress=not args.no_progress, retry_failed=args.retry_failed)
     summary = sweep_summary(result)
+    status = 130 if result.interrupted else 0
     if args.json:
         print(json.dumps(summary))
-        return 0
+        return status
     print(f"sweep {summary['sweep']} ({summary['design']}): {summary['points']} points, "
-          f"{summary['ran']} run, {summary['skipped']} found finished, {summary['failed']} "
+          f"{summary['finished']} finished"
+          + (" [interrupted]" if summary["interrupted"] else "") + f": {summary['ran']} run, {summary['skipped']} found finished, {summary['failed']} "
           f"failed" + (f"; {summary['ran']} in {summary['wall_s']:.1f} s on "
                        f"{summary['workers']} workers ({summary['points_per_s']:.3f} "
                        f"points/s)" if summary["ran"] else ""))
@@ -281,7 +283,7 @@ def cmd_sweep(args):
         print(f"failed {failure['point_id']}: {failure['error']}")
     for path in summary["files"]:
         print(path)
-    return 0
+    return status
 
 
 def _synth_blocks(names, clk_freq=None, ik_variant="pipelined"):

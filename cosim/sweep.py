@@ -229,7 +229,7 @@ def _load_scenario(name, field_name):
 
 def _split(name):
     """``("J2", "kp_spd")`` for ``J2.kp_spd``, ``(None, "R_pct")`` for ``R_pct``."""
-    joint, dot, base = name.rpartition(".")
+    joint, _, base = name.rpartition(".")
     return (joint or None), base
 
 
@@ -481,11 +481,13 @@ def plant_robot(robot, point):
     return out
 
 
-def _scenario_of(point):
-    """The point's scenario with its gains and feedforward applied."""
+def _scenario_of(point, scenario=None):
+    """The point's scenario (``scenario``, or loaded from its name) with its gains and
+    feedforward applied."""
     from description.robot import load_robot
 
-    scenario = _load_scenario(point["scenario"], "scenario")
+    if scenario is None:
+        scenario = _load_scenario(point["scenario"], "scenario")
     gains = []
     for joint, g in zip(load_robot(scenario.robot).joint_names, scenario.gains):
         changes = {}
@@ -525,10 +527,13 @@ def _flatten(summary):
     return row
 
 
-def run_point(point):
+def run_point(point, scenario=None):
     """Run one point (the Dask task); returns its row: ``point_id``, ``status``, ``error``,
     the point and, when it ran, its flattened figures. Never raises for a failed run: the
-    failure is the row's ``error``."""
+    failure is the row's ``error``.
+
+    ``scenario`` is the point's scenario as the sweep loaded it (so a worker on another
+    machine needs no scenario file); None loads it from the point's name."""
     from cosim.run import RunOptions, run_scenario
     from cosim.summary import run_summary
     from description.plan import DEFAULT_CLOCK_HZ
@@ -537,7 +542,7 @@ def run_point(point):
     row = {"point_id": point_id(point), "status": "ok", "error": None, **point}
     start = time.perf_counter()
     try:
-        scenario = _scenario_of(point)
+        scenario = _scenario_of(point, scenario)
         quantum = (None if "quantum_us" not in point
                    else round(point["quantum_us"] * 1e-6 * DEFAULT_CLOCK_HZ))
         options = RunOptions(engine=point.get("engine"), controller=point["controller"],
@@ -712,6 +717,8 @@ class SweepResult:
     scheduler : str
         Its address.
     files : list of pathlib.Path
+    interrupted : bool
+        Stopped by Ctrl-C before every point finished.
     """
 
     spec: SweepSpec
@@ -723,6 +730,7 @@ class SweepResult:
     workers: int = 0
     scheduler: str = ""
     files: list = field(default_factory=list)
+    interrupted: bool = False
 
     @property
     def points_per_s(self):
@@ -821,19 +829,28 @@ def run_sweep(spec, output=None, *, workers=None, scheduler=None, progress=True,
                 result.scheduler = client.scheduler.address
                 result.workers = len(client.scheduler_info()["workers"])
                 start = time.perf_counter()
-                futures = {client.submit(run_point, p, key=f"sweep-point-{point_id(p)}",
-                                         pure=False): p for p in todo}
-                with _progress(len(todo), progress) as bar:
-                    for future in as_completed(futures):
-                        point = futures[future]
-                        if future.status == "error":
-                            row = _failed_row(point, future.exception())
-                        else:
-                            row = future.result()
-                        store.add(row)
-                        future.release()
-                        result.ran += 1
-                        bar.update()
+                # Each scenario is loaded here once and travels with its points.
+                scenarios = {name: _load_scenario(name, "scenario")
+                             for name in dict.fromkeys(p["scenario"] for p in todo)}
+                futures = {client.submit(run_point, p, scenarios[p["scenario"]],
+                                         key=f"sweep-point-{point_id(p)}", pure=False): p
+                           for p in todo}
+                try:
+                    with _progress(len(todo), progress) as bar:
+                        for future in as_completed(futures):
+                            point = futures[future]
+                            if future.status == "error":
+                                # The task itself failed: its worker died too often.
+                                row = _failed_row(point, future.exception())
+                            else:
+                                row = future.result()
+                            store.add(row)
+                            future.release()
+                            result.ran += 1
+                            bar.update()
+                except KeyboardInterrupt:
+                    # The finished points are in their parts; the table is made of them.
+                    result.interrupted = True
                 result.wall_s = time.perf_counter() - start
         finally:
             if cluster is not None:
@@ -855,7 +872,9 @@ def sweep_summary(result):
     return {
         "sweep": spec.name,
         "design": spec.design,
-        "points": len(result.rows),
+        "points": len(design_points(spec)),
+        "finished": len(result.rows),
+        "interrupted": result.interrupted,
         "ran": result.ran,
         "skipped": result.skipped,
         "failed": result.failed,
