@@ -263,3 +263,14 @@ def test_the_command_refuses_workers_with_a_scheduler(tmp_path, capsys):
     assert "--workers is for the local cluster" in capsys.readouterr().err
     assert main(["sweep", str(spec), "-o", str(tmp_path / "s.xlsx")]) == 2
     assert "the results table must end in .parquet or .csv" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_sweep_benchmark_times_both_cluster_sizes_on_the_same_points():
+    from cosim.bench.sweep import run_benchmark
+
+    result = run_benchmark(points=2, duration_s=0.01)
+    assert [r["workers"] for r in result["runs"]] == [1, 2]
+    assert all(r["points_per_s"] > 0 for r in result["runs"])
+    assert result["ratio"] == pytest.approx(
+        result["runs"][1]["points_per_s"] / result["runs"][0]["points_per_s"], rel=1e-2)
