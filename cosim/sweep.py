@@ -540,7 +540,7 @@ def run_point(point, scenario=None):
     from description.robot import load_robot
 
     row = {"point_id": point_id(point), "status": "ok", "error": None, **point}
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         scenario = _scenario_of(point, scenario)
         quantum = (None if "quantum_us" not in point
@@ -557,6 +557,8 @@ def run_point(point, scenario=None):
     except Exception as error:   # a failed point is a result of the sweep
         row.update(status="failed", error=f"{type(error).__name__}: {error}")
     row["point_wall_s"] = time.perf_counter() - start
+    # Below point_wall_s when other processes share the worker's core.
+    row["point_cpu_s"] = time.process_time() - cpu
     row["host"] = os.uname().nodename
     return row
 
@@ -613,18 +615,19 @@ class ResultStore:
         pq.write_table(pa.Table.from_pylist([row]), tmp)
         os.replace(tmp, final)
 
-    def table(self, order=()):
-        """Every row as a :class:`pyarrow.Table`, in the order of the ids ``order`` first."""
+    def table(self, order):
+        """The rows of the point ids ``order``, in that order, as a :class:`pyarrow.Table`
+        (the part files of other points, from an earlier design, stay in ``.parts/``)."""
         import pyarrow as pa
-        ids = [i for i in order if i in self.rows]
-        ids += [i for i in self.rows if i not in set(ids)]
+        ids = [i for i in dict.fromkeys(order) if i in self.rows]
         if not ids:
             return pa.table({})
         tables = [pa.Table.from_pylist([self.rows[i]]) for i in ids]
         return pa.concat_tables(tables, promote_options="permissive")
 
-    def write(self, order=()):
-        """Write the table (atomically); returns its path, or None without an output."""
+    def write(self, order):
+        """Write the table of the points ``order`` (atomically); returns its path, or None
+        without an output."""
         if self.output is None:
             return None
         import pyarrow.csv as pacsv

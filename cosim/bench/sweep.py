@@ -48,7 +48,8 @@ def run_benchmark(*, points=POINTS, duration_s=DURATION_S, workers=WORKERS):
     -------
     dict
         ``points``, ``duration_s``, ``runs`` (per cluster size: ``workers``, ``wall_s``,
-        ``points_per_s``), ``ratio`` (the last size's rate over the first's), ``cpu_count``,
+        ``points_per_s``, and ``cpu_share``: the points' CPU time over the workers' wall
+        time, 1.0 when each worker had a core to itself), ``ratio`` (the last size's rate over the first's), ``cpu_count``,
         ``load_average_at_start`` (1, 5, 15 min).
     """
     from distributed import Client
@@ -66,8 +67,10 @@ def run_benchmark(*, points=POINTS, duration_s=DURATION_S, workers=WORKERS):
         if result.failed:
             failed = next(r for r in result.rows if r["status"] == "failed")
             raise RuntimeError(f"a benchmark point failed: {failed['error']}")
+        cpu = sum(r["point_cpu_s"] for r in result.rows)
         runs.append({"workers": n, "wall_s": round(result.wall_s, 3),
-                     "points_per_s": round(result.points_per_s, 4)})
+                     "points_per_s": round(result.points_per_s, 4),
+                     "cpu_share": round(cpu / (result.wall_s * n), 3)})
     return {"points": points, "duration_s": duration_s, "runs": runs,
             "ratio": round(runs[-1]["points_per_s"] / runs[0]["points_per_s"], 3),
             "cpu_count": os.cpu_count(),
@@ -92,7 +95,8 @@ def main(argv=None):
         return 0
     for run in result["runs"]:
         print(f"{run['workers']} worker(s): {result['points']} points in {run['wall_s']:.1f} s "
-              f"= {run['points_per_s']:.3f} points/s")
+              f"= {run['points_per_s']:.3f} points/s, {run['cpu_share']:.0%} of a core "
+              f"per worker")
     print(f"ratio {result['ratio']:.2f} ({result['cpu_count']} cores, load average at the "
           f"start {result['load_average_at_start']})")
     return 0
