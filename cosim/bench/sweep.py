@@ -49,8 +49,11 @@ def run_benchmark(*, points=POINTS, duration_s=DURATION_S, workers=WORKERS):
     dict
         ``points``, ``duration_s``, ``runs`` (per cluster size: ``workers``, ``wall_s``,
         ``points_per_s``, and ``cpu_share``: the points' CPU time over the workers' wall
-        time, 1.0 when each worker had a core to itself), ``ratio`` (the last size's rate over the first's), ``cpu_count``,
-        ``load_average_at_start`` (1, 5, 15 min).
+        time, 1.0 when each worker had a core to itself; ``points_per_cpu_s``, the points
+        over that CPU time, which stays put as workers are added when the sweep's own
+        overhead is small), ``ratio`` (the last size's rate over the first's), ``cpu_count``,
+        ``load_average_at_start`` (1, 5, 15 min), ``cpu_ratio`` (the same ratio of
+        ``points_per_cpu_s``).
     """
     from distributed import Client
 
@@ -70,9 +73,11 @@ def run_benchmark(*, points=POINTS, duration_s=DURATION_S, workers=WORKERS):
         cpu = sum(r["point_cpu_s"] for r in result.rows)
         runs.append({"workers": n, "wall_s": round(result.wall_s, 3),
                      "points_per_s": round(result.points_per_s, 4),
-                     "cpu_share": round(cpu / (result.wall_s * n), 3)})
+                     "cpu_share": round(cpu / (result.wall_s * n), 3),
+                     "points_per_cpu_s": round(len(result.rows) / cpu, 4)})
     return {"points": points, "duration_s": duration_s, "runs": runs,
             "ratio": round(runs[-1]["points_per_s"] / runs[0]["points_per_s"], 3),
+            "cpu_ratio": round(runs[-1]["points_per_cpu_s"] / runs[0]["points_per_cpu_s"], 3),
             "cpu_count": os.cpu_count(),
             "load_average_at_start": [round(v, 2) for v in load],
             "finished_at": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
@@ -96,7 +101,7 @@ def main(argv=None):
     for run in result["runs"]:
         print(f"{run['workers']} worker(s): {result['points']} points in {run['wall_s']:.1f} s "
               f"= {run['points_per_s']:.3f} points/s, {run['cpu_share']:.0%} of a core "
-              f"per worker")
-    print(f"ratio {result['ratio']:.2f} ({result['cpu_count']} cores, load average at the "
+              f"per worker, {run['points_per_cpu_s']:.3f} points per CPU second")
+    print(f"ratio {result['ratio']:.2f}, per CPU second {result['cpu_ratio']:.2f} ({result['cpu_count']} cores, load average at the "
           f"start {result['load_average_at_start']})")
     return 0
