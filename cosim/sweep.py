@@ -4,7 +4,7 @@ A sweep file (TOML) names the runs' fixed settings and the parameters that vary,
 (every combination) or at random (``points`` draws from a seeded generator)::
 
     name = "line_tolerance"
-    scenario = "line"              # a built-in scenario or a scenario .toml/.yaml path
+    scenario = "line"              # built-in, or a scenario .toml/.yaml path (from the cwd)
     controller = "float"           # float (default: fast) or hdl (the IC's gateware)
     engine = "verilator"           # hdl only; default: the fastest available
     duration_s = 1.5               # seconds of motion per run (default: the scenario's)
@@ -16,8 +16,12 @@ A sweep file (TOML) names the runs' fixed settings and the parameters that vary,
 
     [parameters]
     R_pct = { uniform = [-10, 10], each_joint = true }
-    kp_pos = { values = [1.6, 2.4, 3.2] }          # a grid parameter
-    payload_kg = { linspace = [0.0, 1.2, 4] }      # a grid parameter: 4 values
+
+and on a grid (``design = "grid"``; every combination, 3 x 4 points here)::
+
+    [parameters]
+    kp_pos = { values = [1.6, 2.4, 3.2] }
+    payload_kg = { linspace = [0.0, 1.2, 4] }      # 4 values from 0 to 1.2 kg
 
 Parameters (name: meaning, allowed range):
 
