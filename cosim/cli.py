@@ -130,47 +130,6 @@ def _scenario(name):
                    f"file, not {name!r}")
 
 
-def run_summary(result):
-    """The figures of a run, as printed by ``motion-ic run --json``."""
-    from cosim.outputs import rise_times, summarize
-
-    trace = result.trace
-    summary = {
-        "scenario": result.scenario.name,
-        "robot": result.scenario.robot,
-        "controller": result.options.controller,
-        "feedforward": result.scenario.options.feedforward,
-        "feedforward_gain": result.scenario.options.feedforward_gain,
-        "feedforward_accel_s": result.scenario.options.feedforward_accel_s,
-        "engine": result.engine,
-        "clk_freq_hz": result.clk_freq,
-        "quantum_cycles": result.options.quantum,
-        "simulated_s": round(result.cycles / result.clk_freq, 6),
-        "cycles": result.cycles,
-        "wall_s": round(result.wall_s, 3),
-        "cycles_per_s": round(result.cycles_per_s),
-        "interrupted": result.interrupted,
-        "faults_seen": dict(sorted(result.faults.items())),
-        **summarize(trace),
-    }
-    if not result.scenario.options.current_loop and len(trace):
-        # Without the current loop the speed loop's output is the duty: a clipped duty is
-        # its spd_sat, counted at every position tick of the motion.
-        from cosim.tune import saturated_ticks
-        from description.plan import PWMPlan
-
-        summary["speed_loop_saturated_ticks"] = saturated_ticks(
-            trace, result.trajectory, PWMPlan(result.clk_freq).duty_max)
-    if result.scenario.trajectory.kind == "step" and len(trace):
-        a = trace.arrays()
-        keep = a["t"] >= 0
-        summary["rise_time_ms"] = {
-            j.name: [round(r * 1e3, 1) for r in rise_times(a["t"][keep], a["cmd"][keep, i],
-                                                          a["pos"][keep, i])]
-            for i, j in enumerate(trace.robot.joints)}
-    return summary
-
-
 def cmd_run(args):
     from dataclasses import replace
     from pathlib import Path
@@ -178,6 +137,7 @@ def cmd_run(args):
     from cosim.outputs import write_plots, write_trace
     from cosim.engines.workload import QUANTUM_S
     from cosim.run import RunOptions, run_scenario
+    from cosim.summary import run_summary
 
     clk_freq = _clock_hz(args)
     window = _vcd_window(args)
@@ -318,6 +278,35 @@ def cmd_bench(args):
     result = run_bench(seconds=args.seconds, window_s=args.window, clk_freq=_clock_hz(args),
                        compare_servo=args.compare_servo)
     print_result(result, as_json=args.json)
+
+
+def cmd_sweep(args):
+    from cosim.sweep import load_spec, run_sweep, sweep_summary
+
+    spec = load_spec(args.spec)
+    result = run_sweep(spec, args.output, workers=args.workers, scheduler=args.scheduler,
+                       progress=not args.no_progress, retry_failed=args.retry_failed)
+    summary = sweep_summary(result)
+    status = 130 if result.interrupted else 0
+    if args.json:
+        print(json.dumps(summary))
+        return status
+    print(f"sweep {summary['sweep']} ({summary['design']}): {summary['points']} points, "
+          f"{summary['finished']} finished"
+          + (" [interrupted]" if summary["interrupted"] else "") + f": {summary['ran']} run, {summary['skipped']} found finished, {summary['failed']} "
+          f"failed" + (f"; {summary['ran']} in {summary['wall_s']:.1f} s on "
+                       f"{summary['workers']} workers ({summary['points_per_s']:.3f} "
+                       f"points/s)" if summary["ran"] else ""))
+    stats = summary["stats"]
+    if stats["count"]:
+        print(f"{summary['metric']}: mean {stats['mean']:.4f}, sd {stats['std']:.4f}, min "
+              f"{stats['min']:.4f}, median {stats['p50']:.4f}, 95th percentile "
+              f"{stats['p95']:.4f}, max {stats['max']:.4f} ({stats['count']} points)")
+    for failure in summary["failures"]:
+        print(f"failed {failure['point_id']}: {failure['error']}")
+    for path in summary["files"]:
+        print(path)
+    return status
 
 
 def _synth_blocks(names, clk_freq=None, ik_variant="pipelined"):
@@ -665,6 +654,23 @@ def build_parser():
                    help="gateware engine (default: the fastest available)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_faults)
+
+    p = sub.add_parser("sweep", help="a grid or Monte-Carlo study of closed-loop runs on Dask "
+                                     "(gains, quantum, payload, friction, motor tolerances)")
+    p.add_argument("spec", help="sweep file (TOML: scenario, design, parameters)")
+    p.add_argument("-o", "--output", default=None,
+                   help="results table, .parquet or .csv (finished points are kept in "
+                        "OUTPUT.parts/ and skipped by a rerun); with it, the plot beside it")
+    p.add_argument("--workers", type=int, default=None,
+                   help="workers of the local Dask cluster (default: one per core)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on the Dask cluster of this scheduler (tcp://host:port) "
+                        "instead of a local one")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="run again the points the table records as failed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_sweep)
 
     from reference.tuning import (DEFAULT_BANDWIDTH_HZ, DEFAULT_PHASE_MARGIN_DEG,
                                   DEFAULT_POSITION_FACTOR)
