@@ -13,7 +13,7 @@ ADC counts (Q11.0). Loop gains are UQ4.12 registers with a fixed per-loop power-
 (``*_scale_log2``; see :class:`hdl.loops.PI`).
 """
 
-from amaranth.hdl import Cat, Const, Elaboratable, Module, Mux, Signal, signed
+from amaranth.hdl import Cat, Const, Elaboratable, Module, Mux, Signal, Value, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -344,12 +344,11 @@ cur_scale_log2, current_loop, current_limit
         """
         plan = self._plan
         fmt = SPEED_REF_FORMAT
-        limit = fmt.max_raw
         gain_frac = GAIN_FORMAT.frac_bits
         # |src| >= 2**(frac + int_bits_of_ref) saturates the term whatever the (non-zero)
-        # gain, so the source is clamped to 36 bits first without changing any result.
+        # gain, so the source is clamped to +/-(2**35 - 1) (36 bits) first without
+        # changing any result.
         src_bits = fmt.width + gain_frac + 1
-        src_max = (1 << (src_bits - 1)) - 1
         tick = self.pos_tick
         source = self.ff_source
         live = Signal(name="ff_live")           # the last tick's loop was closed
@@ -379,8 +378,7 @@ cur_scale_log2, current_loop, current_limit
         else:
             when = tick
         with m.If(when):
-            m.d.sync += src.eq(Mux(wanted > src_max, src_max,
-                                   Mux(wanted < -src_max, -src_max, wanted)))
+            m.d.sync += src.eq(_clip_symmetric(wanted, src_bits)[0])
         with m.If(pos_reset):
             m.d.sync += live.eq(0)
 
@@ -405,18 +403,18 @@ cur_scale_log2, current_loop, current_limit
             rounded_r = Signal(signed(product_bits - gain_frac + 1), name="ff_rounded")
             m.d.sync += rounded_r.eq(rounded)
             rounded = rounded_r
-        m.d.sync += [term.eq(Mux(rounded > limit, limit, Mux(rounded < -limit, -limit, rounded))),
-                     term_clip.eq(on & ((rounded > limit) | (rounded < -limit)))]
+        term_value, term_over = _clip_symmetric(rounded, fmt.width)
+        m.d.sync += [term.eq(term_value), term_clip.eq(on & term_over)]
 
         # The sum with the loop's new output, in the cycle that output appears.
         ref = Signal(fmt.shape, name="position_speed_ref")
         event = Signal(name="ff_sat_event")
-        total = pos_loop.out + term
-        sum_clip = (total > limit) | (total < -limit)
+        total = Signal(signed(fmt.width + 1), name="ff_total")
+        m.d.comb += total.eq(pos_loop.out + term)
+        total_value, sum_clip = _clip_symmetric(total, fmt.width)
         m.d.sync += event.eq(0)
         with m.If(pos_loop.valid):
-            m.d.sync += [ref.eq(Mux(total > limit, limit, Mux(total < -limit, -limit, total))),
-                         event.eq(term_clip | sum_clip)]
+            m.d.sync += [ref.eq(total_value), event.eq(term_clip | sum_clip)]
         with m.If(pos_reset):
             m.d.sync += [ref.eq(0), event.eq(0)]
         return ref, event
@@ -470,6 +468,23 @@ cur_scale_log2, current_loop, current_limit
         stall = Signal(name="stall_event")
         m.d.sync += stall.eq(tick & stalled & (stall_next >= self.stall_time))
         m.d.comb += events.stall.eq(stall)
+
+
+def _clip_symmetric(value, width):
+    """``clip(value, -L, L)`` with ``L = 2**(width - 1) - 1`` for a signed ``value`` wider
+    than ``width`` bits, and whether it clipped: ``(clipped, over)``, ``clipped`` of
+    ``width`` signed bits. Tested on bits, not with two comparators of the input's width:
+    above ``L`` when non-negative with a bit from ``width - 1`` up set; below ``-L`` when
+    negative with one of them clear, or exactly ``-2**(width - 1)``."""
+    value = Value.cast(value)
+    assert value.shape().signed and len(value) > width
+    keep = width - 1
+    sign, upper = value[-1], value[keep:]
+    high = ~sign & upper.any()
+    low = sign & (~upper.all() | ~value[:keep].any())
+    limit = (1 << keep) - 1
+    clipped = Mux(high, limit, Mux(low, -limit, value[:width].as_signed()))
+    return clipped, high | low
 
 
 def _ones_magnitude(value):

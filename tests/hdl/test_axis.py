@@ -255,3 +255,27 @@ def test_current_loop_cascade_bit_exact():
     sim.run()
     assert any(s.sat for s in seen) and any(not s.sat for s in seen)
     assert len({s.out for s in seen}) > 20
+
+
+def test_symmetric_clip_on_bits_is_the_two_comparisons():
+    """The feedforward's clips, tested on bits: every value of a 7-bit input against
+    ``clip(v, -7, 7)`` of a 4-bit result, the asymmetric -8 included."""
+    from amaranth.hdl import Module, Signal, signed
+    from hdl.axis import _clip_symmetric
+
+    m = Module()
+    value = Signal(signed(7))
+    clipped, over = _clip_symmetric(value, 4)
+    out, flag = Signal(signed(4)), Signal()
+    m.d.comb += [out.eq(clipped), flag.eq(over)]
+    seen = []
+
+    async def bench(ctx):
+        for v in range(-64, 64):
+            ctx.set(value, v)
+            seen.append((v, ctx.get(out), ctx.get(flag)))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert seen == [(v, max(-7, min(7, v)), int(not -7 <= v <= 7)) for v in range(-64, 64)]
