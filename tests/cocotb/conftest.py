@@ -5,6 +5,7 @@ Each DUT has one launcher test, parametrised over the two simulators. The Verilo
 reason, only where ``iverilog`` is not installed; CI installs it so they run there.
 """
 
+import os
 from pathlib import Path
 
 import pytest
@@ -33,7 +34,7 @@ def cocotb_sim(request):
 
 
 @pytest.fixture
-def run_cocotb(cocotb_sim, tmp_path):
+def run_cocotb(cocotb_sim, tmp_path, monkeypatch):
     """``run_cocotb(name, elaboratable, parameters, test_module, env={})``: write the Verilog,
     build it on the simulator and run the cocotb module; fails the pytest test on any
     failing cocotb test."""
@@ -44,6 +45,14 @@ def run_cocotb(cocotb_sim, tmp_path):
         source = tmp_path / f"{name}.v"
         source.write_text(convert_with_header(Design(name, elaboratable, parameters),
                                               command=f"pytest {test_module}"))
+        if cocotb_sim == "verilator":
+            # The runner calls make itself: a variable in MAKEFLAGS acts as one on make's
+            # command line, where the wheel's verilated.mk needs the precompiled-header
+            # include flag (toolchain.VERILATOR_MAKEFLAGS) once a design is split in
+            # several files.
+            flag = toolchain.VERILATOR_MAKEFLAGS[1]
+            monkeypatch.setenv("MAKEFLAGS", " ".join(filter(None, (os.environ.get("MAKEFLAGS"),
+                                                                   flag))))
         runner = get_runner(cocotb_sim)
         build_args = list(toolchain.VERILATOR_WARNINGS) if cocotb_sim == "verilator" else []
         build_dir = tmp_path / f"build_{cocotb_sim}"

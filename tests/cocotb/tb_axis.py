@@ -1,6 +1,6 @@
-"""cocotb testbench of one whole axis (QEP, speed estimator, P and PI loops, PWM): the
-cascade's outputs after every loop period equal the bit-true model, and the gates never
-shoot through."""
+"""cocotb testbench of one whole axis (QEP, speed estimator, P and PI loops with the speed
+feedforward, PWM): the cascade's outputs after every loop period equal the bit-true model,
+and the gates never shoot through."""
 
 import os
 
@@ -35,12 +35,14 @@ async def cascade_matches_model(dut):
     axis = Shape().axis
     program = random_program(int(os.environ.get("AXIS_SEED", "11")),
                              int(os.environ.get("AXIS_PERIODS", "60")),
-                             gain_format=GAIN_FORMAT, duty_max=axis.pwm.duty_max)
+                             gain_format=GAIN_FORMAT, duty_max=axis.pwm.duty_max,
+                             feedforward=True)
     want = expected(axis, program)
     Clock(dut.clk, CLOCK_NS, unit="ns").start(start_high=False)
     for name in ("a", "b", "z", "pos_tick", "speed_tick", "enable", "brake", "hold", "mode",
                  "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd", "load",
-                 "load_value", "index_clear", "trip_mask", "fault_clear", "cfg_error"):
+                 "load_value", "index_clear", "trip_mask", "fault_clear", "cfg_error",
+                 "ff_source", "ff_cmd", "ff_gain"):
         getattr(dut, name).value = 0
     dut.rst.value = 1
     await cycles(dut, 3)
@@ -50,7 +52,8 @@ async def cascade_matches_model(dut):
     count = 0
     dwell = axis.qep.filter_len + 2
     for k, step in enumerate(program):
-        for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd"):
+        for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd",
+                     "ff_source", "ff_cmd", "ff_gain"):
             getattr(dut, name).value = step[name]
         dut.enable.value = int(step["enable"])
         direction = 1 if step["delta"] > 0 else -1
@@ -63,7 +66,7 @@ async def cascade_matches_model(dut):
         dut.pos_tick.value = 1
         await cycles(dut, 1)
         dut.pos_tick.value = 0
-        await cycles(dut, axis.pos_loop.latency + 1)
+        await cycles(dut, axis.plan.speed_ref_latency + 1)
         dut.speed_tick.value = 1
         await cycles(dut, 1)
         dut.speed_tick.value = 0
