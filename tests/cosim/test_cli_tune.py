@@ -76,8 +76,9 @@ def test_saturated_ticks_splits_by_the_commands_acceleration():
     trace = Trace(robot)
     duties = [[1389, 0, 0, 0], [1389, -1389, 0, 0], [0, -1389, 0, 0]]
     for k, duty in enumerate(duties):
-        trace.append(t=(k - 1) / 100.0, cmd=np.zeros(4), pos=np.zeros(4), speed=np.zeros(4),
-                     duty=duty, q=robot.home, current=np.zeros(4), xyz_cmd=np.zeros(3))
+        trace.append(t=(k - 1) / 100.0, t_read=(k - 1) / 100.0, cmd=np.zeros(4),
+                     pos=np.zeros(4), speed=np.zeros(4), duty=duty, q=robot.home,
+                     current=np.zeros(4), xyz_cmd=np.zeros(3))
     acceleration = np.zeros((3, 4))
     acceleration[0, 1] = 1.0
     traj = JointTrajectory(times=np.arange(3) / 100.0, counts=np.zeros((3, 4)), rate_hz=100.0,
