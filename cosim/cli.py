@@ -309,6 +309,47 @@ def cmd_sweep(args):
     return status
 
 
+def cmd_wordlength(args):
+    import sys
+    from cosim.run import RunOptions
+    from cosim.wordlength import wordlength
+
+    scenarios = [_scenario(name) for name in (args.scenarios or ["ptp", "line"])]
+    options = RunOptions(duration=args.duration, settle=args.settle, progress=False)
+    log = None if args.json else (lambda message: print(message, file=sys.stderr))
+    result = wordlength(scenarios, margin_bits=args.margin_bits,
+                        ik_tolerance_counts=args.ik_tolerance, synth=not args.no_synth,
+                        options=options, log=log)
+    if args.output:
+        from pathlib import Path
+        Path(args.output).write_text(json.dumps(result, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f"{'quantity':<18} {'range seen':>33} {'bits':>4} {'now':>4} {'room':>4} "
+          f"{'proposed':>8}  what")
+    for row in result["quantities"]:
+        seen = (f"[{row['lo']}, {row['hi']}]" if row["samples"] else "not reached")
+        bits = row["bits_seen"] if row["bits_seen"] is not None else "-"
+        room = row["headroom_bits"] if row["headroom_bits"] is not None else "-"
+        knob = f" ({row['knob']})" if row["knob"] else ""
+        print(f"{row['quantity']:<18} {seen:>33} {bits:>4} {row['width_now']:>4} {room:>4} "
+              f"{row['proposed_width']:>8}  {row['what']}{knob}")
+    for knob in result["proposals"]:
+        print(f"\n{knob['knob']}: {knob['now']} -> {knob['proposed']}")
+        for name, acc in knob["accuracy"].items():
+            a, b = acc["now"], acc["proposed"]
+            print(f"  {name:<7} vs float: joints {a['max_joint_diff_counts']:.0f} -> "
+                  f"{b['max_joint_diff_counts']:.0f} counts, Cartesian "
+                  f"{a['max_cartesian_diff_mm']:.4f} -> {b['max_cartesian_diff_mm']:.4f} mm, "
+                  f"IK {a['ik_max_diff_counts']:.3f} -> {b['ik_max_diff_counts']:.3f} counts")
+        if "size" in knob:
+            size = knob["size"]
+            print(f"  {size['block']}: {size['now']['aluts']} -> {size['proposed']['aluts']} "
+                  f"ALUTs ({size['aluts_saved']} saved), {size['now']['dsps']} -> "
+                  f"{size['proposed']['dsps']} DSP")
+
+
 def _synth_blocks(names, clk_freq=None, ik_variant="pipelined"):
     """The blocks ``motion-ic synth`` sizes (the default ones without ``names``), from an IC
     with the IK unit ``ik_variant``, built for the system clock ``clk_freq`` (Hz; default
@@ -671,6 +712,27 @@ def build_parser():
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("wordlength", help="ranges of the loops' and the IK's words over "
+                                          "closed-loop runs, proposed word lengths and what "
+                                          "they cost in accuracy and save in ALUTs")
+    p.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                   help="built-in scenarios or files (default: ptp line); one robot, no "
+                        "current loop")
+    p.add_argument("--margin-bits", type=int, default=2, metavar="N",
+                   help="bits added to the bits seen (default 2)")
+    p.add_argument("--ik-tolerance", type=float, default=1.0, metavar="COUNTS",
+                   help="largest IK difference from the float IK, encoder counts, that a "
+                        "proposed angle_bits may give (default 1)")
+    p.add_argument("--no-synth", action="store_true",
+                   help="leave out the synthesis of today's and the proposed words")
+    p.add_argument("--duration", type=float, default=None,
+                   help="seconds of motion (default: each scenario's)")
+    p.add_argument("--settle", type=float, default=0.3,
+                   help="seconds of settling before the motion (default 0.3, as run)")
+    p.add_argument("-o", "--output", default=None, help="also write the JSON to this file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_wordlength)
 
     from reference.tuning import (DEFAULT_BANDWIDTH_HZ, DEFAULT_PHASE_MARGIN_DEG,
                                   DEFAULT_POSITION_FACTOR)

@@ -36,7 +36,8 @@ from .engines.workload import quantum_cycles
 from .outputs import Trace
 
 
-__all__ = ["RunOptions", "RunResult", "RunHooks", "VCDWindow", "run_scenario", "float_plan",
+__all__ = ["RunOptions", "RunResult", "RunHooks", "VCDWindow", "run_scenario", "run_cascades",
+           "float_plan",
            "FIRMWARE_LEAD", "DEFAULT_QUANTUM", "CALIBRATION_CYCLES", "expected_wall_message"]
 
 
@@ -548,16 +549,56 @@ def float_plan(scenario, robot, plan):
                             scenario.trajectory.kind != "step" else None, robot=robot)
 
 
-def _run_float(scenario, options, robot, plan, plant, trajectory=None):
-    """The float64 cascade on the same plant, at the IC's tick instants, with an ideal
-    averaged modulator (the PWM's dead band and diode conduction kept, nothing rounded)."""
+def run_cascades(scenario, cascades, trajectory, *, plan=None,
+                 options=RunOptions(progress=False), engine="model"):
+    """``scenario`` with the loop arithmetic of ``cascades`` in place of the IC's gateware:
+    the loop of ``motion-ic run --controller float`` (the same tick instants, the averaged
+    modulator, the same plant), given other cascades and a planned ``trajectory``.
+
+    Parameters
+    ----------
+    scenario : firmware_model.scenarios.Scenario
+    cascades : sequence
+        One per joint, each with the interface of
+        :class:`reference.float_controller.FloatCascade` (``reset(position)``,
+        ``pos_tick(position, command, feedforward)``, ``speed_tick(position)`` returning the
+        duty, ``speed``); the position-and-speed cascade only (no current loop).
+    trajectory : firmware_model.planner.JointTrajectory
+        The planned commands (solved by whatever IK the caller models).
+    plan : description.plan.ICPlan, optional
+        The IC whose tick instants and PWM the run takes (default: the robot's at
+        ``options.clk_freq``).
+    engine : str
+        The name the result gives its engine.
+    """
+    if scenario.options.current_loop:
+        raise ConfigError("current_loop: run_cascades runs the position and speed cascade "
+                          "only")
+    robot = load_robot(scenario.robot)
+    if plan is None:
+        plan = ICPlan.build(robot=robot, clk_freq=options.clk_freq)
+    cascades = tuple(cascades)
+    if len(cascades) != robot.dof:
+        raise ValueError(f"cascades must hold one per joint ({robot.dof}), got {len(cascades)}")
+    from plant.plant import Plant
+
+    return _run_float(scenario, options, robot, plan, Plant(robot), trajectory,
+                      cascades=cascades, engine=engine)
+
+
+def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascades=None,
+               engine="float"):
+    """The float64 cascade (or the given ``cascades``) on the same plant, at the IC's tick
+    instants, with an ideal averaged modulator (the PWM's dead band and diode conduction
+    kept, nothing rounded)."""
     if trajectory is None:
         trajectory = float_plan(scenario, robot, plan)
     duration = options.duration or scenario.duration
     plant.reset(_start_pose(robot, trajectory.counts[0]))
     ff_mode = scenario.options.feedforward
-    cascades = float_cascades(plan, scenario.gains, feedforward=ff_mode,
-                              ff_gain=scenario.options.feedforward_gain)
+    if cascades is None:
+        cascades = float_cascades(plan, scenario.gains, feedforward=ff_mode,
+                                  ff_gain=scenario.options.feedforward_gain)
     ff_speeds = (trajectory.feedforward(scenario.options.feedforward_accel_s)
                  / plan.timer.speed_hz if ff_mode == "firmware"
                  else np.zeros_like(trajectory.counts))
@@ -576,7 +617,7 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None):
     speed_period = timer.speed_period
     duty = np.zeros(robot.dof)
     applied = np.zeros(robot.dof)
-    result = RunResult(scenario, options, trajectory, Trace(robot), engine="float",
+    result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine,
                        clk_freq=plan.clk_freq)
     current_loop = scenario.options.current_loop
     full_scale = options.current_full_scale

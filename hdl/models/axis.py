@@ -42,6 +42,15 @@ class AxisModel:
     axis : description.plan.AxisPlan or hdl.axis.Axis
         The axis's plan (or the gateware built from it), whose loop shifts, limits and widths
         the model takes.
+
+    Attributes
+    ----------
+    probe : callable or None
+        When set, ``probe(**values)`` is called at every closed position tick with the
+        feedforward's ``ff_src``, ``ff_term`` (rounded, before its clip) and ``ff_total``
+        (the loop's output plus the clipped term, before the sum's clip), and at every speed
+        tick with ``speed_raw`` (the position difference before the estimator's saturation).
+        The loops' own values go to ``pos_loop.probe`` and ``spd_loop.probe``.
     """
 
     def __init__(self, axis):
@@ -54,6 +63,7 @@ class AxisModel:
         self.duty_max = axis.pwm.duty_max
         plan = getattr(axis, "plan", axis)
         self.ff_delta_shift = plan.ff_delta_shift
+        self.probe = None
         self.reset()
 
     def reset(self):
@@ -84,10 +94,12 @@ class AxisModel:
             src = 0
         self.last_cmd = pos_cmd
         limit = SPEED_REF_FORMAT.max_raw
-        term = shift_round(ff_gain * src, GAIN_FORMAT.frac_bits, Rounding.NEAREST)
-        term_clip = abs(term) > limit
-        term = max(-limit, min(limit, term))
+        term_raw = shift_round(ff_gain * src, GAIN_FORMAT.frac_bits, Rounding.NEAREST)
+        term_clip = abs(term_raw) > limit
+        term = max(-limit, min(limit, term_raw))
         total = step.out + term
+        if self.probe is not None:
+            self.probe(ff_src=src, ff_term=term_raw, ff_total=total)
         self.p_out = max(-limit, min(limit, total))
         self.flags["pos_sat"] = step.sat
         self.flags["ff_sat"] = term_clip or abs(total) > limit
@@ -97,6 +109,8 @@ class AxisModel:
 
     def speed_tick(self, *, position, kp_spd, ki_spd, mode, spd_cmd, duty_cmd, closed=True):
         """One speed-loop strobe; returns the :class:`AxisState` after the evaluation."""
+        if self.probe is not None:
+            self.probe(speed_raw=position - self.previous)
         self.speed, _ = saturate_int(position - self.previous, self.speed_format)
         self.previous = position
         ref = self.speed_ref(mode=mode, spd_cmd=spd_cmd)

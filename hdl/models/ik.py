@@ -61,7 +61,7 @@ def encode_pose(plan, pose):
     return tuple(raw)
 
 
-def solve_raw(plan, x, y, z, *angles, elbow=0):
+def solve_raw(plan, x, y, z, *angles, elbow=0, probe=None):
     """One IK request.
 
     Parameters
@@ -73,6 +73,13 @@ def solve_raw(plan, x, y, z, *angles, elbow=0):
         Raw 32-bit BAM inputs: ``pitch, roll`` (RV-M1) or ``yaw`` (SCARA).
     elbow : {0, 1}
         The ``elbow`` port.
+    probe : callable, optional
+        ``probe(**values)`` receives the intermediate words by name (what
+        :mod:`cosim.wordlength` measures the ranges of), before any wrap to their widths:
+        ``x``, ``y`` (the CORDIC inputs), on the RV-M1 ``rk``, ``zk``, ``u``, ``v`` (the
+        wrist point), then ``c``, ``radicand``, ``s_arm``, ``c_arm``,
+        ``b_arm``, each joint's ``angle`` and ``counts``, and every CORDIC's internal
+        ``cordic_x``, ``cordic_y`` and ``cordic_z`` words (each micro-rotation's).
 
     Returns
     -------
@@ -96,6 +103,18 @@ def solve_raw(plan, x, y, z, *angles, elbow=0):
         far = not (fits(x) and fits(y))
         if far:
             x, y = 0, 0
+    if probe is not None:
+        probe(x=x, y=y)
+        words = []
+
+        def cordic_(*args):
+            result = cordic(*args, trace=words)
+            for xs, ys, zs in words:
+                probe(cordic_x=xs, cordic_y=ys, cordic_z=zs)
+            words.clear()
+            return result
+    else:
+        cordic_ = cordic
     xc, yc = wrap_xy(x), wrap_xy(y)
     q = [0] * plan.dof
     prism = 0
@@ -104,19 +123,21 @@ def solve_raw(plan, x, y, z, *angles, elbow=0):
         pitch_fine = to_internal(angles[0], zf)
         ang = pitch
         g = cp.xy_guard
-        base = cordic(cp, CordicMode.VECTOR, xc, yc)
+        base = cordic_(cp, CordicMode.VECTOR, xc, yc)
         rk, q[0] = base.x, base.z
-        tool = cordic(cp, CordicMode.ROTATE, plan.tool_raw, 0, pitch_fine)
+        tool = cordic_(cp, CordicMode.ROTATE, plan.tool_raw, 0, pitch_fine)
         zk = (z * plan.k_const) >> (plan.k_shift - g)
         u, v = rk - tool.x, zk - tool.y
         near_axis = rk < plan.axis_raw
-        phi = cordic(cp, CordicMode.VECTOR, wrap_xy(u >> plan.wrist_cordic_shift),
+        phi = cordic_(cp, CordicMode.VECTOR, wrap_xy(u >> plan.wrist_cordic_shift),
                      wrap_xy(v >> plan.wrist_cordic_shift)).z
         su, sv = u >> plan.square_shift, v >> plan.square_shift
+        if probe is not None:
+            probe(rk=rk, zk=zk, u=u, v=v)
     else:
         (ang,) = (to_internal(a) for a in angles)
         near_axis = False
-        phi = cordic(cp, CordicMode.VECTOR, xc, yc).z
+        phi = cordic_(cp, CordicMode.VECTOR, xc, yc).z
         prism = plan.z_offset_raw - z
         su, sv = xc, yc
     c = ((su * su) >> plan.c_shift) + ((sv * sv) >> plan.c_shift) - plan.c_offset
@@ -126,24 +147,29 @@ def solve_raw(plan, x, y, z, *angles, elbow=0):
     s_arm = root >> plan.arm_shift
     if elbow:
         s_arm = -s_arm
+    if probe is not None:
+        probe(c=c, radicand=fa * fb if arm_ok else 0, s_arm=s_arm,
+              c_arm=c >> plan.arm_shift, b_arm=(c + plan.two_aa) >> plan.arm_shift)
     c_arm = wrap_xy(c >> plan.arm_shift)
     b_arm = wrap_xy((c + plan.two_aa) >> plan.arm_shift)
-    bend = cordic(cp, CordicMode.VECTOR, c_arm, s_arm).z
+    bend = cordic_(cp, CordicMode.VECTOR, c_arm, s_arm).z
     if plan.kinematics == "rvm1":
         q[2] = bend
-        q[1] = cordic(cp, CordicMode.VECTOR, b_arm, s_arm, phi << zf).z
+        q[1] = cordic_(cp, CordicMode.VECTOR, b_arm, s_arm, phi << zf).z
         q[3] = _wrap(q[1] - q[2] - ang, ab)
         q[4] = roll
     else:
         q[1] = bend
-        q[0] = cordic(cp, CordicMode.VECTOR, b_arm, -s_arm, phi << zf).z
+        q[0] = cordic_(cp, CordicMode.VECTOR, b_arm, -s_arm, phi << zf).z
         q[3] = _wrap(q[0] + q[1] - ang, ab)
     out_of_reach = far or near_axis or not arm_ok
     counts, position, limits = [], [], []
     for j, qi in zip(plan.joints, q):
         pos = qi if j.revolute else prism
-        counts.append(_wrap(shift_round(pos * j.counts_mul, j.counts_shift, Rounding.NEAREST),
-                            32))
+        count = shift_round(pos * j.counts_mul, j.counts_shift, Rounding.NEAREST)
+        if probe is not None:
+            probe(counts=count, **({"angle": qi} if j.revolute else {}))
+        counts.append(_wrap(count, 32))
         position.append(_wrap(qi << (ANGLE_IO_BITS - ab), 32) if j.revolute
                         else _wrap(pos, 32))
         limits.append(not out_of_reach and not j.lo <= pos <= j.hi)

@@ -2,6 +2,12 @@
 
 One call of :meth:`PIModel.step` is one strobe of the gateware; it returns what the gateware
 shows on ``out``/``sat``/``windup`` :attr:`hdl.loops.PI.latency` cycles later.
+
+A model's :attr:`PIModel.probe`, when set, is called at every step with the step's
+intermediate values by name (what :mod:`cosim.wordlength` measures the ranges of):
+``error``, ``proportional``, and for a PI ``increment``, ``integrator`` (the clamped
+candidate, before the anti-windup decision), ``sum`` (proportional plus integrator, before
+rounding) and ``rounded`` (the output before its clip).
 """
 
 from dataclasses import dataclass
@@ -40,6 +46,8 @@ class PIModel:
         self.out_limit = out_limit
         self.integral = integral
         self.integrator = 0
+        #: None, or ``probe(**values)`` called at every step (see the module docstring).
+        self.probe = None
 
     @classmethod
     def like(cls, pi):
@@ -60,7 +68,11 @@ class PIModel:
     def step(self, setpoint, feedback, kp, ki=0):
         error = setpoint - feedback
         proportional = kp * error
+        probe = self.probe
         if not self.integral:
+            if probe is not None:
+                probe(error=error, proportional=proportional,
+                      rounded=shift_round(proportional, self.shift, Rounding.NEAREST))
             out, sat = self._output(proportional)
             return PIStep(out, sat, False)
         increment = ki * error
@@ -72,5 +84,10 @@ class PIModel:
                          (trial < -self.out_limit and increment < 0)
         if not pushes_further:
             self.integrator = candidate
-        out, sat = self._output(proportional + self.integrator)
+        total = proportional + self.integrator
+        if probe is not None:
+            probe(error=error, proportional=proportional, increment=increment,
+                  integrator=candidate, sum=total,
+                  rounded=shift_round(total, self.shift, Rounding.NEAREST))
+        out, sat = self._output(total)
         return PIStep(out, sat, clamped or pushes_further)
