@@ -317,9 +317,18 @@ def cmd_wordlength(args):
     scenarios = [_scenario(name) for name in (args.scenarios or ["ptp", "line"])]
     options = RunOptions(duration=args.duration, settle=args.settle, progress=False)
     log = None if args.json else (lambda message: print(message, file=sys.stderr))
+    pareto = None
+    if args.pareto:
+        try:
+            pareto = [int(b) for b in args.pareto.split(",") if b]
+        except ValueError:
+            raise CLIError(f"--pareto must be a comma-separated list of angle_bits, "
+                           f"not {args.pareto!r}") from None
+    if args.plot and not pareto:
+        raise CLIError("--plot needs --pareto (the angle_bits to set side by side)")
     result = wordlength(scenarios, margin_bits=args.margin_bits,
                         ik_tolerance_counts=args.ik_tolerance, synth=not args.no_synth,
-                        options=options, log=log)
+                        options=options, log=log, pareto_bits=pareto, plot=args.plot)
     if args.output:
         from pathlib import Path
         Path(args.output).write_text(json.dumps(result, indent=1) + "\n")
@@ -348,6 +357,15 @@ def cmd_wordlength(args):
             print(f"  {size['block']}: {size['now']['aluts']} -> {size['proposed']['aluts']} "
                   f"ALUTs ({size['aluts_saved']} saved), {size['now']['dsps']} -> "
                   f"{size['proposed']['dsps']} DSP")
+    if "pareto" in result:
+        print("\nangle_bits  IK vs float (counts)  closed loop vs float (counts / mm)  ALUTs  DSP")
+        for row in result["pareto"]:
+            print(f"{row['angle_bits']:>10}  {row['ik_max_diff_counts']:>20.3f}  "
+                  f"{row['max_joint_diff_counts']:>14.0f} / {row['max_cartesian_diff_mm']:.4f}"
+                  f"{'':>10}{row.get('aluts', '-'):>7}  {row.get('dsps', '-'):>3}"
+                  + ("  front" if row["pareto_front"] and "aluts" in row else ""))
+    if result.get("plot"):
+        print(result["plot"])
 
 
 def _synth_blocks(names, clk_freq=None, ik_variant="pipelined"):
@@ -588,8 +606,10 @@ def build_parser():
                    help="check that the scenario is for this robot")
     p.add_argument("--engine", choices=("verilator", "amaranth"), default=None,
                    help="gateware engine (default: verilator where a C++ compiler is found)")
-    p.add_argument("--controller", choices=("hdl", "float"), default="hdl",
-                   help="hdl: the IC's fixed-point gateware (default); float: float64 cascade")
+    p.add_argument("--controller", choices=("hdl", "float", "model"), default="hdl",
+                   help="hdl: the IC's fixed-point gateware (default); float: float64 "
+                        "cascade; model: the IC's arithmetic in its bit-true models, "
+                        "without the gateware (seconds, not minutes)")
     p.add_argument("-o", "--output", default=None, help="folder for traces, plots, summary")
     p.add_argument("--quantum-us", type=float, default=None,
                    help="co-simulation quantum, us (default 10)")
@@ -730,6 +750,11 @@ def build_parser():
                    help="seconds of motion (default: each scenario's)")
     p.add_argument("--settle", type=float, default=0.3,
                    help="seconds of settling before the motion (default 0.3, as run)")
+    p.add_argument("--pareto", default=None, metavar="BITS",
+                   help="comma-separated angle_bits (16-30) to set side by side: IK error, "
+                        "closed-loop difference and IK unit ALUTs at each")
+    p.add_argument("--plot", default=None, metavar="PNG",
+                   help="with --pareto: write the plot of ALUTs against the IK's error")
     p.add_argument("-o", "--output", default=None, help="also write the JSON to this file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_wordlength)

@@ -36,11 +36,13 @@ from .engines.workload import quantum_cycles
 from .outputs import Trace
 
 
-__all__ = ["RunOptions", "RunResult", "RunHooks", "VCDWindow", "run_scenario", "run_cascades",
+__all__ = ["CONTROLLERS", "RunOptions", "RunResult", "RunHooks", "VCDWindow", "run_scenario", "run_cascades", "run_model",
            "float_plan",
            "FIRMWARE_LEAD", "DEFAULT_QUANTUM", "CALIBRATION_CYCLES", "expected_wall_message"]
 
 
+#: What runs the loops (:attr:`RunOptions.controller`).
+CONTROLLERS = ("hdl", "float", "model")
 #: Cycles before a position tick by which the firmware has written the tick's setpoint.
 FIRMWARE_LEAD = 256
 #: Cycles of the closed loop timed before the expected wall time of a run on a slow engine
@@ -61,8 +63,9 @@ class RunOptions:
     ----------
     engine : {"verilator", "amaranth"} or None
         Gateware engine (None: the fastest available).
-    controller : {"hdl", "float"}
-        The IC's fixed-point gateware, or the float64 reference cascade.
+    controller : {"hdl", "float", "model"}
+        The IC's fixed-point gateware, the float64 reference cascade, or the IC's
+        arithmetic in its bit-true models without the gateware (:mod:`cosim.model`).
     quantum : int or None
         Cycles per co-simulation quantum; None: :data:`~cosim.engines.workload.QUANTUM_S`
         at ``clk_freq`` (the attribute then holds that count).
@@ -105,8 +108,9 @@ class RunOptions:
         object.__setattr__(self, "clk_freq", clock.clk_freq)
         if self.quantum is None:
             object.__setattr__(self, "quantum", quantum_cycles(clock.clk_freq))
-        if self.controller not in ("hdl", "float"):
-            raise ConfigError(f"controller must be 'hdl' or 'float', not {self.controller!r}")
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(f"controller must be one of {', '.join(CONTROLLERS)}, "
+                              f"not {self.controller!r}")
         if not isinstance(self.quantum, int) or not 1 <= self.quantum <= 5000:
             raise ConfigError(f"quantum must be an integer number of cycles in [1, 5000], "
                               f"not {self.quantum!r}")
@@ -375,9 +379,14 @@ def run_scenario(scenario, options=RunOptions(), *, trajectory=None, hooks=None,
 
     if vcd is not None:
         if options.controller != "hdl":
-            raise ConfigError(f"{vcd.label}: waveforms are the IC's; the float controller "
-                              f"has no gateware (run controller 'hdl')")
+            raise ConfigError(f"{vcd.label}: waveforms are the IC's; the {options.controller} "
+                              f"controller has no gateware (run controller 'hdl')")
         vcd.check(options.settle, options.duration or scenario.duration)
+    if options.controller == "model":
+        if trajectory is not None or hooks is not None:
+            raise ValueError("trajectory, hooks: the model controller plans with the IK "
+                             "unit's model and takes no hooks")
+        return run_model(scenario, options, plant_robot=plant_robot)
     robot = load_robot(scenario.robot)
     plan = ICPlan.build(robot=robot, current_loop=scenario.options.current_loop,
                         clk_freq=options.clk_freq)
@@ -550,7 +559,7 @@ def float_plan(scenario, robot, plan):
 
 
 def run_cascades(scenario, cascades, trajectory, *, plan=None,
-                 options=RunOptions(progress=False), engine="model"):
+                 options=RunOptions(progress=False), engine="model", plant_robot=None):
     """``scenario`` with the loop arithmetic of ``cascades`` in place of the IC's gateware:
     the loop of ``motion-ic run --controller float`` (the same tick instants, the averaged
     modulator, the same plant), given other cascades and a planned ``trajectory``.
@@ -570,6 +579,8 @@ def run_cascades(scenario, cascades, trajectory, *, plan=None,
         ``options.clk_freq``).
     engine : str
         The name the result gives its engine.
+    plant_robot : description.robot.Robot, optional
+        The arm the plant simulates, as :func:`run_scenario` takes it.
     """
     if scenario.options.current_loop:
         raise ConfigError("current_loop: run_cascades runs the position and speed cascade "
@@ -582,8 +593,50 @@ def run_cascades(scenario, cascades, trajectory, *, plan=None,
         raise ValueError(f"cascades must hold one per joint ({robot.dof}), got {len(cascades)}")
     from plant.plant import Plant
 
-    return _run_float(scenario, options, robot, plan, Plant(robot), trajectory,
+    if plant_robot is not None:
+        _check_plant_robot(robot, plant_robot)
+    plant = Plant(robot if plant_robot is None else plant_robot)
+    return _run_float(scenario, options, robot, plan, plant, trajectory,
                       cascades=cascades, engine=engine)
+
+
+def run_model(scenario, options=None, *, plan=None, angle_bits=None, speed_width=None,
+              plant_robot=None, probe=None, ik_probe=None):
+    """Run ``scenario`` on the IC's bit-true models (:mod:`cosim.model`); returns a
+    :class:`RunResult` (engine ``"model"``) whose ``events`` holds each joint's saturated
+    evaluations.
+
+    Parameters
+    ----------
+    options : RunOptions, optional
+    plan : description.plan.ICPlan, optional
+        The IC modelled (default: the scenario's robot's, at ``speed_width`` if given).
+    angle_bits, speed_width : int, optional
+        The IK unit's angle precision and the speed estimate's width, when not the plan's.
+    plant_robot : description.robot.Robot, optional
+        The arm the plant simulates, as :func:`run_scenario` takes it.
+    probe, ik_probe : callable, optional
+        ``probe(n)`` gives the probe factory of axis ``n`` (``factory(prefix)`` -> the
+        callable the models report to); ``ik_probe`` receives the IK model's words.
+    """
+    from .model import ModelCascade, model_trajectory
+
+    options = options or RunOptions(progress=False, controller="model")
+    if plan is None:
+        kwargs = {} if speed_width is None else {"speed_width": speed_width}
+        plan = ICPlan.build(robot=load_robot(scenario.robot), clk_freq=options.clk_freq,
+                            **kwargs)
+    elif speed_width is not None:
+        raise ValueError("speed_width: give it or a plan, not both")
+    trajectory = model_trajectory(scenario, plan, angle_bits=angle_bits, probe=ik_probe)
+    cascades = [ModelCascade(plan.axis, g, feedforward=scenario.options.feedforward,
+                             ff_gain=scenario.options.feedforward_gain,
+                             probe=None if probe is None else probe(n))
+                for n, g in enumerate(scenario.gains)]
+    result = run_cascades(scenario, cascades, trajectory, plan=plan, options=options,
+                          plant_robot=plant_robot)
+    result.events = [c.events for c in cascades]
+    return result
 
 
 def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascades=None,

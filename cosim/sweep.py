@@ -5,7 +5,8 @@ A sweep file (TOML) names the runs' fixed settings and the parameters that vary,
 
     name = "line_tolerance"
     scenario = "line"              # built-in, or a scenario .toml/.yaml path (from the cwd)
-    controller = "float"           # float (default: fast) or hdl (the IC's gateware)
+    controller = "float"           # float (default: fast), model (the IC's arithmetic in its
+                                   # bit-true models) or hdl (the IC's gateware)
     engine = "verilator"           # hdl only; default: the fastest available
     duration_s = 1.5               # seconds of motion per run (default: the scenario's)
     settle_s = 0.3                 # holding before the motion (default 0.3)
@@ -26,7 +27,7 @@ and on a grid (``design = "grid"``; every combination, 3 x 4 points here)::
 Parameters (name: meaning, allowed range):
 
 ``scenario``          the scenario (names, as the fixed field takes them)
-``controller``        ``float`` or ``hdl``
+``controller``        ``float``, ``model`` or ``hdl``
 ``feedforward``       speed feedforward mode (:data:`FEEDFORWARD_MODES`)
 ``feedforward_gain``  ``FF_GAIN`` of every axis, within :data:`GAIN_FORMAT`
 ``feedforward_accel_s``  s of planned acceleration in the firmware's feedforward, [0, 0.1]
@@ -35,6 +36,11 @@ Parameters (name: meaning, allowed range):
                       :data:`GAIN_FORMAT`); ``J2.kp_spd``: of one axis
 ``payload_kg``        the payload's mass, kg, [0, 100] (its inertia scales with it)
 ``friction_pct``      joint friction (viscous table and Coulomb), % off nominal, > -100
+``speed_width``       bits of every axis's speed estimate, integer in [2, 16] (controller
+                      ``model``: the IC's plan parameter, :class:`description.plan.AxisPlan`)
+``angle_bits``        the IK unit's internal angle bits, integer in [16, 30] (controller
+                      ``model``, :class:`hdl.ik.IKPlan`); with ``speed_width`` the word
+                      lengths a ``motion-ic wordlength`` proposal changes
 ``R_pct``, ``L_pct``, ``Kt_pct``, ``J_pct``   armature resistance, inductance, torque
                       constant (and with it the back-EMF constant, the same constant in SI)
                       and rotor inertia of every motor, % off nominal, > -100
@@ -98,7 +104,9 @@ MOTOR_TOLERANCES = {
 _GAINS = ("kp_pos", "kp_spd", "ki_spd")
 #: Parameters that take a joint prefix (``J2.R_pct``).
 JOINT_PARAMETERS = (*_GAINS, "friction_pct", *MOTOR_TOLERANCES)
-_CONTROLLERS = ("float", "hdl")
+_CONTROLLERS = ("float", "hdl", "model")
+#: Word lengths of the IC's plan that only the model controller builds per point.
+_FORMATS = ("speed_width", "angle_bits")
 _ENGINES = ("verilator", "amaranth")
 #: The column plotted and summarized unless the file names another.
 DEFAULT_METRIC = "max_cartesian_error_mm"
@@ -128,14 +136,16 @@ class _Range:
     high: float
     low_open: bool = False
     what: str = ""
+    integer: bool = False
 
     def check(self, value, name):
         low_ok = value > self.low if self.low_open else value >= self.low
-        if not (low_ok and value <= self.high):
+        if not (low_ok and value <= self.high) or (self.integer and value != int(value)):
             bracket = "(" if self.low_open else "["
-            raise SweepError(f"{name} must lie in {bracket}{self.low:g}, {self.high:g}]"
+            kind = "be an integer in " if self.integer else "lie in "
+            raise SweepError(f"{name} must {kind}{bracket}{self.low:g}, {self.high:g}]"
                              + (f" ({self.what})" if self.what else "") + f", got {value!r}")
-        return value
+        return int(value) if self.integer else value
 
 
 _PERCENT = _Range(-100.0, math.inf, low_open=True, what="% off the nominal value")
@@ -154,6 +164,8 @@ PARAMETERS = {
     **{gain: _GAIN for gain in _GAINS},
     "friction_pct": _PERCENT,
     **{name: _PERCENT for name in MOTOR_TOLERANCES},
+    "speed_width": _Range(2, 16, what="bits of the speed estimate", integer=True),
+    "angle_bits": _Range(16, 30, what="bits of the IK unit's angles", integer=True),
 }
 
 
@@ -377,6 +389,11 @@ def spec_from_table(table, path="sweep"):
                          f"the same joints, got {sorted(joint_sets)}")
     joints = next(iter(joint_sets))
     parameters = tuple(_parameter(params, name, design, joints) for name in params.table)
+    formats = [p.name for p in parameters if p.name in _FORMATS]
+    if formats and fixed["controller"] not in (None, "model"):
+        raise SweepError(f"{params.name(formats[0])}: a word length is built per point by "
+                         f"the model controller only; set controller = \"model\" (the "
+                         f"sweep runs {fixed['controller']!r})")
     if design == "grid":
         for key in ("points", "seed"):
             if t.has(key):
@@ -562,7 +579,15 @@ def run_point(point, scenario=None):
                              quantum=quantum, settle=point["settle_s"],
                              duration=point.get("duration_s"), progress=False)
         robot = plant_robot(load_robot(scenario.robot), point)
-        result = run_scenario(scenario, options, plant_robot=robot)
+        formats = {k: int(point[k]) for k in _FORMATS if k in point}
+        if point["controller"] == "model":
+            from cosim.run import run_model
+            result = run_model(scenario, options, plant_robot=robot, **formats)
+        elif formats:
+            raise SweepError(f"{', '.join(formats)}: a word length is built per point by "
+                             f"the model controller only, not {point['controller']!r}")
+        else:
+            result = run_scenario(scenario, options, plant_robot=robot)
         figures = _flatten(run_summary(result))
         # The point's own columns stay as the sweep named them.
         row.update({k: v for k, v in figures.items() if k not in point})

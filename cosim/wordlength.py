@@ -36,18 +36,19 @@ the IK's coarse reach test for every input it accepts, so their proposals are a 
 headroom: what a narrower word would have to hold on these runs.
 """
 
-import math
 import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from description.errors import MotionICError
-from description.formats import ANGLE_IO_BITS, COUNTS_WIDTH, GAIN_FORMAT, POSITION_FORMAT, \
+from description.formats import COUNTS_WIDTH, GAIN_FORMAT, POSITION_FORMAT, \
     SPEED_REF_FORMAT
 from description.plan import ICPlan
-from description.regmap import AXIS_MODES, FF_SOURCES
 from description.robot import load_robot
+
+from .model import ModelCascade, ik_plan as _ik_plan, model_trajectory
+from .run import run_model
 
 
 __all__ = ["WordlengthError", "Range", "signed_bits", "QUANTITIES", "ModelCascade",
@@ -215,112 +216,6 @@ QUANTITIES = (
 )
 
 
-class ModelCascade:
-    """The bit-true axis model (:class:`hdl.models.axis.AxisModel`) behind the interface of
-    :class:`reference.float_controller.FloatCascade`, for :func:`cosim.run.run_cascades`:
-    integer positions in, the IC's duty out, the gains and the feedforward written as the
-    firmware writes them (rounded to their register formats)."""
-
-    def __init__(self, axis, gains, *, feedforward="off", ff_gain=1.0, probe=None):
-        from hdl.models.axis import AxisModel
-
-        if feedforward not in FF_SOURCES:
-            raise ValueError(f"feedforward must be one of {', '.join(FF_SOURCES)}, "
-                             f"not {feedforward!r}")
-        self.model = AxisModel(axis)
-        self.kp_pos = GAIN_FORMAT.quantize("kp_pos", gains.kp_pos)
-        self.kp_spd = GAIN_FORMAT.quantize("kp_spd", gains.kp_spd)
-        self.ki_spd = GAIN_FORMAT.quantize("ki_spd", gains.ki_spd)
-        self.ff_gain = GAIN_FORMAT.quantize("feedforward_gain", ff_gain)
-        self.ff_source = FF_SOURCES[feedforward]
-        from collections import Counter
-        #: Evaluations that saturated, by the gateware's event name (position ticks for
-        #: ``pos_sat``/``ff_sat``/``ff_cmd_overflow``, speed ticks for the rest).
-        self.events = Counter()
-        self._speed_fmt = axis.speed_estimator.speed_format
-        if probe is not None:
-            record = probe("")
-            names = {"ff_src": "ff.src", "ff_term": "ff.term", "ff_total": "ff.total",
-                     "speed_raw": "spd.speed_raw"}
-            self.model.probe = lambda **values: record(
-                **{names[k]: v for k, v in values.items()})
-            self.model.pos_loop.probe = probe("pos.")
-            self.model.spd_loop.probe = probe("spd.")
-            self._ref_probe = probe("pos.")
-            self._spd_probe = probe("spd.")
-        else:
-            self._ref_probe = self._spd_probe = None
-        self.speed = 0
-        self.reset()
-
-    def reset(self, position=0):
-        self.model.reset()
-        self.model.previous = int(position)
-        self.speed = 0
-
-    def pos_tick(self, position, command, feedforward=0.0):
-        raw, over = SPEED_REF_FORMAT.to_raw(float(feedforward))
-        m = self.model
-        m.pos_tick(position=int(position), pos_cmd=int(command), kp_pos=self.kp_pos,
-                   ff_source=self.ff_source, ff_cmd=raw, ff_gain=self.ff_gain)
-        events = self.events
-        events["ff_cmd_overflow"] += bool(over) and self.ff_source == FF_SOURCES["firmware"]
-        events["pos_sat"] += m.flags["pos_sat"]
-        events["ff_sat"] += m.flags["ff_sat"]
-        if self._ref_probe is not None:
-            self._ref_probe(speed_ref=m.p_out)
-        return m.p_out
-
-    def speed_tick(self, position):
-        position = int(position)
-        difference = position - self.model.previous
-        state = self.model.speed_tick(position=position, kp_spd=self.kp_spd,
-                                      ki_spd=self.ki_spd, mode=AXIS_MODES["position"],
-                                      spd_cmd=0, duty_cmd=0)
-        self.speed = state.speed
-        events = self.events
-        events["spd_sat"] += state.spd_sat
-        events["spd_windup"] += state.spd_windup
-        events["spd_overflow"] += difference != state.speed
-        if self._spd_probe is not None:
-            self._spd_probe(speed=state.speed, duty=state.duty)
-        return state.duty
-
-
-def _ik_plan(plan, angle_bits=None):
-    from hdl.ik import IKPlan
-
-    options = dict(plan.ik_options)
-    if angle_bits is not None:
-        options["angle_bits"] = angle_bits
-    return IKPlan(plan.robot, **options)
-
-
-def _model_ik(ik_plan, elbow, probe=None):
-    """``ik(pose) -> counts`` on the IK unit's bit-true model (the IC's IK unit's answers)."""
-    from firmware_model.planner import PlannerError
-    from hdl.models.ik import encode_pose, solve_raw
-
-    def ik(pose):
-        raw = encode_pose(ik_plan, tuple(float(v) for v in pose))
-        answer = solve_raw(ik_plan, *raw, elbow=0 if elbow == 1 else 1, probe=probe)
-        if answer.out_of_reach:
-            raise PlannerError("out of reach")
-        if any(answer.joint_limit):
-            bad = [j.name for j, b in zip(ik_plan.robot.joints, answer.joint_limit) if b]
-            raise PlannerError(f"joint limit on {', '.join(bad)}")
-        return np.asarray(answer.counts, dtype=float)
-    return ik
-
-
-def _trajectory(scenario, plan, ik):
-    from firmware_model.scenarios import build_trajectory
-
-    robot = plan.robot
-    return build_trajectory(scenario, rate_hz=plan.timer.pos_hz,
-                            ik=ik if scenario.trajectory.kind != "step" else None, robot=robot)
-
-
 def _poses(scenario, plan):
     """The Cartesian points the scenario's IK solves (none for a step), with the float
     IK's counts of each."""
@@ -336,24 +231,13 @@ def _poses(scenario, plan):
         poses.append(tuple(float(v) for v in pose))
         counts.append(np.asarray(c, dtype=float))
         return c
-    _trajectory(scenario, plan, ik)
+    model_trajectory(scenario, plan, ik=ik)
     return poses, counts
 
 
 def _model_run(scenario, plan, options, probe=None, angle_bits=None, recorder_ik=None):
-    from cosim.run import run_cascades
-
-    ik_plan = _ik_plan(plan, angle_bits)
-    ik_probe = recorder_ik.probe("ik.") if recorder_ik is not None else None
-    trajectory = _trajectory(scenario, plan,
-                             _model_ik(ik_plan, scenario.options.elbow, ik_probe))
-    cascades = [ModelCascade(plan.axis, g, feedforward=scenario.options.feedforward,
-                             ff_gain=scenario.options.feedforward_gain,
-                             probe=None if probe is None else probe(n))
-                for n, g in enumerate(scenario.gains)]
-    result = run_cascades(scenario, cascades, trajectory, plan=plan, options=options)
-    result.events = [c.events for c in cascades]
-    return result
+    return run_model(scenario, options, plan=plan, angle_bits=angle_bits, probe=probe,
+                     ik_probe=recorder_ik.probe("ik.") if recorder_ik is not None else None)
 
 
 def _plan_of(scenario, **axis_kwargs):
@@ -498,7 +382,7 @@ def _ik_factory(plan, angle_bits):
 
 
 def wordlength(scenarios, *, margin_bits=MARGIN_BITS, ik_tolerance_counts=IK_TOLERANCE_COUNTS,
-               synth=True, options=None, log=None):
+               synth=True, options=None, log=None, pareto_bits=None, plot=None):
     """Measure the ranges over ``scenarios``, propose words, and measure the proposals the
     plans can build (see the module docstring).
 
@@ -517,6 +401,12 @@ def wordlength(scenarios, *, margin_bits=MARGIN_BITS, ik_tolerance_counts=IK_TOL
         Duration, settle, quantum of the runs.
     log : callable, optional
         ``log(message)`` for progress.
+    pareto_bits : sequence of int, optional
+        ``angle_bits`` values (16 ... 30) to set side by side: the IK's error, the closed
+        loop's difference from the float controller and (with ``synth``) the IK unit's
+        ALUTs at each, the word-length sweep's Pareto front.
+    plot : path, optional
+        With ``pareto_bits``: write the Pareto plot (ALUTs against the IK's error) there.
 
     Returns
     -------
@@ -530,6 +420,9 @@ def wordlength(scenarios, *, margin_bits=MARGIN_BITS, ik_tolerance_counts=IK_TOL
     from cosim.run import RunOptions
 
     scenarios = _check(scenarios, margin_bits, ik_tolerance_counts)
+    pareto_bits = _check_bits(pareto_bits)
+    if plot is not None and not pareto_bits:
+        raise WordlengthError("plot needs pareto_bits (the angle_bits to set side by side)")
     options = options or RunOptions(progress=False)
     log = log or (lambda message: None)
     t0 = time.perf_counter()
@@ -571,6 +464,12 @@ def wordlength(scenarios, *, margin_bits=MARGIN_BITS, ik_tolerance_counts=IK_TOL
     knob["ik_max_diff_counts_by_bits"] = {str(b): round(e, 4) for b, e in sorted(curve.items())}
     proposals.append(knob)
 
+    pareto = None
+    if pareto_bits:
+        pareto = _pareto(pareto_bits, scenarios, runs, plan, points, options, synth, log)
+        if plot is not None:
+            _pareto_plot(pareto, plot, plan.robot.name, now_b, want_b)
+
     if synth:
         log("synthesis: servo part and IK unit at today's and the proposed words")
         blocks = [(f"servo_speed_width_{w}", _servo_factory(plan.n_axes, w))
@@ -585,9 +484,92 @@ def wordlength(scenarios, *, margin_bits=MARGIN_BITS, ik_tolerance_counts=IK_TOL
                             plan.robot.name, "now": a, "proposed": b,
                             "aluts_saved": a["aluts"] - b["aluts"],
                             "dsps_saved": a["dsps"] - b["dsps"]}
-    return {"scenarios": [s.name for s in scenarios], "robot": plan.robot.name,
-            "margin_bits": margin_bits, "quantities": rows, "saturations": saturations,
-            "proposals": proposals, "wall_s": round(time.perf_counter() - t0, 1)}
+    out = {"scenarios": [s.name for s in scenarios], "robot": plan.robot.name,
+           "margin_bits": margin_bits, "quantities": rows, "saturations": saturations,
+           "proposals": proposals}
+    if pareto is not None:
+        out["pareto"] = pareto
+        if plot is not None:
+            out["plot"] = str(plot)
+    out["wall_s"] = round(time.perf_counter() - t0, 1)
+    return out
+
+
+def _check_bits(bits):
+    if bits is None:
+        return []
+    try:
+        bits = sorted({b for b in bits})
+    except TypeError:
+        raise WordlengthError(f"pareto_bits must be a list of integers, not {bits!r}") from None
+    for b in bits:
+        if isinstance(b, bool) or not isinstance(b, int) or not 16 <= b <= 30:
+            raise WordlengthError(f"pareto_bits: angle_bits must be integers in [16, 30], "
+                                  f"not {b!r}")
+    return bits
+
+
+def _pareto(bits_list, scenarios, runs, plan, points, options, synth, log):
+    """Per ``angle_bits``: the IK's largest error (counts) over the scenarios' points, the
+    closed loop's largest joint and Cartesian difference from the float controller, and with
+    ``synth`` the IK unit's ALUTs and DSP blocks."""
+    rows = []
+    for bits in bits_list:
+        log(f"pareto: angle_bits = {bits}")
+        row = {"angle_bits": bits,
+               "ik_max_diff_counts": float(np.max(ik_errors(plan, points, bits)))
+               if points else 0.0}
+        joint, cart = 0.0, 0.0
+        for scenario in scenarios:
+            flt = runs[scenario.name][2]
+            c = _compare(_model_run(scenario, plan, options, angle_bits=bits), flt)
+            joint = max(joint, c["max_joint_diff_counts"])
+            cart = max(cart, c["max_cartesian_diff_mm"])
+        row.update(max_joint_diff_counts=joint, max_cartesian_diff_mm=cart)
+        rows.append(row)
+    if synth:
+        size = _size([(f"ik_angle_bits_{b}", _ik_factory(plan, b)) for b in bits_list])
+        for row in rows:
+            cells = size[f"ik_angle_bits_{row['angle_bits']}"]
+            row.update(aluts=cells["aluts"], dsps=cells["dsps"])
+    # A point is on the front when no other is as small and as accurate, and better in one.
+    for row in rows:
+        row["pareto_front"] = "aluts" not in row or not any(
+            o["aluts"] <= row["aluts"] and o["ik_max_diff_counts"] <= row["ik_max_diff_counts"]
+            and (o["aluts"], o["ik_max_diff_counts"]) != (row["aluts"],
+                                                         row["ik_max_diff_counts"])
+            for o in rows)
+    return rows
+
+
+def _pareto_plot(rows, path, robot, now, proposed):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sized = "aluts" in rows[0]
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    x = [r["aluts"] if sized else r["angle_bits"] for r in rows]
+    y = [r["ik_max_diff_counts"] for r in rows]
+    ax.plot(x, y, "o-", color="tab:blue", label="IK vs float IK (max, counts)")
+    for r, xi, yi in zip(rows, x, y):
+        mark = " (now)" if r["angle_bits"] == now else \
+            " (proposed)" if r["angle_bits"] == proposed else ""
+        ax.annotate(f"{r['angle_bits']}{mark}", (xi, yi), textcoords="offset points",
+                    xytext=(4, 4), fontsize=8)
+    ax.set_xlabel(f"IK unit ({robot}, pipelined), yosys ALUTs" if sized else "angle_bits")
+    ax.set_ylabel("max |IK - float IK|, encoder counts")
+    ax2 = ax.twinx()
+    ax2.plot(x, [r["max_cartesian_diff_mm"] for r in rows], "s--", color="tab:red",
+             label="closed loop vs float (max, mm)")
+    ax2.set_ylabel("closed loop vs float controller, max Cartesian diff (mm)")
+    ax.set_title("IK angle precision: size against accuracy")
+    lines = ax.get_legend_handles_labels(), ax2.get_legend_handles_labels()
+    ax.legend(lines[0][0] + lines[1][0], lines[0][1] + lines[1][1], fontsize=8, loc="upper right")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _measure_knob(name, now, want, scenarios, runs, options, log, build):

@@ -277,3 +277,37 @@ def test_the_sweep_benchmark_times_both_cluster_sizes_on_the_same_points():
     assert all(r["points_per_s"] > 0 for r in result["runs"])
     assert result["ratio"] == pytest.approx(
         result["runs"][1]["points_per_s"] / result["runs"][0]["points_per_s"], rel=1e-2)
+
+
+# ---------------------------------------------------------------------------- word lengths
+
+def test_word_lengths_are_swept_on_the_model_controller():
+    spec = spec_from_table({"name": "w", "design": "grid", "controller": "model", **SHORT,
+                            "parameters": {"angle_bits": {"values": [16, 26]},
+                                           "speed_width": {"values": [3, 16]}}})
+    result = run_sweep(spec, None, workers=1, progress=False)
+    rows = {(r["angle_bits"], r["speed_width"]): r for r in result.rows}
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows.values()), rows
+    # A 3-bit speed estimate saturates on the line (it moves more than 3 counts per speed
+    # period) and tracks worse than the full width; the angle bits move the tracking less.
+    assert rows[(26, 3)]["max_cartesian_error_mm"] > rows[(26, 16)]["max_cartesian_error_mm"]
+    assert rows[(26, 16)]["controller"] == "model"
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"name": "w", "design": "grid", "controller": "float",
+      "parameters": {"angle_bits": {"values": [18]}}},
+     'sweep.parameters.angle_bits: a word length is built per point by the model controller '
+     'only; set controller = "model"'),
+    ({"name": "w", "design": "grid", "controller": "model",
+      "parameters": {"speed_width": {"values": [1]}}},
+     "sweep.parameters.speed_width.values[0] must be an integer in [2, 16] (bits of the "
+     "speed estimate), got 1"),
+    ({"name": "w", "design": "grid", "controller": "model",
+      "parameters": {"angle_bits": {"values": [18.5]}}},
+     "sweep.parameters.angle_bits.values[0] must be an integer in [16, 30]"),
+])
+def test_word_length_parameters_are_checked(table, message):
+    with pytest.raises(SweepError) as info:
+        spec_from_table({"scenario": "line", **table})
+    assert message in str(info.value)

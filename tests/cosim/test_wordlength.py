@@ -238,3 +238,38 @@ def test_cli_json_and_errors(capsys, tmp_path):
     assert "margin_bits must be an integer in [0, 16], not 40" in capsys.readouterr().err
     assert main(["wordlength", "nosuch"]) == 2
     assert "scenario must be one of" in capsys.readouterr().err
+
+
+def test_pareto_sets_angle_bits_side_by_side_and_plots(tmp_path):
+    plot = tmp_path / "pareto.png"
+    r = wordlength([builtin_scenarios()["line"]], synth=False, options=SHORT,
+                   pareto_bits=[26, 17, 20], plot=plot)
+    rows = r["pareto"]
+    assert [row["angle_bits"] for row in rows] == [17, 20, 26]
+    knob = next(k for k in r["proposals"] if k["knob"] == "angle_bits")
+    curve = knob["ik_max_diff_counts_by_bits"]
+    for row in rows:
+        if str(row["angle_bits"]) in curve:     # the same IK over the same points
+            assert row["ik_max_diff_counts"] == pytest.approx(curve[str(row["angle_bits"])],
+                                                              abs=1e-4)
+    # 17 bits is coarser than an encoder count, 26 bits is not.
+    assert rows[0]["ik_max_diff_counts"] > 1.0 > rows[2]["ik_max_diff_counts"]
+    assert plot.stat().st_size > 10_000 and r["plot"] == str(plot)
+
+
+def test_pareto_arguments_are_checked():
+    ptp = builtin_scenarios()["ptp"]
+    with pytest.raises(WordlengthError, match=r"angle_bits must be integers in \[16, 30\], not 12"):
+        wordlength([ptp], synth=False, pareto_bits=[12])
+    with pytest.raises(WordlengthError, match="plot needs pareto_bits"):
+        wordlength([ptp], synth=False, plot="x.png")
+
+
+def test_run_takes_the_model_controller(capsys):
+    assert main(["run", "ptp", "--controller", "model", "--duration", "0.05", "--settle",
+                 "0.05", "--no-progress", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["controller"] == "model" and summary["engine"] == "model"
+    assert main(["run", "ptp", "--controller", "model", "--vcd", "x.vcd", "--window",
+                 "0:0.01"]) == 2
+    assert "the model controller has no gateware" in capsys.readouterr().err
