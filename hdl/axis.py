@@ -388,11 +388,23 @@ cur_scale_log2, current_loop, current_limit
         product_bits = src_bits + GAIN_FORMAT.width + 1
         product = Signal(signed(product_bits), name="ff_product")
         if plan.pipelined:
-            # Two limbs, each in a multiplier of its own, summed a cycle later.
-            lo = Signal(signed(18 + GAIN_FORMAT.width + 1), name="ff_product_lo")
-            hi = Signal(signed(src_bits - 18 + GAIN_FORMAT.width + 1), name="ff_product_hi")
-            m.d.sync += [lo.eq(src[:18] * gain), hi.eq(src[18:].as_signed() * gain),
-                         product.eq(lo + (hi << 18))]
+            # Three limbs of the source, each in a multiplier of its own, summed a cycle
+            # later: two unsigned 17-bit limbs and the signed top one, so that with the gain
+            # (16 unsigned bits, 17 signed) each product fits one 18x18 signed multiplier
+            # (as the loops' limbs, `hdl.loops`). The low and the top products do not
+            # overlap (the low one is below 2**33, the top one starts at bit 34), so the
+            # sum is their concatenation plus the middle product: one adder.
+            limb = 17
+            assert GAIN_FORMAT.width < limb and 2 * limb < src_bits <= 2 * limb + 17
+            lo = Signal(limb + GAIN_FORMAT.width, name="ff_product_lo")
+            mid = Signal(limb + GAIN_FORMAT.width, name="ff_product_mid")
+            hi = Signal(signed(src_bits - 2 * limb + GAIN_FORMAT.width + 1),
+                        name="ff_product_hi")
+            m.d.sync += [lo.eq(src[:limb] * gain), mid.eq(src[limb:2 * limb] * gain),
+                         hi.eq(src[2 * limb:].as_signed() * gain)]
+            # (lo + (hi << 2 * limb)) >> limb: lo's upper bits, a 0 (lo < 2**33), hi.
+            outer = Cat(lo[limb:], Const(0, 2 * limb - len(lo)), hi).as_signed()
+            m.d.sync += product.eq(Cat(lo[:limb], outer + mid))
         else:
             m.d.sync += product.eq(src * gain)
         term = Signal(fmt.shape, name="ff_term")
