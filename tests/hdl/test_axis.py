@@ -75,10 +75,13 @@ def test_cascade_bit_exact():
     assert len(set(duties)) > 20
 
 
-def test_feedforward_bit_exact():
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
+def test_feedforward_bit_exact(clk_freq):
     """The speed reference with every feedforward source, a random command stream and gains
-    up to the format's largest, against the model."""
-    axis = Axis(qep_filter=2)
+    up to the format's largest, against the model; at 100 MHz the product is formed from
+    limbs of the source."""
+    axis = Axis(clk_freq, qep_filter=2)
+    assert axis.plan.pipelined == (clk_freq > 50e6)
     program = random_program(17, 80, gain_format=GAIN_FORMAT, duty_max=axis.pwm.duty_max,
                              feedforward=True)
     want = expected(axis, program)
@@ -143,6 +146,62 @@ def test_feedforward_beyond_its_format_saturates_and_flags():
     sim.add_clock(20e-9)
     sim.add_testbench(bench)
     sim.run()
+
+
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
+def test_feedforward_product_over_the_source_range(clk_freq):
+    """The term of the IC's difference alone (no loop gain), for sources of every magnitude
+    up to the clamp, each limb of the 100 MHz build's product in use, with gains that keep
+    the term just inside the format or push it past: the model's, bit for bit."""
+    import random
+    from hdl.models.axis import AxisModel
+
+    axis = Axis(clk_freq, qep_filter=1)
+    plan = axis.plan
+    model = AxisModel(axis)
+    limit = SPEED_REF_FORMAT.max_raw
+    rng = random.Random(7)
+    steps, cmd, top = [], 0, 0
+    for _ in range(160):
+        # Differences of every length, and often of 28 bits: a source in [2**34, 2**35),
+        # the top limb's, that a gain of 1 keeps inside the format. It clamps from 2**36.
+        bits = rng.choice([rng.randint(1, 31), 28])
+        delta = rng.choice([-1, 1]) * rng.randint(1 << (bits - 1), (1 << bits) - 1)
+        if abs(cmd + delta) >= 1 << 31:
+            delta = -delta
+        cmd += delta
+        src = min(abs(delta) << plan.ff_delta_shift, (1 << 36) - 1)
+        inside = max(1, min(GAIN_FORMAT.max_raw, (limit << GAIN_FORMAT.frac_bits) // src))
+        gain = rng.choice([inside, rng.randint(1, inside), GAIN_FORMAT.max_raw,
+                           min(GAIN_FORMAT.max_raw, inside + 1)])
+        top += src >= 1 << 34 and gain * src < limit << GAIN_FORMAT.frac_bits
+        steps.append((cmd, gain))
+    wait = plan.speed_ref_latency + 1
+    got, want = [], []
+
+    async def bench(ctx):
+        ctx.set(axis.ff_source, FF_SOURCES["ic"])
+        ctx.set(axis.enable, 1)
+        await ctx.tick().repeat(4)
+        await pulse(ctx, axis.pos_tick, wait)         # the first tick takes no difference
+        model.pos_tick(position=0, pos_cmd=0, kp_pos=0, ff_source=FF_SOURCES["ic"])
+        for cmd, gain in steps:
+            ctx.set(axis.pos_cmd, cmd)
+            ctx.set(axis.ff_gain, gain)
+            await pulse(ctx, axis.pos_tick, wait)
+            model.pos_tick(position=0, pos_cmd=cmd, kp_pos=0, ff_source=FF_SOURCES["ic"],
+                           ff_gain=gain)
+            got.append(ctx.get(axis.speed_ref))
+            want.append(model.p_out)
+
+    sim = Simulator(axis)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    assert got == want
+    assert len({abs(w) for w in want if abs(w) < limit}) > 50
+    assert limit in want and -limit in want
+    assert top > 3          # sources past 2**34 (the top limb) with the term inside
 
 
 def test_trip_mask_disables_axis_until_cleared():
