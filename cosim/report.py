@@ -7,7 +7,12 @@ For every scenario three things are run or planned:
    between 1 and 2 is the controller's arithmetic alone (loop rounding, integer duty,
    duty latched at the carrier bottom against an ideal modulator);
 3. the same scenario planned with the float IK reference, whose difference from the IC's
-   plan is the IK unit's error (in counts, and in mm through the float FK).
+   plan is the IK unit's error (in counts, and in mm through the float FK);
+4. the IC's bit-true models in closed loop (``--controller model``, the position and speed
+   cascade): the gateware's arithmetic without its gates, on the float controller's
+   averaged modulator. Its difference from 2 is the arithmetic alone, which the bound is
+   derived from; what 1 adds to it is the switched bridge, the loops' latencies within a
+   tick and the coupling's quantum.
 """
 
 import json
@@ -22,7 +27,7 @@ from description.robot import load_robot
 from description.plan import ICPlan
 
 from .outputs import summarize, write_plots, write_trace
-from .run import RunOptions, float_plan, run_scenario
+from .run import RunOptions, float_plan, run_model, run_scenario
 
 
 __all__ = ["compare_runs", "build_report", "controller_bound", "position_bound"]
@@ -225,7 +230,26 @@ def _report_run(scenario, options, out_dir):
     section = compare_runs(hdl, flt, hdl_plan=hdl.trajectory, float_ik_plan=float_ik_plan,
                            ic_plan=ic_plan)
     section["label"] = label
+    section["models"] = (None if scenario.options.current_loop
+                         else _models_section(scenario, options, hdl, flt, ic_plan))
     return section, label, [str(p.relative_to(out_dir)) for p in files]
+
+
+def _models_section(scenario, options, hdl, flt, ic_plan):
+    """The bit-true models in closed loop against the float run (which follows the IC's
+    commands, and so the models' own: the IK unit's model answers as the IK unit does)."""
+    from dataclasses import replace
+
+    model = run_model(scenario, replace(options, controller="model"))
+    same_plan = bool(np.array_equal(model.trajectory.counts, hdl.trajectory.counts))
+    c = compare_runs(model, flt, hdl_plan=model.trajectory, float_ik_plan=flt.trajectory,
+                     ic_plan=ic_plan)
+    return {"same_commands_as_the_ic": same_plan,
+            "max_joint_diff_counts": c["max_joint_diff_counts"],
+            "joints_max_diff_counts": [j["max_diff_counts"] for j in c["joints"]],
+            "within_bound": c["within_bound"],
+            "max_cartesian_diff_mm": c["max_cartesian_diff_mm"],
+            "max_tracking_error_mm": c["hdl"]["max_cartesian_error_mm"]}
 
 
 def _label(scenario):
@@ -254,19 +278,26 @@ def _markdown(report):
         "position-loop rate (762.9 Hz). With speed feedforward the speed reference carries two "
         "more roundings (the firmware's speed to FF_CMD, the term to the speed reference's LSB), "
         "a speed offset of at most (ff_gain + 1)/2 LSB that the position loop holds with an "
-        "error of that offset over its gain: the bound grows by its ceiling.",
+        "error of that offset over its gain: the bound grows by its ceiling. The last column "
+        "runs the IC's bit-true models in closed loop on the float path's averaged modulator "
+        "(`--controller model`): the arithmetic alone, which the bound is derived from; the "
+        "gateware's difference adds the switched bridge, the loops' latencies and the "
+        "coupling's quantum.",
         "",
         "| scenario | max joint diff (counts) | rms (counts, worst joint) | max Cartesian diff (mm) "
         "| IK max diff (counts) | IK max diff (mm) | gateware max tracking error (mm) "
-        "| float max tracking error (mm) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| float max tracking error (mm) | bit-true models vs float: max joint diff (counts) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in report["scenarios"]:
         rms = max(j["rms_diff_counts"] for j in s["joints"])
+        models = s.get("models")
+        m = ("-" if not models else f"{models['max_joint_diff_counts']:.0f} ("
+             + ("within" if models["within_bound"] else "outside") + " the bound)")
         lines.append(f"| {s['label']} | {s['max_joint_diff_counts']:.0f} | {rms:.2f} | "
                      f"{s['max_cartesian_diff_mm']:.3f} | {s['ik_max_diff_counts']:.2f} | "
                      f"{s['ik_max_diff_mm']:.4f} | {s['hdl']['max_cartesian_error_mm']:.3f} | "
-                     f"{s['float']['max_cartesian_error_mm']:.3f} |")
+                     f"{s['float']['max_cartesian_error_mm']:.3f} | {m} |")
     for s in report["scenarios"]:
         lines += ["", f"## {s['label']}", "",
                   "| joint | max diff (counts) | bound (counts) | rms diff (counts) "

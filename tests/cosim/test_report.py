@@ -34,10 +34,15 @@ def test_report_has_a_section_per_scenario_and_mode_and_jobs_do_not_change_it(tm
     for section in one["scenarios"]:
         assert section["within_bound"], section
         assert (tmp_path / "one" / section["label"] / "traces_hdl.csv").is_file()
+        # The bit-true models plan the IC's own commands (the IK model is the IK unit) and
+        # their arithmetic stays within the bound of the float controller.
+        models = section["models"]
+        assert models["same_commands_as_the_ic"] and models["within_bound"], models
     written = json.loads((tmp_path / "two" / "report.json").read_text())
     assert [s["label"] for s in written["scenarios"]] == labels
     md = (tmp_path / "two" / "report.md").read_text()
     assert "## ptp\n" in md and "## ptp-ff-firmware\n" in md
+    assert "(within the bound) |" in md
 
 
 def test_jobs_below_one_are_refused(tmp_path):
