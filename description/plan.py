@@ -666,8 +666,9 @@ class AxisPlan:
     @property
     def speed_ref_latency(self):
         """Cycles from a position tick to the new speed reference of a lone axis: the
-        position loop's latency and one for the feedforward sum's register."""
-        return self.pos_loop.latency + 1
+        position loop's latency and one for the feedforward sum's register (two when
+        :attr:`pipelined`: the sum, then its clip)."""
+        return self.pos_loop.latency + (2 if self.pipelined else 1)
 
     @property
     def ff_delta_shift(self):

@@ -418,14 +418,25 @@ cur_scale_log2, current_loop, current_limit
         term_value, term_over = _clip_symmetric(rounded, fmt.width)
         m.d.sync += [term.eq(term_value), term_clip.eq(on & term_over)]
 
-        # The sum with the loop's new output, in the cycle that output appears.
+        # The sum with the loop's new output, in the cycle that output appears (pipelined:
+        # the sum registered there and clipped a cycle later, so that the shared loop's
+        # output, the adder and the clip's selection are not one path at 100 MHz).
         ref = Signal(fmt.shape, name="position_speed_ref")
         event = Signal(name="ff_sat_event")
         total = Signal(signed(fmt.width + 1), name="ff_total")
-        m.d.comb += total.eq(pos_loop.out + term)
-        total_value, sum_clip = _clip_symmetric(total, fmt.width)
         m.d.sync += event.eq(0)
-        with m.If(pos_loop.valid):
+        if plan.pipelined:
+            ready = Signal(name="ff_total_valid")
+            term_clip_r = Signal(name="ff_term_clipped_summed")
+            m.d.sync += ready.eq(pos_loop.valid & ~pos_reset)
+            with m.If(pos_loop.valid):
+                m.d.sync += [total.eq(pos_loop.out + term), term_clip_r.eq(term_clip)]
+            term_clip = term_clip_r
+        else:
+            ready = pos_loop.valid
+            m.d.comb += total.eq(pos_loop.out + term)
+        total_value, sum_clip = _clip_symmetric(total, fmt.width)
+        with m.If(ready):
             m.d.sync += [ref.eq(total_value), event.eq(term_clip | sum_clip)]
         with m.If(pos_reset):
             m.d.sync += [ref.eq(0), event.eq(0)]
