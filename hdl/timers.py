@@ -78,8 +78,23 @@ class LoopTimer(Planned, wiring.Component):
             m.d.sync += phase.eq(0)
         with m.Else():
             m.d.sync += phase.eq(phase + 1)
-        m.d.comb += [
-            self.speed_tick.eq(phase[:self._plan.speed_log2] == self.speed_period - 1),
-            self.pos_tick.eq(phase == self.pos_period - 1 - self._plan.pos_lead),
-        ]
+        log2, lead = self._plan.speed_log2, self._plan.pos_lead
+        pos_at = self.pos_period - 1 - lead
+        if self._plan.clk_freq > DEFAULT_CLOCK_HZ:
+            # Above seed 003's clock the strobes come from registers, decoded from the phase
+            # a cycle ahead: they fan out to every axis and into the shared loops' selection,
+            # which a counter's comparison in front of them kept from 100 MHz. The same
+            # cycles as the comparisons below (a strobe due in the reset cycle starts high).
+            speed = Signal(name="speed_strobe")
+            pos = Signal(name="pos_strobe", init=int(pos_at == 0))
+            m.d.sync += [
+                speed.eq(phase[:log2] == (self.speed_period - 2) % self.speed_period),
+                pos.eq(phase == (pos_at - 1) % self.pos_period),
+            ]
+            m.d.comb += [self.speed_tick.eq(speed), self.pos_tick.eq(pos)]
+        else:
+            m.d.comb += [
+                self.speed_tick.eq(phase[:log2] == self.speed_period - 1),
+                self.pos_tick.eq(phase == pos_at),
+            ]
         return m

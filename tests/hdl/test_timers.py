@@ -41,15 +41,17 @@ def measure_ticks(dut, pos_ticks):
     return np.array(speed_at), np.array(pos_at)
 
 
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])   # 100 MHz: registered strobes
 @pytest.mark.parametrize("kwargs", [
     {},
     {"speed_log2": 4, "pos_ratio": 1, "pos_lead": 0},
+    {"speed_log2": 4, "pos_ratio": 1, "pos_lead": 15},    # a position tick in cycle 0
     {"speed_log2": 4, "pos_ratio": 3, "pos_lead": 5},
     {"speed_log2": 5, "pos_ratio": 4, "pos_lead": 31},
     {"speed_log2": 6, "pos_ratio": 7, "pos_lead": 1},
 ])
-def test_periods_and_phase(kwargs):
-    dut = LoopTimer(**kwargs)
+def test_periods_and_phase(kwargs, clk_freq):
+    dut = LoopTimer(clk_freq, **kwargs)
     speed_at, pos_at = measure_ticks(dut, pos_ticks=3)
     assert np.all(np.diff(speed_at) == dut.speed_period)
     assert np.all(np.diff(pos_at) == dut.pos_period)
