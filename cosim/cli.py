@@ -335,15 +335,18 @@ def cmd_wordlength(args):
     if args.json:
         print(json.dumps(result))
         return
-    print(f"{'quantity':<18} {'range seen':>33} {'bits':>4} {'now':>4} {'room':>4} "
+    print(f"{'quantity':<18} {'range seen':>33} {'bits':>4} {'now':>7} {'room':>4} "
           f"{'proposed':>8}  what")
     for row in result["quantities"]:
         seen = (f"[{row['lo']}, {row['hi']}]" if row["samples"] else "not reached")
         bits = row["bits_seen"] if row["bits_seen"] is not None else "-"
         room = row["headroom_bits"] if row["headroom_bits"] is not None else "-"
         knob = f" ({row['knob']})" if row["knob"] else ""
-        print(f"{row['quantity']:<18} {seen:>33} {bits:>4} {row['width_now']:>4} {room:>4} "
-              f"{row['proposed_width']:>8}  {row['what']}{knob}")
+        now, proposed = row["format_now"], row["format_proposed"]
+        if row["frac_bits"] is None:
+            now, proposed = str(row["width_now"]), str(row["proposed_width"])
+        print(f"{row['quantity']:<18} {seen:>33} {bits:>4} {now:>7} {room:>4} "
+              f"{proposed:>8}  {row['what']}{knob}")
     for knob in result["proposals"]:
         print(f"\n{knob['knob']}: {knob['now']} -> {knob['proposed']}")
         for name, acc in knob["accuracy"].items():

@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from description.errors import MotionICError
-from description.formats import COUNTS_WIDTH, GAIN_FORMAT, POSITION_FORMAT, \
+from description.formats import COUNTS_WIDTH, GAIN_FORMAT, LENGTH_FORMAT, POSITION_FORMAT, \
     SPEED_REF_FORMAT
 from description.plan import ICPlan
 from description.robot import load_robot
@@ -323,6 +323,34 @@ def _check(scenarios, margin_bits, ik_tolerance_counts):
     return scenarios
 
 
+def fraction_bits(key, plan):
+    """Fraction bits of a loop word (its raw value times ``2**-frac`` is the value in the
+    loop's units), or None for the IK's words, which are scaled raw words."""
+    pos, spd = plan.axis.pos_loop, plan.axis.spd_loop
+    gain = GAIN_FORMAT.frac_bits
+    ref = SPEED_REF_FORMAT.frac_bits
+    table = {
+        "pos.error": pos.in_format.frac_bits, "pos.proportional": pos.in_format.frac_bits + gain,
+        "pos.rounded": pos.out_frac_bits, "ff.src": ref, "ff.term": ref, "ff.total": ref,
+        "pos.speed_ref": ref, "spd.speed_raw": 0, "spd.speed": 0,
+        "spd.error": spd.in_format.frac_bits, "spd.proportional": spd.in_format.frac_bits + gain,
+        "spd.increment": spd.in_format.frac_bits + gain,
+        "spd.integrator": spd.in_format.frac_bits + gain,
+        "spd.sum": spd.in_format.frac_bits + gain, "spd.rounded": spd.out_frac_bits,
+        "spd.duty": spd.out_frac_bits, "ik.x": LENGTH_FORMAT.frac_bits,
+        "ik.y": LENGTH_FORMAT.frac_bits,
+    }
+    return table.get(key)
+
+
+def format_name(width, frac, *, signed=True):
+    """``Qm.n`` (``UQm.n``) of a ``width``-bit word with ``frac`` fraction bits; ``N bits``
+    for a raw word (``frac`` None)."""
+    if frac is None:
+        return f"{width} bits" + ("" if signed else " unsigned")
+    return f"{'' if signed else 'U'}Q{width - frac - (1 if signed else 0)}.{frac}"
+
+
 def _table(ranges, per_axis, plan, ik_plan, margin_bits):
     rows = []
     for q in QUANTITIES:
@@ -330,8 +358,9 @@ def _table(ranges, per_axis, plan, ik_plan, margin_bits):
         if now is None:
             continue
         r = ranges.get(q.key)
+        frac = fraction_bits(q.key, plan)
         row = {"quantity": q.key, "block": q.block, "what": q.what, "width_now": now,
-               "knob": q.knob}
+               "frac_bits": frac, "format_now": format_name(now, frac), "knob": q.knob}
         if r is None or r.n == 0:
             row.update(lo=None, hi=None, samples=0, bits_seen=None, headroom_bits=None,
                        proposed_width=now)
@@ -343,6 +372,7 @@ def _table(ranges, per_axis, plan, ik_plan, margin_bits):
                 row["per_axis"] = [
                     {"lo": int(a[q.key].lo), "hi": int(a[q.key].hi), "bits_seen": a[q.key].bits}
                     if q.key in a else None for a in per_axis.values()]
+        row["format_proposed"] = format_name(row["proposed_width"], frac)
         rows.append(row)
     return rows
 

@@ -40,6 +40,16 @@ def test_signed_bits_is_the_narrowest_twos_complement_word():
         signed_bits(2, 1)
 
 
+def test_formats_name_width_and_fraction():
+    from cosim.wordlength import format_name, fraction_bits
+    plan = ICPlan.build(robot=load_robot("rvm1"))
+    # The speed loop's error is in the speed reference's format, its products 12 bits finer.
+    assert format_name(25, fraction_bits("spd.error", plan)) == "Q16.8"
+    assert fraction_bits("spd.proportional", plan) == 20
+    assert format_name(24, 8) == "Q15.8" and format_name(16, 12, signed=False) == "UQ4.12"
+    assert fraction_bits("ik.c", plan) is None and format_name(36, None) == "36 bits"
+
+
 def test_range_merge_keeps_extremes_and_count():
     a, b = Range(), Range()
     for v in (3, -2, 7):
@@ -162,6 +172,8 @@ def test_every_word_is_in_the_table_and_holds_what_it_saw(result):
         assert row["bits_seen"] <= row["width_now"], row
         assert row["headroom_bits"] == row["width_now"] - row["bits_seen"]
         assert min(row["bits_seen"] + 2, row["width_now"]) == row["proposed_width"]
+        if row["frac_bits"] is not None:      # the proposal keeps the fraction bits
+            assert row["format_proposed"].endswith(f".{row['frac_bits']}")
     # The loops' words, per axis, combine into the total.
     err = rows["pos.error"]
     assert min(a["lo"] for a in err["per_axis"]) == err["lo"]
