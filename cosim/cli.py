@@ -536,7 +536,6 @@ def cmd_tune(args):
           f" {'rise ms':>8} {'lag':>13}")
     for a in tuned.axes:
         revolute = a.kind == "revolute"
-        si = "V s/rad" if not cur else "A s/rad"
         lag = (f"{math.degrees(a.tracking_lag):.3f} deg" if revolute
                else f"{a.tracking_lag * 1e3:.3f} mm")
         print(f"{a.name:<6} {a.position.kp:>8.4f} {a.speed.kp:>8.4f} {a.speed.ki:>8.4f}"

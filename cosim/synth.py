@@ -26,7 +26,6 @@ adder-heavy blocks count about one ALUT per such bit more than the logic needs. 
 """
 
 import json
-import os
 import re
 import shutil
 import subprocess
