@@ -14,6 +14,7 @@ A sweep file (TOML) names the runs' fixed settings and the parameters that vary,
     points = 100                   # random only: how many draws
     seed = 1                       # random only (default 0)
     metric = "max_cartesian_error_mm"   # the column the plots and the statistics show
+    traces = false                 # true: each point's traces.csv beside the table too
 
     [parameters]
     R_pct = { uniform = [-10, 10], each_joint = true }
@@ -213,6 +214,9 @@ class SweepSpec:
     seed : int
     metric : str
     description : str
+    traces : bool
+        Keep each point's traces (``OUTPUT.traces/<point_id>.csv``, the columns of
+        ``motion-ic run -o``'s ``traces.csv``).
     """
 
     name: str
@@ -223,6 +227,7 @@ class SweepSpec:
     seed: int = 0
     metric: str = DEFAULT_METRIC
     description: str = ""
+    traces: bool = False
 
     @property
     def columns(self):
@@ -354,7 +359,7 @@ def spec_from_table(table, path="sweep"):
     """
     t = _Table(table, path)
     t.only(("name", "description", "design", "points", "seed", "metric", "parameters",
-            *_FIXED))
+            "traces", *_FIXED))
     design = t.text("design", choices=DESIGNS)
     params = t.sub("parameters")
     if not params.table:
@@ -411,7 +416,7 @@ def spec_from_table(table, path="sweep"):
             raise SweepError(f"{t.name('seed')} must be an integer >= 0, got {seed!r}")
     return SweepSpec(name=t.text("name"), design=design, fixed=fixed, parameters=parameters,
                      points=points, seed=seed, metric=t.text("metric", DEFAULT_METRIC),
-                     description=t.text("description", ""))
+                     description=t.text("description", ""), traces=t.flag("traces", False))
 
 
 def load_spec(path):
@@ -557,10 +562,12 @@ def _flatten(summary):
     return row
 
 
-def run_point(point, scenario=None):
+def run_point(point, scenario=None, traces=False):
     """Run one point (the Dask task); returns its row: ``point_id``, ``status``, ``error``,
     the point and, when it ran, its flattened figures. Never raises for a failed run: the
-    failure is the row's ``error``.
+    failure is the row's ``error``. With ``traces`` the row also carries the run's
+    ``traces.csv`` text as ``_trace_csv`` (the client writes it: a worker on another
+    machine has no access to the output's folder).
 
     ``scenario`` is the point's scenario as the sweep loaded it (so a worker on another
     machine needs no scenario file); None loads it from the point's name."""
@@ -592,6 +599,12 @@ def run_point(point, scenario=None):
         # The point's own columns stay as the sweep named them.
         row.update({k: v for k, v in figures.items() if k not in point})
         row["run_scenario"] = figures.get("scenario")
+        if traces:
+            import tempfile
+            from cosim.outputs import write_trace
+            with tempfile.TemporaryDirectory() as folder:
+                row["_trace_csv"] = write_trace(result.trace,
+                                                Path(folder) / "traces.csv").read_text()
     except Exception as error:   # a failed point is a result of the sweep
         row.update(status="failed", error=f"{type(error).__name__}: {error}")
     row["point_wall_s"] = time.perf_counter() - start
@@ -639,6 +652,17 @@ class ResultStore:
             for part in sorted(self.parts.glob("*.parquet")):
                 for row in pq.read_table(part).to_pylist():
                     self.rows[row["point_id"]] = row
+
+    def add_trace(self, point_id, text):
+        """Write a point's traces to ``OUTPUT.traces/<point_id>.csv`` (aside, then renamed);
+        returns the file's path relative to the table's folder."""
+        folder = self.output.with_name(self.output.name + ".traces")
+        folder.mkdir(parents=True, exist_ok=True)
+        final = folder / f"{point_id}.csv"
+        partial = folder / f".{point_id}.csv.partial"
+        partial.write_text(text)
+        partial.replace(final)
+        return str(final.relative_to(self.output.parent))
 
     def add(self, row):
         """Keep ``row``; with an output, write its part file (aside, then renamed)."""
@@ -851,6 +875,9 @@ def run_sweep(spec, output=None, *, workers=None, scheduler=None, progress=True,
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise SweepError(f"--workers must be an integer >= 1, got {workers!r}")
+    if spec.traces and output is None:
+        raise SweepError(f"sweep {spec.name!r}: traces = true needs an output table "
+                         f"(-o): the traces are written beside it")
     store = ResultStore(output)
     points = design_points(spec)
     ids = [point_id(p) for p in points]
@@ -874,7 +901,8 @@ def run_sweep(spec, output=None, *, workers=None, scheduler=None, progress=True,
                 scenarios = {name: _load_scenario(name, "scenario")
                              for name in dict.fromkeys(p["scenario"] for p in todo)}
                 futures = {client.submit(run_point, p, scenarios[p["scenario"]],
-                                         key=f"sweep-point-{point_id(p)}", pure=False): p
+                                         spec.traces, key=f"sweep-point-{point_id(p)}",
+                                         pure=False): p
                            for p in todo}
                 try:
                     with _progress(len(todo), progress) as bar:
@@ -885,6 +913,9 @@ def run_sweep(spec, output=None, *, workers=None, scheduler=None, progress=True,
                                 row = _failed_row(point, future.exception())
                             else:
                                 row = future.result()
+                            trace = row.pop("_trace_csv", None)
+                            if trace is not None:
+                                row["trace_file"] = store.add_trace(row["point_id"], trace)
                             store.add(row)
                             future.release()
                             result.ran += 1

@@ -311,3 +311,23 @@ def test_word_length_parameters_are_checked(table, message):
     with pytest.raises(SweepError) as info:
         spec_from_table({"scenario": "line", **table})
     assert message in str(info.value)
+
+
+def test_traces_go_beside_the_table_one_file_per_point(tmp_path):
+    import csv
+    spec = spec_from_table({"name": "t", "design": "grid", "controller": "model", **SHORT,
+                            "traces": True, "parameters": {"kp_pos": {"values": [1.6, 2.4]}}})
+    out = tmp_path / "r.csv"
+    result = run_sweep(spec, out, workers=1, progress=False)
+    assert all(r["status"] == "ok" for r in result.rows)
+    for row in result.rows:
+        path = tmp_path / row["trace_file"]
+        assert path == tmp_path / "r.csv.traces" / f"{row['point_id']}.csv"
+        rows = list(csv.DictReader(path.open()))
+        # The settling and the motion, one row per position tick, as `run -o` writes them.
+        assert len(rows) > 50 and "pos_J1" in rows[0] and "x_mm" in rows[0]
+    with pytest.raises(SweepError, match=r"traces = true needs an output table \(-o\)"):
+        run_sweep(spec, None, workers=1, progress=False)
+    with pytest.raises(SweepError, match="sweep.traces must be true or false"):
+        spec_from_table({"name": "t", "design": "grid", **SHORT, "traces": "yes",
+                         "parameters": {"kp_pos": {"values": [1.6]}}})
