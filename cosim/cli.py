@@ -12,7 +12,7 @@ import sys
 
 from description.errors import MotionICError
 from description.plan import IK_VARIANTS
-from firmware_model.scenarios import FEEDFORWARD_MODES
+from firmware_model.scenarios import AUTO_LEAD, FEEDFORWARD_MODES
 
 
 __all__ = ["main", "build_parser"]
@@ -159,7 +159,9 @@ def cmd_run(args):
         scenario = replace(scenario, options=replace(
             scenario.options, feedforward_accel_s=_accel_lead(args.feedforward_accel,
                                                               scenario.options.feedforward)))
-    elif scenario.options.feedforward != "firmware" and scenario.options.feedforward_accel_s:
+    elif scenario.options.feedforward != "firmware" \
+            and scenario.options.feedforward_accel_s != AUTO_LEAD \
+            and scenario.options.feedforward_accel_s:
         # --feedforward turned the firmware's feedforward off: its lead goes with it.
         scenario = replace(scenario, options=replace(scenario.options, feedforward_accel_s=0.0))
     result = run_scenario(scenario, options, vcd=window)
@@ -184,6 +186,13 @@ def _accel_lead(value, feedforward):
     """``--feedforward-accel S``, checked as the scenario file's ``feedforward_accel_s``."""
     from firmware_model.scenarios import FEEDFORWARD_ACCEL_MAX_S
 
+    if value == AUTO_LEAD:
+        return value
+    try:
+        value = float(value)
+    except ValueError:
+        raise CLIError(f"--feedforward-accel must be {AUTO_LEAD} or a number of s within 0 "
+                       f"to {FEEDFORWARD_ACCEL_MAX_S:g}, not {value!r}") from None
     if not 0 <= value <= FEEDFORWARD_ACCEL_MAX_S:
         raise CLIError(f"--feedforward-accel must be within 0 to {FEEDFORWARD_ACCEL_MAX_S:g} "
                        f"s, not {value!r}")
@@ -625,10 +634,11 @@ def build_parser():
                    help="speed feedforward: off, firmware (the planned speed written with "
                         "each command) or ic (the IC's difference of successive commands); "
                         "default: the scenario's (firmware, but off for a step)")
-    p.add_argument("--feedforward-accel", type=float, default=None, metavar="S",
+    p.add_argument("--feedforward-accel", default=None, metavar="S|auto",
                    help="with --feedforward firmware: add S seconds of the planned "
-                        "acceleration to the speed written (0 to 0.1; default: the "
-                        "scenario's, 0 for the built-in ones)")
+                        "acceleration to the speed written (0 to 0.1), or auto: each "
+                        "axis's speed-loop lag (default: the scenario's, auto for the "
+                        "built-in ones)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],

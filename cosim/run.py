@@ -26,7 +26,7 @@ from description.plan import DEFAULT_CLOCK_HZ, ClockPlan, ICPlan
 from description.regmap import AXIS_FAULTS
 from description.robot import load_robot
 from firmware_model.driver import ICDriver
-from firmware_model.scenarios import build_trajectory
+from firmware_model.scenarios import AUTO_LEAD, build_trajectory
 from plant.inverter import sign_magnitude_voltage
 from reference import kinematics
 from reference.float_controller import float_cascades
@@ -141,6 +141,9 @@ class RunResult:
         With a :class:`VCDWindow` that was reached: ``file``, ``window_s`` (asked),
         ``written_s`` (the span written, in the trace's time base) and
         ``vcd_time_of_t0_s`` (the file's time of ``t_s = 0``, s).
+    accel_leads : list of float or None
+        With the firmware's feedforward: the acceleration lead of every axis, s (the
+        scenario's, or what ``"auto"`` derived).
     """
 
     scenario: object
@@ -155,6 +158,7 @@ class RunResult:
     counts: list | None = None
     clk_freq: float = DEFAULT_CLOCK_HZ
     waveforms: dict | None = None
+    accel_leads: list | None = None
 
     @property
     def cycles_per_s(self):
@@ -456,8 +460,9 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
             driver.configure_feedforward(n, ff_mode, scenario.options.feedforward_gain)
         # The firmware's feedforward: each sample's planned speed (and the lead of its
         # acceleration), counts per speed period.
-        ff_speeds = (trajectory.feedforward(scenario.options.feedforward_accel_s)
-                     / plan.timer.speed_hz
+        leads = (accel_leads(scenario, robot, plan, options.current_full_scale)
+                 if ff_mode == "firmware" else None)
+        ff_speeds = (trajectory.feedforward(leads) / plan.timer.speed_hz
                      if ff_mode == "firmware" else None)
         hooks.arm(driver, plan)
         for n in range(robot.dof):
@@ -468,7 +473,8 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
         motion_cycle = int(ticks[settle_ticks])
         waves = _Waveforms(engine, vcd, motion_cycle, options.quantum)
         result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine.name,
-                           clk_freq=plan.clk_freq)
+                           clk_freq=plan.clk_freq,
+                           accel_leads=None if leads is None else leads.tolist())
         prefix = [f"axis{n}." for n in range(robot.dof)]
         fault_names = [name for name, _ in AXIS_FAULTS]
         start = time.perf_counter()
@@ -547,6 +553,19 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
         return result
     finally:
         engine.close()
+
+
+def accel_leads(scenario, robot, plan, current_full_scale):
+    """The acceleration lead of every axis's firmware feedforward, s, shape (dof,): the
+    scenario's ``options.feedforward_accel_s``, or for ``"auto"``
+    :func:`cosim.tune.feedforward_leads`."""
+    lead = scenario.options.feedforward_accel_s
+    if lead == AUTO_LEAD:
+        from .leads import feedforward_leads
+
+        return feedforward_leads(robot, plan, scenario.gains,
+                                 current_full_scale=current_full_scale)
+    return np.full(robot.dof, float(lead))
 
 
 def float_plan(scenario, robot, plan):
@@ -652,8 +671,9 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascad
     if cascades is None:
         cascades = float_cascades(plan, scenario.gains, feedforward=ff_mode,
                                   ff_gain=scenario.options.feedforward_gain)
-    ff_speeds = (trajectory.feedforward(scenario.options.feedforward_accel_s)
-                 / plan.timer.speed_hz if ff_mode == "firmware"
+    leads = (accel_leads(scenario, robot, plan, options.current_full_scale)
+             if ff_mode == "firmware" else None)
+    ff_speeds = (trajectory.feedforward(leads) / plan.timer.speed_hz if ff_mode == "firmware"
                  else np.zeros_like(trajectory.counts))
     scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
     counts0 = np.floor(plant.state.theta_m * scales)
@@ -671,7 +691,8 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascad
     duty = np.zeros(robot.dof)
     applied = np.zeros(robot.dof)
     result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine,
-                       clk_freq=plan.clk_freq)
+                       clk_freq=plan.clk_freq,
+                       accel_leads=None if leads is None else leads.tolist())
     current_loop = scenario.options.current_loop
     full_scale = options.current_full_scale
     start = time.perf_counter()

@@ -7,6 +7,7 @@ __all__ = ["run_summary"]
 def run_summary(result):
     """The figures of a run, as printed by ``motion-ic run --json``."""
     from cosim.outputs import rise_times, summarize
+    from firmware_model.scenarios import path_ramp
 
     trace = result.trace
     summary = {
@@ -16,6 +17,9 @@ def run_summary(result):
         "feedforward": result.scenario.options.feedforward,
         "feedforward_gain": result.scenario.options.feedforward_gain,
         "feedforward_accel_s": result.scenario.options.feedforward_accel_s,
+        "feedforward_accel_s_by_joint": (None if result.accel_leads is None else
+                                         [round(v, 6) for v in result.accel_leads]),
+        "ramp_s": path_ramp(result.scenario),
         "engine": result.engine,
         "clk_freq_hz": result.clk_freq,
         "quantum_cycles": result.options.quantum,

@@ -84,7 +84,7 @@ import numpy as np
 from description.errors import ConfigError
 from description.formats import GAIN_FORMAT
 from description.tables import Table
-from firmware_model.scenarios import FEEDFORWARD_ACCEL_MAX_S, FEEDFORWARD_MODES
+from firmware_model.scenarios import AUTO_LEAD, FEEDFORWARD_ACCEL_MAX_S, FEEDFORWARD_MODES
 
 
 __all__ = ["SweepError", "Parameter", "SweepSpec", "SweepResult", "spec_from_table",
@@ -532,7 +532,8 @@ def _scenario_of(point, scenario=None):
         options = replace(options, feedforward_gain=point["feedforward_gain"])
     if "feedforward_accel_s" in point:
         options = replace(options, feedforward_accel_s=point["feedforward_accel_s"])
-    if options.feedforward_accel_s and options.feedforward != "firmware":
+    if options.feedforward_accel_s != AUTO_LEAD and options.feedforward_accel_s \
+            and options.feedforward != "firmware":
         raise SweepError(f"feedforward_accel_s = {options.feedforward_accel_s:g} needs "
                          f"feedforward = \"firmware\" (the point runs with "
                          f"{options.feedforward!r})")

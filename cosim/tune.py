@@ -8,7 +8,6 @@ PWM's dead band) with the float cascade, a small step and then a ramp on every a
 once, and measures what the tuner predicted: the 10-90 % rise time and the ramp's lag.
 """
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,32 +18,11 @@ from firmware_model import planner
 from firmware_model.scenarios import AxisGains, Scenario, ScenarioOptions, StepSpec
 from reference import tuning
 
-
-__all__ = ["GRID_POINTS", "joint_inertia", "tune_robot", "AxisCheck", "verify",
-           "single_axis_step", "saturated_ticks"]
-
-#: Poses per joint of the grid over the workspace on which the inertia is taken.
-GRID_POINTS = 5
+from .leads import GRID_POINTS, feedforward_leads, joint_inertia
 
 
-def joint_inertia(robot, *, points=GRID_POINTS):
-    """Largest diagonal of the arm's joint-space inertia (payload on, rotors off) over a
-    grid of ``points`` positions per joint spanning its range, and at home.
-
-    Returns
-    -------
-    numpy.ndarray, shape (dof,)
-        kg m^2 (revolute) or kg (prismatic).
-    """
-    from plant.arm import ArmModel
-
-    arm = ArmModel(robot, payload=True, armature=False)
-    grids = [np.linspace(j.position_min, j.position_max, points) for j in robot.joints]
-    diag = np.diag(arm.inertia(robot.home))
-    for q in itertools.product(*grids):
-        diag = np.maximum(diag, np.diag(arm.inertia(q)))
-    return diag
-
+__all__ = ["GRID_POINTS", "joint_inertia", "feedforward_leads", "tune_robot", "AxisCheck",
+           "verify", "single_axis_step", "saturated_ticks"]
 
 def tune_robot(robot, *, current_loop=False, clk_freq=None, **kwargs):
     """:func:`reference.tuning.tune` for a robot (a name or a Robot) and its IC.

@@ -36,7 +36,7 @@ __all__ = [
     "PlannerError", "UnreachablePathPoint", "LimitExceeded",
     "JointLimits", "JointTrajectory", "TrapezoidTiming",
     "sample_times", "trapezoid", "quintic", "square_wave", "hold",
-    "solve_poses", "cartesian_path", "cartesian_line", "cartesian_circle",
+    "solve_poses", "ramp_knots", "cartesian_path", "cartesian_line", "cartesian_circle",
     "joint_counts", "float_ik", "driver_ik",
 ]
 
@@ -164,20 +164,23 @@ class JointTrajectory:
         the slope of the segment. A step has no finite speed: a trajectory that is not
         :attr:`smooth` gives zeros, and the position loop alone answers it.
 
-        ``accel_s`` (s, >= 0) adds that many seconds of the planned acceleration,
-        ``v[k] + accel_s * (v[k] - v[k - 1]) * rate_hz``: the speed loop follows a ramp of
-        its reference with a lag, and this lead makes it up (acceleration feedforward
-        through the speed reference, which the firmware alone can form).
+        ``accel_s`` (s, >= 0; a number, or one per joint) adds that many seconds of the
+        planned acceleration, ``v[k] + accel_s * (v[k] - v[k - 1]) * rate_hz``: the speed
+        loop follows a ramp of its reference with a lag, and this lead makes it up
+        (acceleration feedforward through the speed reference, which the firmware alone
+        can form).
         """
         if not self.smooth:
             return np.zeros_like(self.counts)
-        if not (math.isfinite(accel_s) and accel_s >= 0):
-            raise PlannerError(f"feedforward accel_s must be a finite number >= 0 s, "
-                               f"got {accel_s!r}")
+        lead = np.asarray(accel_s, dtype=float) if not isinstance(accel_s, str) else None
+        if lead is None or lead.ndim > 1 or (lead.ndim == 1 and len(lead) != self.dof) \
+                or not np.all(np.isfinite(lead)) or np.any(lead < 0):
+            raise PlannerError(f"feedforward accel_s must be a finite number >= 0 s or one "
+                               f"per joint ({self.dof}), got {accel_s!r}")
         speed = np.diff(self.counts, axis=0, prepend=self.counts[:1]) * self.rate_hz
-        if accel_s == 0:
+        if not np.any(lead):
             return speed
-        return speed + accel_s * np.diff(speed, axis=0, prepend=speed[:1]) * self.rate_hz
+        return speed + lead * np.diff(speed, axis=0, prepend=speed[:1]) * self.rate_hz
 
     @property
     def dof(self):
@@ -517,11 +520,43 @@ def solve_poses(poses, ik):
     return np.array(solved)
 
 
-def cartesian_path(points_mm, *, duration, ik, rate_hz, orientation=()):
-    """Tool-point path through ``points_mm``, traversed in ``duration`` at constant pace.
+def ramp_knots(n, duration, ramp_s=0.0):
+    """The instants, s, at which a path of ``n`` equidistant points reaches each point when
+    its pace ramps up over ``ramp_s`` from rest, holds, and ramps down over ``ramp_s`` to
+    rest at ``duration`` (a trapezoid in the distance along the path; ``ramp_s = 0``: the
+    constant pace ``i * duration / (n - 1)``, starting and stopping at once).
 
-    Point ``i`` of ``N`` is reached at ``i * duration / (N - 1)``; between points the
-    joints move linearly (in counts), and so does the Cartesian command.
+    Raises
+    ------
+    PlannerError
+        ``ramp_s`` outside ``[0, duration / 2]``.
+    """
+    duration = _positive("duration", duration)
+    if isinstance(ramp_s, bool) or not isinstance(ramp_s, (int, float, np.floating)) \
+            or not math.isfinite(ramp_s) or not 0 <= ramp_s <= duration / 2:
+        raise PlannerError(f"ramp_s must be within 0 to {duration / 2:g} s (half the "
+                           f"move), not {ramp_s!r}")
+    s = np.linspace(0.0, 1.0, n)
+    if ramp_s == 0:
+        return s * duration
+    # Distance s(t) = 0.5 v t^2 / tr, then v (t - tr / 2), then mirrored; v = 1 / (T - tr).
+    v = 1.0 / (duration - ramp_s)
+    edge = 0.5 * v * ramp_s
+    rising = np.sqrt(2.0 * s * ramp_s / v)
+    falling = duration - np.sqrt(np.maximum(2.0 * (1.0 - s) * ramp_s / v, 0.0))
+    knots = np.where(s <= edge, rising, np.where(s >= 1.0 - edge, falling,
+                                                 s / v + 0.5 * ramp_s))
+    knots[0], knots[-1] = 0.0, duration
+    return knots
+
+
+def cartesian_path(points_mm, *, duration, ik, rate_hz, orientation=(), ramp_s=0.0):
+    """Tool-point path through ``points_mm``, traversed in ``duration``.
+
+    Point ``i`` of ``N`` is reached at ``i * duration / (N - 1)`` (constant pace), or with
+    ``ramp_s`` at the instants of :func:`ramp_knots` (the pace ramps up from rest and down
+    to rest); between points the joints move linearly (in counts), and so does the
+    Cartesian command. The points, the path's geometry, are the same either way.
 
     Parameters
     ----------
@@ -535,6 +570,8 @@ def cartesian_path(points_mm, *, duration, ik, rate_hz, orientation=()):
         Position-loop rate, Hz.
     orientation : sequence of float
         Tool angles appended to every point (deg): ``pitch, roll`` (RV-M1), ``yaw`` (SCARA).
+    ramp_s : float
+        s of the pace's ramps at each end, within ``[0, duration / 2]``.
 
     Returns
     -------
@@ -556,27 +593,28 @@ def cartesian_path(points_mm, *, duration, ik, rate_hz, orientation=()):
                            f"{float(points[i, c])!r}")
     orientation = tuple(float(a) for a in orientation)
     duration = _positive("duration", duration)
+    knots = ramp_knots(len(points), duration, ramp_s)
     solved = solve_poses([(*p, *orientation) for p in points], ik)
     times = sample_times(duration, rate_hz)
-    knots = np.linspace(0.0, duration, len(points))
     t = np.clip(times, 0.0, duration)
     counts = np.column_stack([np.interp(t, knots, solved[:, j]) for j in range(solved.shape[1])])
     cart = np.column_stack([np.interp(t, knots, points[:, c]) for c in range(3)])
     return JointTrajectory(times=times, counts=counts, rate_hz=float(rate_hz), cartesian=cart)
 
 
-def cartesian_line(start_mm, end_mm, *, points, duration, ik, rate_hz, orientation=()):
+def cartesian_line(start_mm, end_mm, *, points, duration, ik, rate_hz, orientation=(),
+                   ramp_s=0.0):
     """Straight line from ``start_mm`` to ``end_mm`` cut into ``points`` equidistant points
     (both ends included), see :func:`cartesian_path`."""
     start = _vector("start_mm", start_mm, 3)
     end = _vector("end_mm", end_mm, 3)
     n = _count("points", points, 2)
     return cartesian_path(np.linspace(start, end, n), duration=duration, ik=ik,
-                          rate_hz=rate_hz, orientation=orientation)
+                          rate_hz=rate_hz, orientation=orientation, ramp_s=ramp_s)
 
 
 def cartesian_circle(centre_mm, radius_mm, *, points, duration, ik, rate_hz, orientation=(),
-                     start_angle_deg=0.0):
+                     start_angle_deg=0.0, ramp_s=0.0):
     """Full circle in the horizontal plane through ``centre_mm`` (counter-clockwise seen
     from above), cut into ``points`` equidistant points and closed back on the first one
     (which is not solved twice), see :func:`cartesian_path`."""
@@ -593,7 +631,7 @@ def cartesian_circle(centre_mm, radius_mm, *, points, duration, ik, rate_hz, ori
             cache[key] = ik(pose)
         return cache[key]
     return cartesian_path(np.vstack([ring, ring[:1]]), duration=duration, ik=once,
-                          rate_hz=rate_hz, orientation=orientation)
+                          rate_hz=rate_hz, orientation=orientation, ramp_s=ramp_s)
 
 
 def _count(name, value, minimum):

@@ -33,7 +33,8 @@ File layout (TOML; YAML has the same keys)::
     current_loop = false
     feedforward = "firmware"       # off | firmware | ic (default off for a step)
     feedforward_gain = 1.0         # FF_GAIN
-    feedforward_accel_s = 0.0      # firmware only: s of planned acceleration added
+    feedforward_accel_s = "auto"   # firmware only: s of planned acceleration added, or
+                                   # "auto": each axis's speed-loop lag (the default)
 
 Trajectory kinds and their keys:
 
@@ -42,9 +43,16 @@ Trajectory kinds and their keys:
 ``ptp``     ``points`` (two poses), ``profile``, ``accel_time_s``, ``decel_time_s``
             (trapezoid), ``move_time_s``, ``dwell_s``, ``back``.
 ``line``    ``points`` (start and end poses; both carry the tool orientation),
-            ``ik_points``, ``move_time_s``, ``dwell_s``, ``back``.
+            ``ik_points``, ``move_time_s``, ``dwell_s``, ``back``, ``ramp_s``.
 ``circle``  ``centre`` (a pose: centre and tool orientation), ``radius_mm``, ``ik_points``,
-            ``move_time_s``; the circle lies in the horizontal plane through the centre.
+            ``move_time_s``, ``ramp_s``; the circle lies in the horizontal plane through
+            the centre.
+
+``ramp_s`` (line and circle, within 0 and half of ``move_time_s``): the pace along the path
+ramps up from rest over that time and down to rest over the same at the end of each move
+(the points stay where they are). Left out it is :data:`DEFAULT_RAMP_S` with the speed
+feedforward on and 0 with it off: the position loop's lag alone rounds a sudden start or
+stop, but an arm that follows its command closely must be commanded a finite acceleration.
 
 A pose is a table ``{x, y, z}`` in mm plus the tool angles in degrees (``pitch``, ``roll``
 for the RV-M1, ``yaw`` for a SCARA), each 0 when left out.
@@ -73,9 +81,10 @@ from . import planner
 __all__ = [
     "ScenarioError", "AxisGains", "Pose", "StepSpec", "PTPSpec", "LineSpec", "CircleSpec",
     "ScenarioOptions", "Scenario", "TRAJECTORY_KINDS", "IK_ENGINES", "FEEDFORWARD_MODES",
-    "FEEDFORWARD_ACCEL_MAX_S",
+    "FEEDFORWARD_ACCEL_MAX_S", "DEFAULT_RAMP_S",
     "SEED_KP_POS", "SEED_SPEED_PI",
     "scenario_from_table", "load_scenario", "builtin_scenarios", "build_trajectory",
+    "path_ramp", "AUTO_LEAD",
 ]
 
 #: Trajectory kinds a scenario may hold.
@@ -85,6 +94,12 @@ IK_ENGINES = ("hdl", "float")
 #: Largest acceleration lead of the firmware's feedforward, s (``options.feedforward_accel_s``):
 #: ten position periods, far beyond any speed loop's lag worth making up.
 FEEDFORWARD_ACCEL_MAX_S = 0.1
+#: The lead ``options.feedforward_accel_s`` takes by default: each axis's own, derived from
+#: its speed loop (``cosim.tune.feedforward_leads``).
+AUTO_LEAD = "auto"
+#: s of a line's or a circle's pace ramps with the speed feedforward on, when the trajectory
+#: leaves ``ramp_s`` out (0 with it off).
+DEFAULT_RAMP_S = 0.1
 #: Speed feedforward modes of a scenario (``options.feedforward``).
 FEEDFORWARD_MODES = ("off", "firmware", "ic")
 #: Point-to-point profiles.
@@ -163,6 +178,7 @@ class LineSpec:
     move_time_s: float
     dwell_s: float = 0.0
     back: bool = False
+    ramp_s: float | None = None
     kind: str = field(default="line", init=False)
 
 
@@ -174,6 +190,7 @@ class CircleSpec:
     radius_mm: float
     ik_points: int
     move_time_s: float
+    ramp_s: float | None = None
     kind: str = field(default="circle", init=False)
 
 
@@ -197,10 +214,13 @@ class ScenarioOptions:
         ``"firmware"``, but ``"off"`` for a step (a step has no finite derivative).
     feedforward_gain : float
         ``FF_GAIN`` of every axis, in :data:`GAIN_FORMAT` (1.0: the whole feedforward).
-    feedforward_accel_s : float
+    feedforward_accel_s : float or str
         Seconds of the planned acceleration the firmware adds to the speed it writes
         (``feedforward = "firmware"`` only; 0: speed feedforward alone), up to
-        :data:`FEEDFORWARD_ACCEL_MAX_S`.
+        :data:`FEEDFORWARD_ACCEL_MAX_S`; or :data:`AUTO_LEAD` (the default): each axis's
+        speed-loop lag behind a ramp of its reference plus one position period, from the
+        axis's model and gains when the scenario runs (nothing without the firmware's
+        feedforward).
     """
 
     elbow: int = 1
@@ -208,7 +228,7 @@ class ScenarioOptions:
     current_loop: bool = False
     feedforward: str = "off"
     feedforward_gain: float = 1.0
-    feedforward_accel_s: float = 0.0
+    feedforward_accel_s: float | str = AUTO_LEAD
 
 
 @dataclass(frozen=True)
@@ -279,8 +299,8 @@ def _trajectory(t, robot):
     angles = POSE_NAMES[robot.kinematics][3:]
     keys = {"step": ("start_deg", "amplitude_deg", "period_s", "delay_s"),
             "ptp": ("points", "profile", "move_time_s", "dwell_s", "back"),
-            "line": ("points", "ik_points", "move_time_s", "dwell_s", "back"),
-            "circle": ("centre", "radius_mm", "ik_points", "move_time_s")}[kind]
+            "line": ("points", "ik_points", "move_time_s", "dwell_s", "back", "ramp_s"),
+            "circle": ("centre", "radius_mm", "ik_points", "move_time_s", "ramp_s")}[kind]
     # The profile is checked first: the keys allowed beside it depend on it.
     if kind == "ptp" and t.text("profile", "trapezoid", choices=PTP_PROFILES) == "trapezoid":
         keys += ("accel_time_s", "decel_time_s")
@@ -307,14 +327,27 @@ def _trajectory(t, robot):
             raise ScenarioError(f"{t.name('points')}[1] must have the tool angles of "
                                 f"{t.name('points')}[0] {points[0].angles}: a line keeps the "
                                 f"tool orientation, got {points[1].angles}")
+        move_time = t.number("move_time_s", positive=True)
         return LineSpec(points=points, ik_points=t.integer("ik_points", 2),
-                        move_time_s=t.number("move_time_s", positive=True),
+                        move_time_s=move_time,
                         dwell_s=t.number("dwell_s", 0.0, nonnegative=True),
-                        back=t.flag("back", False))
+                        back=t.flag("back", False), ramp_s=_ramp(t, move_time))
+    move_time = t.number("move_time_s", positive=True)
     return CircleSpec(centre=_pose(t.raw("centre"), t.name("centre"), angles),
                       radius_mm=t.number("radius_mm", positive=True),
                       ik_points=t.integer("ik_points", 3),
-                      move_time_s=t.number("move_time_s", positive=True))
+                      move_time_s=move_time, ramp_s=_ramp(t, move_time))
+
+
+def _ramp(t, move_time):
+    """``ramp_s`` of a line or a circle (None: left out, see :data:`DEFAULT_RAMP_S`)."""
+    if not t.has("ramp_s"):
+        return None
+    ramp = t.number("ramp_s", nonnegative=True)
+    if ramp > move_time / 2:
+        raise ScenarioError(f"{t.name('ramp_s')} must be within 0 to {move_time / 2:g} s "
+                            f"(half of move_time_s = {move_time:g}), got {ramp:g}")
+    return ramp
 
 
 def _gains(t, robot, current_loop):
@@ -355,8 +388,15 @@ def _gains(t, robot, current_loop):
 
 
 def _accel_lead(o, feedforward):
-    """``options.feedforward_accel_s``: a lead in s the firmware's feedforward alone takes."""
-    lead = o.number("feedforward_accel_s", 0.0, nonnegative=True)
+    """``options.feedforward_accel_s``: a lead in s the firmware's feedforward alone takes,
+    or ``"auto"`` (the default)."""
+    if o.raw("feedforward_accel_s", AUTO_LEAD) == AUTO_LEAD:
+        return AUTO_LEAD
+    if isinstance(o.raw("feedforward_accel_s"), str):
+        raise ScenarioError(f"{o.name('feedforward_accel_s')} must be \"{AUTO_LEAD}\" or a "
+                            f"number of s within 0 to {FEEDFORWARD_ACCEL_MAX_S:g}, got "
+                            f"{o.raw('feedforward_accel_s')!r}")
+    lead = o.number("feedforward_accel_s", nonnegative=True)
     if lead > FEEDFORWARD_ACCEL_MAX_S:
         raise ScenarioError(f"{o.name('feedforward_accel_s')} must be within 0 to "
                             f"{FEEDFORWARD_ACCEL_MAX_S:g} s, got {lead:g}")
@@ -578,24 +618,38 @@ def build_trajectory(scenario, *, rate_hz, driver=None, ik=None, robot=None):
             traj = _with_dwell(traj.then(move(ends[1], ends[0])), spec.dwell_s, rate_hz)
     elif spec.kind == "line":
         a, b = spec.points
+        ramp = path_ramp(scenario)
 
         def line(p, q):
             return planner.cartesian_line(p.point, q.point, points=spec.ik_points,
                                           duration=spec.move_time_s, ik=ik, rate_hz=rate_hz,
-                                          orientation=a.angles)
+                                          orientation=a.angles, ramp_s=ramp)
         traj = _with_dwell(line(a, b), spec.dwell_s, rate_hz)
         if spec.back:
             traj = _with_dwell(traj.then(line(b, a)), spec.dwell_s, rate_hz)
     else:
         traj = planner.cartesian_circle(spec.centre.point, spec.radius_mm,
                                         points=spec.ik_points, duration=spec.move_time_s,
-                                        ik=ik, rate_hz=rate_hz, orientation=spec.centre.angles)
+                                        ik=ik, rate_hz=rate_hz, orientation=spec.centre.angles,
+                                        ramp_s=path_ramp(scenario))
     # Pad to the scenario's duration: the last sample is one period past the hold's end.
     rest = scenario.duration - traj.duration - 1.0 / rate_hz
     if traj.duration > scenario.duration + 1.0 / rate_hz:
         raise ScenarioError(f"scenario {scenario.name}: duration_s = {scenario.duration:g} s "
                             f"is shorter than its trajectory ({traj.duration:g} s)")
     return _with_dwell(traj, rest, rate_hz) if rest > 0 else traj
+
+
+def path_ramp(scenario):
+    """s of the pace ramps a line or circle scenario is planned with: its ``ramp_s``, or
+    when left out :data:`DEFAULT_RAMP_S` with the speed feedforward on and 0 with it off."""
+    ramp = getattr(scenario.trajectory, "ramp_s", None)
+    if ramp is not None:
+        return ramp
+    if scenario.trajectory.kind not in ("line", "circle"):
+        return 0.0
+    return 0.0 if scenario.options.feedforward == "off" else \
+        min(DEFAULT_RAMP_S, scenario.trajectory.move_time_s / 2)
 
 
 def _with_dwell(traj, dwell, rate_hz):

@@ -53,6 +53,7 @@ __all__ = [
     "DEFAULT_BANDWIDTH_HZ", "DEFAULT_PHASE_MARGIN_DEG", "DEFAULT_POSITION_FACTOR",
     "DEFAULT_CURRENT_BANDWIDTH_HZ", "STEP_SIZE", "TRACKING_SPEED_FRACTION",
     "axis_plants", "speed_plant", "current_plant", "pi_for", "open_loop", "margins",
+    "loop_lag",
     "CascadeResponse", "cascade_response", "tune",
 ]
 
@@ -336,6 +337,18 @@ def margins(plant, kp, ki):
     fc = math.sqrt(lo * hi)
     phase = math.degrees(np.angle(open_loop(plant, kp, ki, [fc])[0]))
     return fc, (phase + 180.0) % 360.0
+
+
+def loop_lag(plant, kp, ki, frequency_hz=None):
+    """How far, s, the closed loop ``C P / (1 + C P)`` lags a slow change of its
+    reference: its group delay near 0 Hz, ``-arg T / (2 pi f)`` at ``frequency_hz``
+    (default 1e-5 of the sample rate). A loop with an integrator follows a ramp of
+    its reference with this lag and no other error.
+    """
+    f = 1e-5 / plant.period if frequency_hz is None else float(frequency_hz)
+    z = np.exp(2j * math.pi * f * plant.period)
+    loop = (kp + ki * z / (z - 1)) * plant.response(z)[0]
+    return float(-np.angle(loop / (1 + loop)) / (2 * math.pi * f))
 
 
 def cascade_response(plant, kp_spd, ki_spd, kp_pos, pos_ratio, command):

@@ -96,6 +96,10 @@ def test_feedforward_accel_is_refused_out_of_range_or_without_the_firmware_feedf
                  "--feedforward-accel", "0.008")
     assert result.returncode == 2
     assert "--feedforward-accel 0.008 needs the firmware's feedforward" in result.stderr
+    result = cli("run", "ptp", "--controller", "float", "--feedforward-accel", "fast")
+    assert result.returncode == 2
+    assert "--feedforward-accel must be auto or a number of s within 0 to 0.1, not 'fast'" \
+        in result.stderr
 
 
 def test_unknown_scenario_is_an_error():

@@ -253,7 +253,9 @@ def test_feedforward_defaults_to_the_firmware_but_not_for_a_step(tmp_path, built
                                                       'feedforward = "ic"\n'
                                                       'feedforward_gain = 0.5')))
     assert (sc.options.feedforward, sc.options.feedforward_gain) == ("ic", 0.5)
-    assert sc.options.feedforward_accel_s == 0.0
+    # The lead left out is derived per axis when the scenario runs (nothing without the
+    # firmware's feedforward).
+    assert sc.options.feedforward_accel_s == "auto"
     sc = load_scenario(write(tmp_path, CUSTOM.replace('ik = "float"', 'ik = "float"\n'
                                                       'feedforward_accel_s = 0.008')))
     assert (sc.options.feedforward, sc.options.feedforward_accel_s) == ("firmware", 0.008)
