@@ -14,6 +14,10 @@ from description.errors import MotionICError
 from description.plan import IK_VARIANTS
 from firmware_model.scenarios import AUTO_LEAD, FEEDFORWARD_MODES
 
+#: ``--modulator`` (:data:`cosim.run.MODULATORS`; not imported here, which would load the
+#: engines before argument parsing).
+MODULATOR_CHOICES = ("averaged", "switched")
+
 
 __all__ = ["main", "build_parser"]
 
@@ -149,7 +153,8 @@ def cmd_run(args):
     quantum = round(quantum_s * clk_freq)
     options = RunOptions(engine=args.engine, controller=args.controller,
                          quantum=quantum, settle=args.settle, clk_freq=clk_freq,
-                         duration=args.duration, progress=not args.no_progress)
+                         duration=args.duration, progress=not args.no_progress,
+                         modulator=args.modulator)
     if args.current_loop:
         scenario = replace(scenario, options=replace(scenario.options, current_loop=True))
     if args.feedforward is not None:
@@ -266,7 +271,7 @@ def cmd_report(args):
     if args.jobs < 1:
         raise CLIError(f"--jobs must be >= 1 (runs at once, one process each), not {args.jobs}")
     options = RunOptions(engine=args.engine, duration=args.duration, settle=args.settle,
-                         progress=False)
+                         progress=False, modulator=args.modulator)
     report = build_report(scenarios, args.output, options=options, feedforward=modes,
                           jobs=args.jobs)
     if args.json:
@@ -639,6 +644,9 @@ def build_parser():
                         "acceleration to the speed written (0 to 0.1), or auto: each "
                         "axis's speed-loop lag (default: the scenario's, auto for the "
                         "built-in ones)")
+    p.add_argument("--modulator", choices=MODULATOR_CHOICES, default="averaged",
+                   help="float and model controllers: each PWM period's average voltage "
+                        "at once (averaged, the default) or pulse by pulse (switched)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
@@ -662,6 +670,10 @@ def build_parser():
     p.add_argument("--feedforward", default="off,firmware",
                    help="comma-separated feedforward modes to run each scenario with "
                         "(off, firmware, ic; default: off,firmware)")
+    p.add_argument("--modulator", choices=MODULATOR_CHOICES, default="switched",
+                   help="how the float controller's and the models' duty reaches the "
+                        "bridges: pulse by pulse like the gateware's gates (switched, the "
+                        "default here) or each carrier period's average at once")
     p.add_argument("--jobs", type=int, default=1,
                    help="runs at once, one process each (default 1; the cores of the "
                         "machine at most is what pays)")

@@ -152,7 +152,8 @@ def _difference_plot(hdl, flt, path, title):
     return path
 
 
-def build_report(scenarios, out_dir, *, options=RunOptions(progress=False), feedforward=None,
+def build_report(scenarios, out_dir, *, options=RunOptions(progress=False, modulator="switched"),
+                 feedforward=None,
                  jobs=1):
     """Run every scenario both ways; write ``report.md``, ``report.json`` and the figures.
 
@@ -194,7 +195,8 @@ def build_report(scenarios, out_dir, *, options=RunOptions(progress=False), feed
     sections = [section for section, _, _ in done]
     figures = {label: files for _, label, files in done}
     bound = _first_bound(runs, options)
-    report = {"bound": bound, "scenarios": sections, "figures": figures}
+    report = {"bound": bound, "modulator": options.modulator, "scenarios": sections,
+              "figures": figures}
     (out_dir / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     (out_dir / "report.md").write_text(_markdown(report))
     return report
@@ -230,6 +232,7 @@ def _report_run(scenario, options, out_dir):
     section = compare_runs(hdl, flt, hdl_plan=hdl.trajectory, float_ik_plan=float_ik_plan,
                            ic_plan=ic_plan)
     section["label"] = label
+    section["modulator"] = options.modulator
     section["models"] = (None if scenario.options.current_loop
                          else _models_section(scenario, options, hdl, flt, ic_plan))
     return section, label, [str(p.relative_to(out_dir)) for p in files]
@@ -258,6 +261,15 @@ def _label(scenario):
     return scenario.name if mode == "off" else f"{scenario.name}-ff-{mode}"
 
 
+_MODULATOR_TEXT = {
+    "switched": "the IC's own pulses, from a float model of their timing "
+                "(`reference/modulator.py`, `--modulator switched`), so the bridges see the "
+                "same voltage within each carrier period",
+    "averaged": "an ideal averaged one (`--modulator averaged`), each carrier period's mean "
+                "voltage at once",
+}
+
+
 def _markdown(report):
     b = report["bound"]
     lines = [
@@ -268,8 +280,9 @@ def _markdown(report):
         "unit planned). What separates them, per evaluation: the position loop rounds its speed "
         f"reference to {b['speed_ref_half_lsb']:g} counts/speed period, the speed loop rounds "
         f"the duty to {b['duty_half_lsb_counts']} PWM count ({b['duty_half_lsb_fraction']:.2e} "
-        "of the DC link), and the IC's PWM takes the duty at the carrier bottom while the float "
-        "path applies an ideal averaged modulator. Both read the same encoder, whose count "
+        "of the DC link). Both PWMs take the duty at the carrier bottom; the float path's "
+        f"modulator is {_MODULATOR_TEXT[report['modulator']]}. Both read the same encoder, "
+        "whose count "
         f"({b['encoder_count']}) is the position quantum: a difference of a few counts is the "
         "limit cycles of the integer position loop landing differently. Once the plants have "
         "drifted by a fraction of a count, one controller may see a count a tick before the "
@@ -279,10 +292,12 @@ def _markdown(report):
         "more roundings (the firmware's speed to FF_CMD, the term to the speed reference's LSB), "
         "a speed offset of at most (ff_gain + 1)/2 LSB that the position loop holds with an "
         "error of that offset over its gain: the bound grows by its ceiling. The last column "
-        "runs the IC's bit-true models in closed loop on the float path's averaged modulator "
+        "runs the IC's bit-true models in closed loop on the float path's modulator "
         "(`--controller model`): the arithmetic alone, which the bound is derived from; the "
-        "gateware's difference adds the switched bridge, the loops' latencies and the "
-        "coupling's quantum.",
+        "gateware's difference adds the loops' latencies of a few cycles, the encoder's edges "
+        "at their cycle rather than at a quantum's start"
+        + (", and the pulses of the switched bridge against their average"
+           if report["modulator"] == "averaged" else "") + ".",
         "",
         "| scenario | max joint diff (counts) | rms (counts, worst joint) | max Cartesian diff (mm) "
         "| IK max diff (counts) | IK max diff (mm) | gateware max tracking error (mm) "

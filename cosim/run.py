@@ -30,6 +30,7 @@ from firmware_model.scenarios import AUTO_LEAD, build_trajectory
 from plant.inverter import sign_magnitude_voltage
 from reference import kinematics
 from reference.float_controller import float_cascades
+from reference.modulator import switched_voltage
 
 from .coupling import Coupling, CurrentSensor
 from .engines.workload import quantum_cycles
@@ -43,6 +44,8 @@ __all__ = ["CONTROLLERS", "RunOptions", "RunResult", "RunHooks", "VCDWindow", "r
 
 #: What runs the loops (:attr:`RunOptions.controller`).
 CONTROLLERS = ("hdl", "float", "model")
+#: How the float and model controllers drive the bridges (:attr:`RunOptions.modulator`).
+MODULATORS = ("averaged", "switched")
 #: Cycles before a position tick by which the firmware has written the tick's setpoint.
 FIRMWARE_LEAD = 256
 #: Cycles of the closed loop timed before the expected wall time of a run on a slow engine
@@ -83,6 +86,12 @@ class RunOptions:
         The IC's system clock, Hz, one of :data:`description.plan.CLOCKS_HZ`: the IC is
         built for it (:meth:`description.plan.ICPlan.build`), with the same loop rates,
         PWM carrier and dead band in time at every clock.
+    modulator : {"averaged", "switched"}
+        How the float and model controllers' duty reaches the bridges: each carrier
+        period's average voltage at once (:func:`plant.inverter.sign_magnitude_voltage`),
+        or pulse by pulse, each quantum the voltage of the part of the period it covers
+        (:func:`reference.modulator.switched_voltage`), as the gateware's gates give it.
+        The gateware's runs ignore it.
 
     Raises
     ------
@@ -99,6 +108,7 @@ class RunOptions:
     current_full_scale: float = 10.0
     record_counts: bool = False
     clk_freq: float = DEFAULT_CLOCK_HZ
+    modulator: str = "averaged"
 
     def __post_init__(self):
         try:
@@ -118,6 +128,9 @@ class RunOptions:
             raise ConfigError(f"settle must be >= 0 s, not {self.settle!r}")
         if self.duration is not None and not self.duration > 0:
             raise ConfigError(f"duration must be > 0 s, not {self.duration!r}")
+        if self.modulator not in MODULATORS:
+            raise ConfigError(f"modulator must be one of {', '.join(MODULATORS)}, "
+                              f"not {self.modulator!r}")
 
 
 @dataclass
@@ -695,6 +708,7 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascad
                        accel_leads=None if leads is None else leads.tolist())
     current_loop = scenario.options.current_loop
     full_scale = options.current_full_scale
+    switched = options.modulator == "switched"
     start = time.perf_counter()
     cycle = 0
     end_cycle = int(ticks[-1]) + 1
@@ -729,14 +743,28 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascad
                         duty[n] = out
                 next_speed += speed_period
             # The PWM takes a new duty at every carrier bottom.
+            if switched:
+                v = np.zeros(robot.dof)
+            at = cycle
             while next_pwm < cycle + quantum:
+                if switched and next_pwm > at:
+                    # The part of the quantum before this bottom, on the duty latched before.
+                    v += switched_voltage(applied, state.current, at - (next_pwm - 2 * half),
+                                          next_pwm - at, half, dead, dc) * (next_pwm - at)
+                    at = next_pwm
                 if current_loop:
                     adc = state.current / full_scale * 2047
                     for n, cascade in enumerate(cascades):
                         duty[n] = cascade.current_tick(adc[n])
                 applied[:] = duty
                 next_pwm += 2 * half
-            v = sign_magnitude_voltage(applied, state.current, half, dead, dc)
+            if switched:
+                end = cycle + quantum
+                v += switched_voltage(applied, state.current, at - (next_pwm - 2 * half),
+                                      end - at, half, dead, dc) * (end - at)
+                v /= quantum
+            else:
+                v = sign_magnitude_voltage(applied, state.current, half, dead, dc)
             plant.step(dt, v)
             cycle += quantum
             if bar is not None and cycle - last_bar >= 1 << 16:
