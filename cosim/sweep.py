@@ -32,6 +32,8 @@ Parameters (name: meaning, allowed range):
 ``feedforward``       speed feedforward mode (:data:`FEEDFORWARD_MODES`)
 ``feedforward_gain``  ``FF_GAIN`` of every axis, within :data:`GAIN_FORMAT`
 ``feedforward_accel_s``  s of planned acceleration in the firmware's feedforward, [0, 0.1]
+``ramp_s``            s of a line's or a circle's pace ramps, [0, 1] and at most half of its
+                      ``move_time_s`` (``trajectory.ramp_s``)
 ``quantum_us``        co-simulation quantum, us, (0, 100]
 ``kp_pos``, ``kp_spd``, ``ki_spd``   the loop gain of every axis (register value, within
                       :data:`GAIN_FORMAT`); ``J2.kp_spd``: of one axis
@@ -160,6 +162,7 @@ PARAMETERS = {
     "feedforward_gain": _GAIN,
     "feedforward_accel_s": _Range(0.0, FEEDFORWARD_ACCEL_MAX_S,
                                   what="s of the planned acceleration, firmware feedforward"),
+    "ramp_s": _Range(0.0, 1.0, what="s of the pace's ramps, line or circle"),
     "quantum_us": _Range(0.0, 100.0, low_open=True, what="us"),
     "payload_kg": _Range(0.0, 100.0, what="kg"),
     **{gain: _GAIN for gain in _GAINS},
@@ -399,6 +402,11 @@ def spec_from_table(table, path="sweep"):
         raise SweepError(f"{params.name(formats[0])}: a word length is built per point by "
                          f"the model controller only; set controller = \"model\" (the "
                          f"sweep runs {fixed['controller']!r})")
+    if any(p.name == "ramp_s" for p in parameters):
+        bad = [s for s in scenarios if s.trajectory.kind not in ("line", "circle")]
+        if bad:
+            raise SweepError(f"{params.name('ramp_s')}: a pace ramp needs a line or a circle; "
+                             f"scenario {bad[0].name} is a {bad[0].trajectory.kind}")
     if design == "grid":
         for key in ("points", "seed"):
             if t.has(key):
@@ -537,7 +545,17 @@ def _scenario_of(point, scenario=None):
         raise SweepError(f"feedforward_accel_s = {options.feedforward_accel_s:g} needs "
                          f"feedforward = \"firmware\" (the point runs with "
                          f"{options.feedforward!r})")
-    return replace(scenario, gains=tuple(gains), options=options)
+    trajectory = scenario.trajectory
+    if "ramp_s" in point:
+        ramp = point["ramp_s"]
+        if trajectory.kind not in ("line", "circle"):
+            raise SweepError(f"ramp_s = {ramp:g} needs a line or a circle (the point runs "
+                             f"{scenario.name}, a {trajectory.kind})")
+        if ramp > trajectory.move_time_s / 2:
+            raise SweepError(f"ramp_s = {ramp:g} must be at most half of the scenario's "
+                             f"move_time_s ({trajectory.move_time_s:g} s)")
+        trajectory = replace(trajectory, ramp_s=ramp)
+    return replace(scenario, gains=tuple(gains), options=options, trajectory=trajectory)
 
 
 def _flatten(summary):

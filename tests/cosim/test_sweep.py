@@ -69,6 +69,12 @@ def grid(**parameters):
      "acceleration, firmware feedforward), got 0.2"),
     ({"name": "t", "design": "grid", "points": 3, "parameters": {"kp_pos": {"values": [1]}}},
      "sweep.points is for design = \"random\""),
+    ({"name": "t", "design": "grid", "parameters": {"ramp_s": {"values": [-0.1]}}},
+     "sweep.parameters.ramp_s.values[0] must lie in [0, 1] (s of the pace's ramps, line or "
+     "circle), got -0.1"),
+    ({"name": "t", "design": "grid", "scenario": "ptp",
+      "parameters": {"ramp_s": {"values": [0.1]}}},
+     "sweep.parameters.ramp_s: a pace ramp needs a line or a circle; scenario ptp is a ptp"),
 ])
 def test_a_bad_field_is_named_with_its_allowed_range(table, message):
     table = {"scenario": "line", **table} if "scenario" not in table.get("parameters", {}) \
@@ -331,3 +337,14 @@ def test_traces_go_beside_the_table_one_file_per_point(tmp_path):
     with pytest.raises(SweepError, match="sweep.traces must be true or false"):
         spec_from_table({"name": "t", "design": "grid", **SHORT, "traces": "yes",
                          "parameters": {"kp_pos": {"values": [1.6]}}})
+
+
+def test_a_ramp_reaches_the_points_trajectory_and_is_checked_against_its_move():
+    from cosim.sweep import _scenario_of
+
+    spec = grid(ramp_s=[0.0, 0.1])
+    points = design_points(spec)
+    assert [_scenario_of(p).trajectory.ramp_s for p in points] == [0.0, 0.1]
+    with pytest.raises(SweepError, match=r"ramp_s = 0.3 must be at most half of the "
+                                         r"scenario's move_time_s \(0.5 s\)"):
+        _scenario_of({**points[0], "ramp_s": 0.3})
