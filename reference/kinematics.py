@@ -17,7 +17,6 @@ Elbow
     ``elbow=+1`` or ``-1`` picks the sign of the elbow joint (RV-M1 J3, SCARA J2).
 """
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

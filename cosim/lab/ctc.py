@@ -555,7 +555,7 @@ def _notes(s, figures):
                 f"{j.name} {j.motor.rotor_inertia * j.transmission ** 2:.3g}"
                 for j in robot.joints) + " kg m^2 or kg), which the PD and PID gains "
             "now also have to move. Share of samples with a voltage at its limit "
-            f"(worst joint): " + ", ".join(f"{n.upper()} {100 * v:.2g} %"
+            "(worst joint): " + ", ".join(f"{n.upper()} {100 * v:.2g} %"
                                            for n, v in limited.items())
             + "; peak armature current: " + ", ".join(f"{n.upper()} {v:.3g} A"
                                                     for n, v in peaks.items())

@@ -2,6 +2,8 @@
 """How exact the co-simulation is: quantum coupling against a per-cycle plant, the two
 engines against each other, and the effect of halving the quantum."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -80,18 +82,29 @@ def test_engines_bit_identical_on_ptp(slow_level):
     assert v.faults == a.faults
 
 
-@pytest.mark.slow
-def test_halving_the_quantum_changes_line_error_little(slow_level):
-    """The line's tracking error with a 10 us and a 5 us quantum."""
-    duration, settle = (None, 0.3) if slow_level == "full" else (0.15, 0.1)
-    scenario = builtin_scenarios()["line"]
+def _line_errors(scenario, duration, settle):
     errors = []
     for quantum in (500, 250):
         result = run_scenario(scenario, RunOptions(engine="verilator", quantum=quantum,
                                                    duration=duration, settle=settle,
                                                    progress=False))
         errors.append(summarize(result.trace)["max_cartesian_error_mm"])
+    return errors
+
+
+@pytest.mark.slow
+def test_halving_the_quantum_changes_line_error_little(slow_level):
+    """The line's tracking error with a 10 us and a 5 us quantum: without feedforward, where
+    the position loop's lag makes it (about 10 mm), within 1 % of it; with the feedforward
+    (the default, a few tenths of a mm), within 0.02 mm, less than one count of J1 at the
+    tool (0.0045 deg at about 300 mm)."""
+    duration, settle = (None, 0.3) if slow_level == "full" else (0.15, 0.1)
+    line = builtin_scenarios()["line"]
+    off = replace(line, options=replace(line.options, feedforward="off"))
+    errors = _line_errors(off, duration, settle)
     assert abs(errors[0] - errors[1]) < 0.01 * errors[1], errors
+    errors = _line_errors(line, duration, settle)
+    assert abs(errors[0] - errors[1]) < 0.02, errors
 
 
 @pytest.mark.slow
