@@ -75,7 +75,8 @@ AXIS_FAULTS = (
     ("following", "|POS_CMD - POSITION| over FERR_LIMIT for FERR_TIME position ticks"),
     ("stall", "duty at +/- duty_max with |SPEED| <= 1 for STALL_TIME position ticks"),
     ("overcurrent", "|current sample| over OC_LIMIT (current-loop ICs only)"),
-    ("ff_sat", "speed feedforward term, or the speed reference with it, clipped"),
+    ("ff_sat", "speed feedforward term, or the speed reference with it, clipped; or the "
+               "speed loop's output with the torque feedforward (TRQ_FF) clipped"),
     ("tripped", "a fault in TRIP_MASK disabled the axis (clear FAULT to re-arm)"),
 )
 
@@ -258,6 +259,12 @@ def axis_registers(*, current_loop, duty_format, gain_format=GAIN_FORMAT):
                  "period; taken by the next POS_CMD write", fmt=SPEED_REF_FORMAT),
         Register("FF_GAIN", 0x68, Access.RW, "speed feedforward gain (1.0: full feedforward)",
                  fmt=gain_format),
+        Register("TRQ_FF", 0x6C, Access.RW, "torque feedforward (position mode): added to the "
+                 "speed loop's output, " + ("current reference, ADC counts" if current_loop
+                                            else "duty counts")
+                 + ", the sum clipped to the loop's limit (ff_sat); taken by the next POS_CMD "
+                 "write and applied from the next speed-loop output",
+                 fmt=CURRENT_FORMAT if current_loop else duty_format),
     ]
     return tuple(regs)
 

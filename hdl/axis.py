@@ -81,6 +81,10 @@ cur_scale_log2, current_loop, current_limit
         The firmware's feedforward, counts per speed period (``ff_source`` firmware).
     ff_gain : In(UQ4.12)
         Feedforward gain; 1.0 adds the whole feedforward.
+    trq_ff : In(duty format, or CURRENT_FORMAT with the current loop)
+        Torque feedforward (position mode): an offset added to the speed loop's output, in
+        its units (duty counts; the current reference in ADC counts with the current loop),
+        the sum clipped to the loop's output limit (see :meth:`_torque_feedforward`).
     kp_pos, kp_spd, ki_spd, kp_cur, ki_cur : In(UQ4.12)
     load, load_value, index_clear : In
         Encoder preset and index-latch clear.
@@ -132,6 +136,7 @@ cur_scale_log2, current_loop, current_limit
             "duty_cmd": In(self.duty_format.shape),
             "ff_source": In(2), "ff_cmd": In(SPEED_REF_FORMAT.shape),
             "ff_gain": In(GAIN_FORMAT.shape),
+            "trq_ff": In(CURRENT_FORMAT.shape if current_loop else self.duty_format.shape),
             "kp_pos": In(GAIN_FORMAT.shape), "kp_spd": In(GAIN_FORMAT.shape),
             "ki_spd": In(GAIN_FORMAT.shape),
             "load": In(1), "load_value": In(POSITION_FORMAT.shape), "index_clear": In(1),
@@ -261,7 +266,9 @@ cur_scale_log2, current_loop, current_limit
         ]
 
         events = Signal(layout(AXIS_FAULT_FIELDS))
-        duty_loop = spd_loop.out
+        spd_out, trq_event = self._torque_feedforward(
+            m, spd_loop, in_position=in_position, reset=loops_reset | in_duty)
+        duty_loop = spd_out
         if self._plan.current_loop:
             if self._shared:
                 cur_loop = self.cur_link
@@ -273,10 +280,10 @@ cur_scale_log2, current_loop, current_limit
             with m.If(carrier_sync):
                 m.d.sync += cur_sample.eq(self.current)
             m.d.comb += [
-                cur_loop.setpoint.eq(spd_loop.out), cur_loop.feedback.eq(cur_sample),
+                cur_loop.setpoint.eq(spd_out), cur_loop.feedback.eq(cur_sample),
                 cur_loop.kp.eq(self.kp_cur), cur_loop.ki.eq(self.ki_cur),
                 cur_loop.strobe.eq(take), cur_loop.reset.eq(loops_reset | in_duty),
-                self.cur_sample.eq(cur_sample), self.cur_ref.eq(spd_loop.out),
+                self.cur_sample.eq(cur_sample), self.cur_ref.eq(spd_out),
             ]
             duty_loop = cur_loop.out
             m.d.comb += [events.cur_sat.eq(cur_loop.valid & cur_loop.sat),
@@ -314,7 +321,7 @@ cur_scale_log2, current_loop, current_limit
             events.qep_overflow.eq(qep.overflow),
             events.spd_overflow.eq(speed.overflow),
             events.cfg.eq(self.cfg_error),
-            events.ff_sat.eq(ff_event),
+            events.ff_sat.eq(ff_event | trq_event),
         ]
         self._trips(m, events, closed=closed, in_position=in_position, qep=qep, duty=duty)
 
@@ -327,6 +334,29 @@ cur_scale_log2, current_loop, current_limit
             tripped.eq(faults.fault[FAULT_BIT["tripped"]]),
         ]
         return m
+
+    def _torque_feedforward(self, m, spd_loop, *, in_position, reset):
+        """The speed loop's output with the torque feedforward: ``clip(out + offset)`` to the
+        loop's output limit, where ``offset`` is ``trq_ff`` in position mode (0 in the other
+        modes and while the loop is reset), taken when the loop's output takes a new value,
+        so that the sum changes once per evaluation, in the cycle the output does. A clipped
+        sum raises the ``ff_sat`` event with the evaluation. Returns the sum and the event.
+        """
+        limit = self._plan.spd_loop.out_limit
+        width = len(self.trq_ff)
+        offset_now = Mux(in_position, self.trq_ff, 0)
+        held = Signal(signed(width), name="trq_ff_held")
+        with m.If(spd_loop.valid):
+            m.d.sync += held.eq(offset_now)
+        with m.If(reset):
+            m.d.sync += held.eq(0)
+        offset = Mux(spd_loop.valid & ~reset, offset_now, held)
+        total = Signal(signed(max(width, len(spd_loop.out)) + 1), name="trq_ff_total")
+        m.d.comb += total.eq(spd_loop.out + offset)
+        high, low = total > limit, total < -limit
+        out = Signal(signed(len(spd_loop.out)), name="spd_out")
+        m.d.comb += out.eq(Mux(high, limit, Mux(low, -limit, total)))
+        return out, spd_loop.valid & ~reset & (high | low)
 
     def _feedforward(self, m, pos_loop, pos_reset):
         """The speed reference of position mode: ``clip(out + term)``, registered one cycle

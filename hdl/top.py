@@ -189,6 +189,14 @@ class _ICLogic(Planned):
         with m.If(pos_written):
             m.d.sync += ff_taken.eq(ff_written)
         m.d.comb += axis.ff_cmd.eq(ff_taken)
+        # Torque feedforward: taken with the same POS_CMD write.
+        trq_shape = axis.trq_ff.shape()
+        trq_written = Signal(trq_shape, name=f"axis{n}_trq_ff")
+        bank.store(p + "TRQ_FF", trq_written, cfg, mirror=True)
+        trq_taken = Signal(trq_shape, name=f"axis{n}_trq_ff_taken")
+        with m.If(pos_written):
+            m.d.sync += trq_taken.eq(trq_written)
+        m.d.comb += axis.trq_ff.eq(trq_taken)
 
         # Trip limits and the feedforward gain: only the bus writes them, so they read from
         # its memory.

@@ -26,6 +26,7 @@ class AxisState:
     spd_windup: bool
     pos_sat: bool
     ff_sat: bool = False
+    trq_sat: bool = False
 
 
 class AxisModel:
@@ -35,7 +36,10 @@ class AxisModel:
     The speed reference of position mode is ``clip(out + term)`` with
     ``term = clip(round(ff_gain * src / 2**12))`` and ``src`` the firmware's ``ff_cmd``, or
     the command's difference since the last closed tick shifted by ``ff_delta_shift`` (see
-    :meth:`hdl.axis.Axis._feedforward`); both clips to the speed-reference format.
+    :meth:`hdl.axis.Axis._feedforward`); both clips to the speed-reference format. The duty
+    of position mode is ``clip(out + trq_ff)``, the speed loop's output plus the torque
+    feedforward, clipped to the loop's output limit (``trq_sat``, which the gateware raises
+    as ``ff_sat``; see :meth:`hdl.axis.Axis._torque_feedforward`).
 
     Parameters
     ----------
@@ -61,6 +65,7 @@ class AxisModel:
         self.spd_loop = PIModel.like(axis.spd_loop)
         self.speed_format = axis.speed_estimator.speed_format
         self.duty_max = axis.pwm.duty_max
+        self.out_limit = self.spd_loop.out_limit
         plan = getattr(axis, "plan", axis)
         self.ff_delta_shift = plan.ff_delta_shift
         self.probe = None
@@ -74,7 +79,8 @@ class AxisModel:
         self.p_out = 0
         self.duty_loop = 0
         self.last_cmd = None        # the command of the last closed tick
-        self.flags = dict(pos_sat=False, spd_sat=False, spd_windup=False, ff_sat=False)
+        self.flags = dict(pos_sat=False, spd_sat=False, spd_windup=False, ff_sat=False,
+                          trq_sat=False)
 
     def pos_tick(self, *, position, pos_cmd, kp_pos, closed=True, mode=AXIS_MODES["position"],
                  ff_source=FF_SOURCES["off"], ff_cmd=0, ff_gain=0):
@@ -107,8 +113,10 @@ class AxisModel:
     def speed_ref(self, *, mode, spd_cmd):
         return spd_cmd if mode == AXIS_MODES["speed"] else self.p_out
 
-    def speed_tick(self, *, position, kp_spd, ki_spd, mode, spd_cmd, duty_cmd, closed=True):
-        """One speed-loop strobe; returns the :class:`AxisState` after the evaluation."""
+    def speed_tick(self, *, position, kp_spd, ki_spd, mode, spd_cmd, duty_cmd, closed=True,
+                   trq_ff=0):
+        """One speed-loop strobe; returns the :class:`AxisState` after the evaluation.
+        ``trq_ff`` is the torque feedforward register's value (used in position mode)."""
         if self.probe is not None:
             self.probe(speed_raw=position - self.previous)
         self.speed, _ = saturate_int(position - self.previous, self.speed_format)
@@ -117,16 +125,20 @@ class AxisModel:
         if not closed or mode == AXIS_MODES["duty"]:
             self.spd_loop.reset()
             self.duty_loop = 0
-            self.flags.update(spd_sat=False, spd_windup=False)
+            self.flags.update(spd_sat=False, spd_windup=False, trq_sat=False)
         else:
             step = self.spd_loop.step(ref, self.speed << SPEED_REF_FORMAT.frac_bits,
                                       kp_spd, ki_spd)
-            self.duty_loop = step.out
-            self.flags.update(spd_sat=step.sat, spd_windup=step.windup)
+            total = step.out + (trq_ff if mode == AXIS_MODES["position"] else 0)
+            limit = self.out_limit
+            self.duty_loop = max(-limit, min(limit, total))
+            self.flags.update(spd_sat=step.sat, spd_windup=step.windup,
+                              trq_sat=abs(total) > limit)
         duty = duty_cmd if mode == AXIS_MODES["duty"] else self.duty_loop
         return AxisState(speed=self.speed, speed_ref=ref, duty=duty if closed else 0,
                          spd_sat=self.flags["spd_sat"], spd_windup=self.flags["spd_windup"],
-                         pos_sat=self.flags["pos_sat"], ff_sat=self.flags["ff_sat"])
+                         pos_sat=self.flags["pos_sat"], ff_sat=self.flags["ff_sat"],
+                         trq_sat=self.flags["trq_sat"])
 
 
 def random_program(seed, periods, *, gain_format, duty_max, max_step=40, feedforward=False):
@@ -134,15 +146,16 @@ def random_program(seed, periods, *, gain_format, duty_max, max_step=40, feedfor
     period (encoder move in counts, mode, enable, commands and gains), covering every mode,
     enable toggling, saturating gains and direction changes.
 
-    With ``feedforward`` each period also sets ``ff_source``, ``ff_cmd`` and ``ff_gain``
-    (every source, gains up to the format's largest, commands and command steps that clip
-    the term and the sum), drawn from a stream of their own: the other fields are the same
-    as without."""
+    With ``feedforward`` each period also sets ``ff_source``, ``ff_cmd``, ``ff_gain`` and
+    ``trq_ff`` (every source, gains up to the format's largest, commands and command steps
+    that clip the term and the sum, torque offsets up to twice the duty's limit), drawn from
+    streams of their own: the other fields are the same as without."""
     import random
 
     rng = random.Random(seed)
     ff_rng = random.Random(seed + 0x5EED)
-    ff = dict(ff_source=FF_SOURCES["off"], ff_cmd=0, ff_gain=0)
+    trq_rng = random.Random(seed + 0x7A0)      # its own stream: the others' draws unchanged
+    ff = dict(ff_source=FF_SOURCES["off"], ff_cmd=0, ff_gain=0, trq_ff=0)
     limit = SPEED_REF_FORMAT.max_raw
     program = []
     position = 0
@@ -171,6 +184,8 @@ def random_program(seed, periods, *, gain_format, duty_max, max_step=40, feedfor
                                                ff_rng.randint(0, gain_format.max_raw)])
             ff["ff_cmd"] = ff_rng.choice([ff_rng.randint(-(40 << 8), 40 << 8),
                                           ff_rng.randint(-limit, limit), limit, -limit])
+            ff["trq_ff"] = trq_rng.choice([0, trq_rng.randint(-40, 40),
+                                           trq_rng.randint(-2 * duty_max, 2 * duty_max)])
             if ff_rng.random() < 0.7:
                 # A command near the position: the loop's output stays inside its limit and
                 # the IC's difference is a moderate feedforward.
@@ -198,5 +213,5 @@ def expected(axis, program):
         states.append(model.speed_tick(position=step["position"], kp_spd=step["kp_spd"],
                                        ki_spd=step["ki_spd"], mode=step["mode"],
                                        spd_cmd=step["spd_cmd"], duty_cmd=step["duty_cmd"],
-                                       closed=closed))
+                                       closed=closed, trq_ff=step.get("trq_ff", 0)))
     return states

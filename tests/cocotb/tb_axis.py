@@ -42,7 +42,7 @@ async def cascade_matches_model(dut):
     for name in ("a", "b", "z", "pos_tick", "speed_tick", "enable", "brake", "hold", "mode",
                  "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd", "load",
                  "load_value", "index_clear", "trip_mask", "fault_clear", "cfg_error",
-                 "ff_source", "ff_cmd", "ff_gain"):
+                 "ff_source", "ff_cmd", "ff_gain", "trq_ff"):
         getattr(dut, name).value = 0
     dut.rst.value = 1
     await cycles(dut, 3)
@@ -53,7 +53,7 @@ async def cascade_matches_model(dut):
     dwell = axis.qep.filter_len + 2
     for k, step in enumerate(program):
         for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd",
-                     "ff_source", "ff_cmd", "ff_gain"):
+                     "ff_source", "ff_cmd", "ff_gain", "trq_ff"):
             getattr(dut, name).value = step[name]
         dut.enable.value = int(step["enable"])
         direction = 1 if step["delta"] > 0 else -1

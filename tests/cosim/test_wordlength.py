@@ -89,7 +89,7 @@ def test_axis_probe_sees_the_models_values_and_changes_nothing():
         probed.append(model.speed_tick(position=step["position"], kp_spd=step["kp_spd"],
                                        ki_spd=step["ki_spd"], mode=step["mode"],
                                        spd_cmd=step["spd_cmd"], duty_cmd=step["duty_cmd"],
-                                       closed=step["enable"]))
+                                       closed=step["enable"], trq_ff=step["trq_ff"]))
     assert probed == plain
     # The position loop's error is what the program commands minus where it is.
     assert seen["pos.error"] == errors

@@ -42,7 +42,7 @@ def run_program(axis, program):
         count = 0
         for step in program:
             for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd",
-                         "ff_source", "ff_cmd", "ff_gain"):
+                         "ff_source", "ff_cmd", "ff_gain", "trq_ff"):
                 if name in step:
                     ctx.set(getattr(axis, name), step[name])
             ctx.set(axis.enable, step["enable"])
@@ -90,6 +90,10 @@ def test_feedforward_bit_exact(clk_freq):
         assert g == (w.speed, w.speed_ref, w.duty), f"period {k}: {program[k]}"
     assert {p["ff_source"] for p in program} == set(FF_SOURCES.values())
     assert any(w.ff_sat for w in want)
+    # The torque feedforward moved duties and clipped some sums (ff_sat in the gateware).
+    assert any(w.trq_sat for w in want)
+    assert any(p["trq_ff"] and p["mode"] == AXIS_MODES["position"] and p["enable"]
+               for p in program)
 
 
 def test_feedforward_beyond_its_format_saturates_and_flags():
@@ -338,3 +342,75 @@ def test_symmetric_clip_on_bits_is_the_two_comparisons():
     sim.add_testbench(bench)
     sim.run()
     assert seen == [(v, max(-7, min(7, v)), int(not -7 <= v <= 7)) for v in range(-64, 64)]
+
+
+@pytest.mark.parametrize("clk_freq,current_loop", [(50e6, False), (100e6, False),
+                                                   (50e6, True)])
+def test_torque_feedforward_adds_to_the_speed_loop_output_and_saturates(clk_freq, current_loop):
+    """In position mode TRQ_FF adds to the speed loop's output (the duty, or with the
+    current loop the current reference), changing in the very cycle the loop's output does;
+    a sum past the loop's limit is clipped to it and raises the sticky ff_sat; the other
+    modes do not take it."""
+    axis = Axis(clk_freq, qep_filter=1, current_loop=current_loop)
+    limit = axis.plan.spd_loop.out_limit
+    out = axis.cur_ref if current_loop else axis.duty
+    ff_sat = 1 << FAULT_BIT["ff_sat"]
+    kp = GAIN_FORMAT.quantize("kp", 1.0)
+
+    async def speed_eval(ctx):
+        """A speed tick; returns the output each cycle until the loop's result is out and
+        the cycle in which ``valid`` pulsed."""
+        ctx.set(axis.speed_tick, 1)
+        await ctx.tick()
+        ctx.set(axis.speed_tick, 0)
+        seen, valid_at = [], None
+        for k in range(axis.speed_estimator.latency + axis.spd_loop.latency + 3):
+            if ctx.get(axis.spd_loop.valid):
+                valid_at = k
+            seen.append(ctx.get(out))
+            await ctx.tick()
+        return seen, valid_at
+
+    async def bench(ctx):
+        # Zero gains: the speed loop's output is 0, so the output is the offset alone.
+        ctx.set(axis.mode, AXIS_MODES["position"])
+        ctx.set(axis.kp_pos, kp)
+        ctx.set(axis.enable, 1)
+        await ctx.tick().repeat(4)
+        ctx.set(axis.trq_ff, 57)
+        await ctx.tick().repeat(3)
+        assert ctx.get(out) == 0                   # not before the loop's next output
+        seen, at = await speed_eval(ctx)
+        assert at is not None and seen[at] == 57 and set(seen[:at]) == {0}, (seen, at)
+        assert seen[-1] == 57 and not ctx.get(axis.fault) & ff_sat
+        # Past the limit, within the port (the bus saturates a write to the format's).
+        ctx.set(axis.trq_ff, -min(limit + 300, (1 << (len(axis.trq_ff) - 1)) - 1))
+        seen, at = await speed_eval(ctx)
+        assert seen[at] == -limit and set(seen[:at]) == {57}
+        assert ctx.get(axis.fault) & ff_sat
+        ctx.set(axis.fault_clear, ff_sat)
+        await ctx.tick()
+        ctx.set(axis.fault_clear, 0)
+        await ctx.tick()
+        assert not ctx.get(axis.fault) & ff_sat
+        # With the loop's own output: a speed error of 40 counts per period at kp_spd 1.0.
+        ctx.set(axis.kp_spd, kp)
+        ctx.set(axis.trq_ff, 5)
+        ctx.set(axis.mode, AXIS_MODES["speed"])
+        ctx.set(axis.spd_cmd, 40 << SPEED_REF_FORMAT.frac_bits)
+        seen, at = await speed_eval(ctx)
+        in_speed = seen[-1]
+        assert in_speed != 0
+        ctx.set(axis.mode, AXIS_MODES["position"])
+        ctx.set(axis.pos_cmd, 0)
+        seen, at = await speed_eval(ctx)
+        loop_alone = seen[-1]
+        ctx.set(axis.trq_ff, 0)
+        seen, _ = await speed_eval(ctx)
+        assert loop_alone - seen[-1] == 5          # speed mode took none; position mode 5
+        assert not ctx.get(axis.fault) & ff_sat
+
+    sim = Simulator(axis)
+    sim.add_clock(1 / clk_freq)
+    sim.add_testbench(bench)
+    sim.run()

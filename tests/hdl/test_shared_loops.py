@@ -157,7 +157,7 @@ def _run_group(group, programs):
             for k, axis in enumerate(axes):
                 step = programs[k][period]
                 for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd",
-                             "ki_spd", "ff_source", "ff_cmd", "ff_gain"):
+                             "ki_spd", "ff_source", "ff_cmd", "ff_gain", "trq_ff"):
                     if name in step:
                         ctx.set(getattr(axis, name), step[name])
                 ctx.set(axis.enable, step["enable"])
