@@ -169,6 +169,9 @@ def cmd_run(args):
             and scenario.options.feedforward_accel_s:
         # --feedforward turned the firmware's feedforward off: its lead goes with it.
         scenario = replace(scenario, options=replace(scenario.options, feedforward_accel_s=0.0))
+    if args.friction_feedforward is not None:
+        scenario = replace(scenario, options=replace(
+            scenario.options, friction_feedforward=args.friction_feedforward == "on"))
     result = run_scenario(scenario, options, vcd=window)
     summary = run_summary(result)
     if result.waveforms is not None:
@@ -644,6 +647,10 @@ def build_parser():
                         "acceleration to the speed written (0 to 0.1), or auto: each "
                         "axis's speed-loop lag (default: the scenario's, auto for the "
                         "built-in ones)")
+    p.add_argument("--friction-feedforward", choices=("on", "off"), default=None,
+                   help="with --feedforward firmware: write each axis's TRQ_FF with the "
+                        "joint's Coulomb friction in the planned direction (default: the "
+                        "scenario's, on for the built-in ones)")
     p.add_argument("--modulator", choices=MODULATOR_CHOICES, default="averaged",
                    help="float and model controllers: each PWM period's average voltage "
                         "at once (averaged, the default) or pulse by pulse (switched)")

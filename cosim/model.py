@@ -44,9 +44,12 @@ class ModelCascade:
         self.ff_gain = GAIN_FORMAT.quantize("feedforward_gain", ff_gain)
         self.ff_source = FF_SOURCES[feedforward]
         #: Evaluations that saturated, by the gateware's event name (position ticks for
-        #: ``pos_sat``/``ff_sat``/``ff_cmd_overflow``, speed ticks for the rest).
+        #: ``pos_sat``/``ff_sat``/``ff_cmd_overflow``/``trq_ff_overflow``, speed ticks for
+        #: the rest, ``ff_sat`` also when the torque feedforward's sum clipped).
         self.events = Counter()
         self._speed_fmt = axis.speed_estimator.speed_format
+        self._trq_format = axis.pwm.duty_format
+        self.trq_ff = 0
         if probe is not None:
             record = probe("")
             names = {"ff_src": "ff.src", "ff_term": "ff.term", "ff_total": "ff.total",
@@ -66,8 +69,12 @@ class ModelCascade:
         self.model.reset()
         self.model.previous = int(position)
         self.speed = 0
+        self.trq_ff = 0
 
-    def pos_tick(self, position, command, feedforward=0.0):
+    def pos_tick(self, position, command, feedforward=0.0, torque=0.0):
+        # TRQ_FF as the driver writes it, applied from the next speed tick.
+        self.trq_ff, trq_over = self._trq_format.to_raw(float(torque))
+        self.events["trq_ff_overflow"] += bool(trq_over)
         raw, over = SPEED_REF_FORMAT.to_raw(float(feedforward))
         m = self.model
         m.pos_tick(position=int(position), pos_cmd=int(command), kp_pos=self.kp_pos,
@@ -85,9 +92,10 @@ class ModelCascade:
         difference = position - self.model.previous
         state = self.model.speed_tick(position=position, kp_spd=self.kp_spd,
                                       ki_spd=self.ki_spd, mode=AXIS_MODES["position"],
-                                      spd_cmd=0, duty_cmd=0)
+                                      spd_cmd=0, duty_cmd=0, trq_ff=self.trq_ff)
         self.speed = state.speed
         events = self.events
+        events["ff_sat"] += state.trq_sat
         events["spd_sat"] += state.spd_sat
         events["spd_windup"] += state.spd_windup
         events["spd_overflow"] += difference != state.speed

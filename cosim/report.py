@@ -66,6 +66,16 @@ def position_bound(plan, *, feedforward=None):
     LSB (half of one). That speed offset of at most ``(ff_gain + 1) / 2`` LSB is what the
     position loop must hold against, which it does with an error of that offset over
     ``Gp``: the bound grows by its ceiling.
+
+    With the firmware's friction feedforward (``feedforward["friction"]``: one
+    ``(kp_spd, ki_spd)`` pair per joint, ``feedforward["spd_scale"]`` the speed loop's
+    ``2**scale_log2``) the IC's ``TRQ_FF`` is the float offset rounded to a whole duty (or
+    current) count, so the two speed loops' outputs differ by up to half a count, and the
+    error flips with the offset's sign at each reversal: a step of up to one count. The
+    speed loop's integrator takes such a step up in ``1 / Ki`` counts of accumulated
+    position error (``Ki = ki_spd * spd_scale``: output counts per count), or without an
+    integrator the position loop holds it with ``1 / (Kp Gp)``: the bound grows by its
+    ceiling.
     """
     speed = np.max(np.abs(np.diff(plan.counts, axis=0)), axis=0) if len(plan.counts) > 1 \
         else np.zeros(plan.dof)
@@ -75,6 +85,18 @@ def position_bound(plan, *, feedforward=None):
         extra = [math.ceil((g + 1) / 2 * lsb / (kp * scale)) if kp > 0 else 0
                  for g, kp in feedforward["gains"]]
         bound = bound + np.array(extra, dtype=float)
+        friction = feedforward.get("friction")
+        if friction:
+            spd_scale = feedforward["spd_scale"]
+            steps = []
+            for (kp_s, ki_s), (_, kp) in zip(friction, feedforward["gains"]):
+                if ki_s > 0:
+                    steps.append(math.ceil(1.0 / (ki_s * spd_scale)))
+                elif kp_s > 0 and kp > 0:
+                    steps.append(math.ceil(1.0 / (kp_s * spd_scale * kp * scale)))
+                else:
+                    steps.append(0)
+            bound = bound + np.array(steps, dtype=float)
     return bound
 
 
@@ -83,8 +105,13 @@ def _ff_bound_inputs(scenario, ic_plan):
     if scenario.options.feedforward == "off":
         return None
     axis = ic_plan.axis
+    o = scenario.options
+    friction = (o.feedforward == "firmware" and o.friction_feedforward)
     return {"lsb": 2.0 ** -axis.pos_loop.out_frac_bits, "scale": 2.0 ** axis.pos_scale_log2,
-            "gains": [(scenario.options.feedforward_gain, g.kp_pos) for g in scenario.gains]}
+            "gains": [(o.feedforward_gain, g.kp_pos) for g in scenario.gains],
+            "spd_scale": 2.0 ** axis.spd_scale_log2,
+            "friction": ([(g.kp_spd, g.ki_spd) for g in scenario.gains] if friction
+                         else None)}
 
 
 def compare_runs(hdl, flt, *, hdl_plan, float_ik_plan, ic_plan=None):

@@ -157,6 +157,9 @@ class RunResult:
     accel_leads : list of float or None
         With the firmware's feedforward: the acceleration lead of every axis, s (the
         scenario's, or what ``"auto"`` derived).
+    friction_offsets : list of float or None
+        With the firmware's friction feedforward: every axis's ``TRQ_FF`` magnitude in the
+        speed loop's output units (:func:`cosim.leads.friction_offsets`).
     """
 
     scenario: object
@@ -172,6 +175,7 @@ class RunResult:
     clk_freq: float = DEFAULT_CLOCK_HZ
     waveforms: dict | None = None
     accel_leads: list | None = None
+    friction_offsets: list | None = None
 
     @property
     def cycles_per_s(self):
@@ -471,12 +475,8 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
         ff_mode = scenario.options.feedforward
         for n in range(robot.dof):
             driver.configure_feedforward(n, ff_mode, scenario.options.feedforward_gain)
-        # The firmware's feedforward: each sample's planned speed (and the lead of its
-        # acceleration), counts per speed period.
-        leads = (accel_leads(scenario, robot, plan, options.current_full_scale)
-                 if ff_mode == "firmware" else None)
-        ff_speeds = (trajectory.feedforward(leads) / plan.timer.speed_hz
-                     if ff_mode == "firmware" else None)
+        ff = firmware_feedforward(scenario, robot, plan, trajectory,
+                                  options.current_full_scale)
         hooks.arm(driver, plan)
         for n in range(robot.dof):
             driver.enable(n, "position")
@@ -486,8 +486,7 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
         motion_cycle = int(ticks[settle_ticks])
         waves = _Waveforms(engine, vcd, motion_cycle, options.quantum)
         result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine.name,
-                           clk_freq=plan.clk_freq,
-                           accel_leads=None if leads is None else leads.tolist())
+                           clk_freq=plan.clk_freq, **ff.recorded())
         prefix = [f"axis{n}." for n in range(robot.dof)]
         fault_names = [name for name, _ in AXIS_FAULTS]
         start = time.perf_counter()
@@ -536,7 +535,8 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
                                            trajectory.counts[jk])
                     if setpoints is not None:
                         driver.write_setpoints(
-                            setpoints, None if ff_speeds is None else ff_speeds[jk])
+                            setpoints, None if ff.speeds is None else ff.speeds[jk],
+                            torque=None if ff.torques is None else ff.torques[jk])
                     k += 1
                 if engine.cycle >= waves.due:
                     waves.step()
@@ -566,6 +566,53 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
         return result
     finally:
         engine.close()
+
+
+@dataclass(frozen=True)
+class FirmwareFeedforward:
+    """What the firmware writes beside each position command (``feedforward = "firmware"``;
+    all None otherwise).
+
+    Attributes
+    ----------
+    leads : numpy.ndarray or None
+        Every axis's acceleration lead, s (:func:`accel_leads`).
+    speeds : numpy.ndarray or None
+        ``FF_CMD`` of every sample, counts per speed period, shape (T, dof).
+    offsets : numpy.ndarray or None
+        Every axis's friction feedforward magnitude (``options.friction_feedforward``).
+    torques : numpy.ndarray or None
+        ``TRQ_FF`` of every sample: the offset times the sign of the sample's speed (0 at
+        rest), shape (T, dof).
+    """
+
+    leads: np.ndarray | None = None
+    speeds: np.ndarray | None = None
+    offsets: np.ndarray | None = None
+    torques: np.ndarray | None = None
+
+    def recorded(self):
+        """The :class:`RunResult` fields that report it."""
+        return {"accel_leads": None if self.leads is None else self.leads.tolist(),
+                "friction_offsets": None if self.offsets is None else self.offsets.tolist()}
+
+
+def firmware_feedforward(scenario, robot, plan, trajectory, current_full_scale):
+    """The firmware's feedforward of ``trajectory`` (a :class:`FirmwareFeedforward`): each
+    sample's planned speed with the lead of its acceleration, and with
+    ``options.friction_feedforward`` the friction of the direction it moves in."""
+    if scenario.options.feedforward != "firmware":
+        return FirmwareFeedforward()
+    leads = accel_leads(scenario, robot, plan, current_full_scale)
+    speeds = trajectory.feedforward(leads) / plan.timer.speed_hz
+    if not scenario.options.friction_feedforward:
+        return FirmwareFeedforward(leads=leads, speeds=speeds)
+    from .leads import friction_offsets
+
+    offsets = friction_offsets(robot, plan, current_loop=scenario.options.current_loop,
+                               current_full_scale=current_full_scale)
+    return FirmwareFeedforward(leads=leads, speeds=speeds, offsets=offsets,
+                               torques=np.sign(speeds) * offsets)
 
 
 def accel_leads(scenario, robot, plan, current_full_scale):
@@ -602,7 +649,7 @@ def run_cascades(scenario, cascades, trajectory, *, plan=None,
     cascades : sequence
         One per joint, each with the interface of
         :class:`reference.float_controller.FloatCascade` (``reset(position)``,
-        ``pos_tick(position, command, feedforward)``, ``speed_tick(position)`` returning the
+        ``pos_tick(position, command, feedforward, torque)``, ``speed_tick(position)`` returning the
         duty, ``speed``); the position-and-speed cascade only (no current loop).
     trajectory : firmware_model.planner.JointTrajectory
         The planned commands (solved by whatever IK the caller models).
@@ -684,10 +731,9 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascad
     if cascades is None:
         cascades = float_cascades(plan, scenario.gains, feedforward=ff_mode,
                                   ff_gain=scenario.options.feedforward_gain)
-    leads = (accel_leads(scenario, robot, plan, options.current_full_scale)
-             if ff_mode == "firmware" else None)
-    ff_speeds = (trajectory.feedforward(leads) / plan.timer.speed_hz if ff_mode == "firmware"
-                 else np.zeros_like(trajectory.counts))
+    ff = firmware_feedforward(scenario, robot, plan, trajectory, options.current_full_scale)
+    ff_speeds = np.zeros_like(trajectory.counts) if ff.speeds is None else ff.speeds
+    torques = np.zeros_like(trajectory.counts) if ff.torques is None else ff.torques
     scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
     counts0 = np.floor(plant.state.theta_m * scales)
     for c, cascade in zip(counts0, cascades):
@@ -704,8 +750,7 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascad
     duty = np.zeros(robot.dof)
     applied = np.zeros(robot.dof)
     result = RunResult(scenario, options, trajectory, Trace(robot), engine=engine,
-                       clk_freq=plan.clk_freq,
-                       accel_leads=None if leads is None else leads.tolist())
+                       clk_freq=plan.clk_freq, **ff.recorded())
     current_loop = scenario.options.current_loop
     full_scale = options.current_full_scale
     switched = options.modulator == "switched"
@@ -734,7 +779,7 @@ def _run_float(scenario, options, robot, plan, plant, trajectory=None, *, cascad
                         current=state.current, xyz_cmd=_cartesian(robot, trajectory, jprev))
                 for n, cascade in enumerate(cascades):
                     cascade.pos_tick(counts[n], np.rint(trajectory.counts[j][n]),
-                                     ff_speeds[j][n])
+                                     ff_speeds[j][n], torques[j][n])
                 k += 1
             while next_speed < cycle + quantum:
                 for n, cascade in enumerate(cascades):

@@ -19,6 +19,9 @@ def run_summary(result):
         "feedforward_accel_s": result.scenario.options.feedforward_accel_s,
         "feedforward_accel_s_by_joint": (None if result.accel_leads is None else
                                          [round(v, 6) for v in result.accel_leads]),
+        "friction_feedforward": result.scenario.options.friction_feedforward,
+        "friction_offsets_by_joint": (None if result.friction_offsets is None else
+                                      [round(v, 4) for v in result.friction_offsets]),
         "ramp_s": path_ramp(result.scenario),
         "engine": result.engine,
         "clk_freq_hz": result.clk_freq,

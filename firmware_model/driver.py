@@ -524,13 +524,17 @@ class ICDriver:
         p = self._axis(n)
         self.write(p + "POS_LOAD", self._counts(n, "position preset", counts))
 
-    def write_setpoints(self, counts_per_axis, feedforward=None):
+    def write_setpoints(self, counts_per_axis, feedforward=None, *, torque=None):
         """Write one position command per axis (one position-loop sample of a trajectory).
 
         ``feedforward``, one speed per axis in counts per speed period, is written to
         ``FF_CMD`` before each axis's ``POS_CMD``, which the IC takes it with (an axis whose
         source is ``"firmware"`` adds it, times ``FF_GAIN``, to its position loop's output).
-        Every value is checked before the first write, so a bad sample moves no axis.
+        ``torque``, one value per axis in the speed loop's output units (duty counts, or
+        the current reference's ADC counts with the current loop), is written to ``TRQ_FF``
+        likewise, rounded to the nearest (the IC adds it to the speed loop's output in
+        position mode). Every value is checked before the first write, so a bad sample
+        moves no axis.
         """
         values = list(counts_per_axis)
         if len(values) != self.n_axes:
@@ -551,9 +555,24 @@ class ICDriver:
                                                 v))
                 except ValueError as exc:
                     raise DriverError(str(exc)) from None
+        trq_raws = None
+        if torque is not None:
+            values = list(torque)
+            if len(values) != self.n_axes:
+                raise DriverError(f"torque needs {self.n_axes} values (one per axis), "
+                                  f"got {len(values)}")
+            fmt = self.regmap.register("axis0.TRQ_FF").fmt
+            trq_raws = []
+            for n, v in enumerate(values):
+                try:
+                    trq_raws.append(fmt.quantize(f"axis {n} torque feedforward", v))
+                except ValueError as exc:
+                    raise DriverError(str(exc)) from None
         for n, raw in enumerate(raws):
             if ff_raws is not None:
                 self.write(f"axis{n}.FF_CMD", ff_raws[n])
+            if trq_raws is not None:
+                self.write(f"axis{n}.TRQ_FF", trq_raws[n])
             self.write(f"axis{n}.POS_CMD", raw)
 
     # ------------------------------------------------------------------ state

@@ -35,6 +35,8 @@ File layout (TOML; YAML has the same keys)::
     feedforward_gain = 1.0         # FF_GAIN
     feedforward_accel_s = "auto"   # firmware only: s of planned acceleration added, or
                                    # "auto": each axis's speed-loop lag (the default)
+    friction_feedforward = true    # firmware only: TRQ_FF holds the planned direction's
+                                   # Coulomb friction
 
 Trajectory kinds and their keys:
 
@@ -221,6 +223,11 @@ class ScenarioOptions:
         speed-loop lag behind a ramp of its reference plus one position period, from the
         axis's model and gains when the scenario runs (nothing without the firmware's
         feedforward).
+    friction_feedforward : bool
+        With ``feedforward = "firmware"``: the firmware also writes each axis's ``TRQ_FF``
+        with the joint's Coulomb friction in the direction of the planned speed (with its
+        lead), :func:`cosim.leads.friction_offsets` (default True). Nothing in the other
+        modes: the IC has no friction model of its own.
     """
 
     elbow: int = 1
@@ -229,6 +236,7 @@ class ScenarioOptions:
     feedforward: str = "off"
     feedforward_gain: float = 1.0
     feedforward_accel_s: float | str = AUTO_LEAD
+    friction_feedforward: bool = True
 
 
 @dataclass(frozen=True)
@@ -439,7 +447,7 @@ def scenario_from_table(table, path="scenario"):
     trajectory = _trajectory(t.sub("trajectory"), robot)
     o = t.sub("options", {})
     o.only(("elbow", "ik", "current_loop", "feedforward", "feedforward_gain",
-            "feedforward_accel_s"))
+            "feedforward_accel_s", "friction_feedforward"))
     elbow = o.raw("elbow", 1)
     if isinstance(elbow, bool) or not isinstance(elbow, int) or elbow not in (1, -1):
         raise ScenarioError(f"{o.name('elbow')} must be 1 or -1, got {elbow!r}")
@@ -449,7 +457,8 @@ def scenario_from_table(table, path="scenario"):
                               current_loop=o.flag("current_loop", False),
                               feedforward=feedforward,
                               feedforward_gain=_gain(o, "feedforward_gain", 1.0),
-                              feedforward_accel_s=_accel_lead(o, feedforward))
+                              feedforward_accel_s=_accel_lead(o, feedforward),
+                              friction_feedforward=o.flag("friction_feedforward", True))
     return Scenario(
         name=name,
         robot=robot_name,

@@ -246,13 +246,17 @@ class FloatCascade:
         self.duty = 0.0
         self.events = {}
         self._last_command = None
+        self._torque = 0.0
 
-    def pos_tick(self, position, command, feedforward=0.0):
+    def pos_tick(self, position, command, feedforward=0.0, torque=0.0):
         """Position loop on the position sample of this tick, plus the speed feedforward;
         returns the speed reference, counts per speed period.
 
         ``feedforward`` is the firmware's speed, counts per speed period (used with
-        ``feedforward="firmware"``)."""
+        ``feedforward="firmware"``); ``torque`` the torque feedforward taken with the
+        command (``TRQ_FF``, unrounded), added to the speed loop's output from the next
+        speed tick on, the sum clipped to the loop's limit."""
+        self._torque = float(torque)
         step = self.pos_loop.step(command, position)
         if self.feedforward == "ic":
             last = self._last_command
@@ -285,13 +289,14 @@ class FloatCascade:
         self.speed = min(max(raw, self._speed_min), self._speed_max)
         ref = self.speed_ref if speed_ref is None else float(speed_ref)
         step = self.spd_loop.step(ref, self.speed)
+        out, trq_sat = _clip(step.out + self._torque, self.spd_loop.out_limit)
         self.events = {"spd_sat": step.sat, "spd_windup": step.windup,
-                       "spd_overflow": self.speed != raw}
+                       "spd_overflow": self.speed != raw, "ff_sat": trq_sat}
         if self.cur_loop is None:
-            self.duty = step.out
+            self.duty = out
         else:
-            self.current_ref = step.out
-        return step.out
+            self.current_ref = out
+        return out
 
     def current_tick(self, current):
         """Current loop on this PWM period's current sample (ADC counts); returns the duty."""

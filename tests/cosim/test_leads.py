@@ -1,16 +1,20 @@
-"""The firmware feedforward's acceleration lead ``"auto"``: each axis's speed-loop lag plus
-one position period, and what it does to the seed's paths on the IC's arithmetic."""
+"""The firmware feedforward's terms from the axes' models: the acceleration lead ``"auto"``
+(each axis's speed-loop lag plus one position period) and the friction feedforward (each
+joint's Coulomb friction in the speed loop's output units), and what they do to the seed's
+paths on the IC's arithmetic."""
 
 import numpy as np
 import pytest
 
-from cosim.leads import feedforward_leads, joint_inertia
+from cosim.leads import feedforward_leads, friction_offsets, joint_inertia
 from cosim.outputs import summarize
 from cosim.run import accel_leads, run_model
 from dataclasses import replace
 from description.plan import ICPlan
 from description.robot import load_robot
 from firmware_model.scenarios import builtin_scenarios
+from plant import kernel
+from plant.plant import Plant
 from reference import tuning
 
 
@@ -90,3 +94,46 @@ def test_the_line_with_its_default_ramp_and_leads_tracks_within_a_millimetre():
     assert on["max_path_deviation_mm"] < base["max_path_deviation_mm"]
     assert on_result.accel_leads is not None and len(on_result.accel_leads) == 5
     assert off_result.accel_leads is None
+
+
+@pytest.mark.parametrize("current_loop", [False, True])
+def test_friction_offsets_drive_the_plants_coulomb_friction(rvm1, current_loop):
+    """The offset's current (at standstill, through the armature; or read by the current
+    ADC) times the plant's drive-torque constant is the plant's Coulomb friction, joint by
+    joint, gear efficiency included (one joint's is made 0.8 here)."""
+    robot, plan, _ = rvm1
+    joints = list(robot.joints)
+    joints[2] = replace(joints[2], gear_efficiency=0.8)
+    robot = replace(robot, joints=tuple(joints))
+    full_scale = 10.0
+    offsets = friction_offsets(robot, plan, current_loop=current_loop,
+                               current_full_scale=full_scale)
+    plant = Plant(robot)
+    P = plant.P
+    if current_loop:
+        current = offsets / 2047 * full_scale
+    else:
+        vdc = np.array([b.dc_link_voltage for b in plant.bridges])
+        current = offsets / plan.axis.pwm.duty_max * vdc / P[kernel.RESISTANCE]
+    np.testing.assert_allclose(P[kernel.TORQUE] * current, P[kernel.COULOMB], rtol=1e-12)
+    assert np.all(offsets > 0)
+    with pytest.raises(ValueError, match="current_full_scale must be > 0 A"):
+        friction_offsets(robot, plan, current_loop=True)
+
+
+def test_the_circle_turns_back_with_the_friction_feedforward():
+    """The seed's circle on the IC's bit-true models: J1 turns back halfway, where without
+    the friction feedforward Coulomb friction holds it until the speed integrator swings
+    through; with it (the default) the path deviation is below both feedforward off's and
+    the speed feedforward's alone, and every TRQ_FF is within its format."""
+    circle = builtin_scenarios()["circle"]
+    no_friction = replace(circle, options=replace(circle.options, friction_feedforward=False))
+    off = replace(circle, options=replace(circle.options, feedforward="off"))
+    runs = {name: run_model(s) for name, s in
+            (("default", circle), ("no_friction", no_friction), ("off", off))}
+    dev = {name: summarize(r.trace)["max_path_deviation_mm"] for name, r in runs.items()}
+    assert dev["default"] < dev["off"] and dev["default"] < dev["no_friction"] - 0.02, dev
+    assert runs["default"].friction_offsets is not None
+    assert runs["no_friction"].friction_offsets is None and runs["off"].friction_offsets is None
+    for cascade_events in runs["default"].events:
+        assert cascade_events["trq_ff_overflow"] == 0

@@ -5,6 +5,9 @@ import json
 import subprocess
 import sys
 
+from types import SimpleNamespace
+
+import numpy as np
 import pytest
 
 from cosim.report import build_report
@@ -51,3 +54,32 @@ def test_jobs_below_one_are_refused(tmp_path):
     result = subprocess.run([sys.executable, "-m", "cosim.cli", "report", "--jobs", "0",
                              "-o", str(tmp_path)], capture_output=True, text=True)
     assert result.returncode == 2 and "--jobs must be >= 1" in result.stderr
+
+
+def test_the_bound_grows_by_the_friction_feedforwards_rounding_step():
+    """With the friction feedforward each joint's bound takes ``ceil(1 / Ki)`` more counts
+    (a one-count step of the rounded TRQ_FF taken up by the speed integrator), or
+    ``ceil(1 / (Kp Gp))`` without an integrator; nothing with the feedforward off."""
+    from dataclasses import replace
+
+    from cosim.report import _ff_bound_inputs, position_bound
+    from description.plan import ICPlan
+    from description.robot import load_robot
+    from firmware_model.scenarios import AxisGains
+
+    plan = ICPlan.build(robot=load_robot("rvm1"))
+    circle = builtin_scenarios()["circle"]
+    trajectory = SimpleNamespace(counts=np.zeros((3, 5)), dof=5)   # a hold
+    gains = (AxisGains(kp_pos=2.4, kp_spd=3.17, ki_spd=0.05),
+             AxisGains(kp_pos=2.4, kp_spd=3.17, ki_spd=0.01),
+             AxisGains(kp_pos=2.4, kp_spd=3.17, ki_spd=0.0),
+             AxisGains(kp_pos=1.0, kp_spd=0.5, ki_spd=0.0),
+             AxisGains(kp_pos=2.4, kp_spd=3.17, ki_spd=0.05))
+    on = replace(circle, gains=gains)
+    no_friction = replace(on, options=replace(on.options, friction_feedforward=False))
+    with_it = position_bound(trajectory, feedforward=_ff_bound_inputs(on, plan))
+    without = position_bound(trajectory, feedforward=_ff_bound_inputs(no_friction, plan))
+    # Ki = ki * 2**5 output counts per count; Kp Gp = kp_spd * 2**5 * kp_pos * 2**-7.
+    assert list(with_it - without) == [1, 4, 1, 8, 1]
+    off = replace(on, options=replace(on.options, feedforward="off"))
+    assert _ff_bound_inputs(off, plan) is None

@@ -102,6 +102,26 @@ def test_feedforward_accel_is_refused_out_of_range_or_without_the_firmware_feedf
         in result.stderr
 
 
+def test_friction_feedforward_flag_reaches_the_run():
+    """``--friction-feedforward off`` leaves TRQ_FF alone; the default writes each joint's
+    Coulomb friction (in duty counts: a few tenths of a percent of full scale)."""
+    import json
+
+    runs = {}
+    for flag in ("on", "off"):
+        result = cli("run", "ptp", "--controller", "model", "--duration", "0.05",
+                     "--settle", "0", "--friction-feedforward", flag, "--json")
+        assert result.returncode == 0, result.stderr
+        runs[flag] = json.loads(result.stdout)
+    assert runs["off"]["friction_feedforward"] is False
+    assert runs["off"]["friction_offsets_by_joint"] is None
+    offsets = runs["on"]["friction_offsets_by_joint"]
+    assert runs["on"]["friction_feedforward"] is True and len(offsets) == 5
+    assert all(0 < v < 50 for v in offsets)
+    result = cli("run", "ptp", "--friction-feedforward", "maybe")
+    assert result.returncode == 2 and "--friction-feedforward" in result.stderr
+
+
 def test_unknown_scenario_is_an_error():
     result = cli("run", "zigzag")
     assert result.returncode == 2

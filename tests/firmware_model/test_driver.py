@@ -291,6 +291,45 @@ def test_firmware_feedforward_is_taken_with_the_position_command(ic):
     assert state.speed_ref == (p_out + 2 * ff_raw) * 2.0 ** -SPEED_REF_FORMAT.frac_bits
 
 
+def test_torque_feedforward_is_written_rounded_and_checked(driver, ic):
+    fmt = ic.regmap.register("axis0.TRQ_FF").fmt
+    driver.write_setpoints([0, 0, 100, 0, 0], torque=[6.83, -6.5, 0, 0, fmt.max_raw])
+    # To the nearest, halves up (Rounding.NEAREST, as everywhere on the IC).
+    assert [driver.read(f"axis{n}.TRQ_FF") for n in range(5)] == [7, -6, 0, 0, fmt.max_raw]
+    with pytest.raises(DriverError, match=rf"axis 3 torque feedforward = {fmt.max_raw + 1}"
+                                          rf".* does not fit its format {fmt}"):
+        driver.write_setpoints([0] * 5, torque=[0, 0, 0, fmt.max_raw + 1, 0])
+    with pytest.raises(DriverError, match=r"torque needs 5 values \(one per axis\), got 1"):
+        driver.write_setpoints([0] * 5, torque=[0])
+    # A refused sample moved no axis; a write past the format saturates with a cfg fault.
+    assert driver.read("axis2.POS_CMD") == 100
+    driver.clear_faults()
+    driver.write("axis1.TRQ_FF", fmt.max_raw + 5)
+    assert driver.read("axis1.TRQ_FF") == fmt.max_raw
+    assert driver.faults().axes[1] == ("cfg",)
+
+
+def test_torque_feedforward_is_taken_with_the_position_command(ic):
+    """TRQ_FF alone changes nothing; the POS_CMD write after it hands it to the axis, whose
+    duty is then the speed loop's output (0 here: no speed gains) plus it."""
+    with AmaranthEngine(ic) as bus:
+        drv = ICDriver(bus, ic.regmap)
+        drv.configure_axis(0, KP_POS, 0.0, 0.0)
+        drv.set_position(0, 0)
+        drv.enable(0)
+        drv.write("axis0.TRQ_FF", 40)               # not taken: no position command yet
+        bus.run(ic.timer.pos_period)
+        assert drv.read_axis(0).duty == 0
+        drv.write_setpoints([0] * 5, torque=[40, 0, 0, 0, 0])
+        bus.run(ic.timer.pos_period)
+        assert drv.read_axis(0).duty == 40
+        assert drv.read_axis(1).duty == 0
+        drv.write_setpoints([0] * 5, torque=[-ic.axis.pwm.duty_max - 100, 0, 0, 0, 0])
+        bus.run(ic.timer.pos_period)
+        state = drv.read_axis(0)
+    assert state.duty == -ic.axis.pwm.duty_max and "ff_sat" in state.faults
+
+
 def test_preset_and_readout(driver):
     driver.preset_position(1, -4321)
     driver.disable(1)

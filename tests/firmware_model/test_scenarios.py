@@ -182,6 +182,8 @@ def test_toml_file_loads_and_plans(tmp_path, robot):
     (('ik = "float"', 'ik = "float"\nfeedforward = "ic"\nfeedforward_accel_s = 0.01'),
      r"scenario.options.feedforward_accel_s = 0.01 needs scenario.options.feedforward = "
      r"\"firmware\""),
+    (('ik = "float"', 'ik = "float"\nfriction_feedforward = "yes"'),
+     r"scenario.options.friction_feedforward must be"),
 ])
 def test_field_errors_are_named(tmp_path, change, match):
     old, new = change
@@ -259,3 +261,9 @@ def test_feedforward_defaults_to_the_firmware_but_not_for_a_step(tmp_path, built
     sc = load_scenario(write(tmp_path, CUSTOM.replace('ik = "float"', 'ik = "float"\n'
                                                       'feedforward_accel_s = 0.008')))
     assert (sc.options.feedforward, sc.options.feedforward_accel_s) == ("firmware", 0.008)
+    # The friction feedforward is on unless the file turns it off.
+    assert sc.options.friction_feedforward is True
+    assert all(builtins[name].options.friction_feedforward for name in builtins)
+    sc = load_scenario(write(tmp_path, CUSTOM.replace('ik = "float"', 'ik = "float"\n'
+                                                      'friction_feedforward = false')))
+    assert sc.options.friction_feedforward is False

@@ -192,3 +192,27 @@ def test_shared_servo_offsets_reach_the_latencies():
             [plan.axis.pos_loop.latency + 1 + step * k for k in range(3)]
     with pytest.raises(ValueError, match=r"offset must be an integer >= 0 cycles, not -1"):
         FloatCascade(AxisPlan(), *SEED_GAINS, offset=-1)
+
+
+def test_torque_feedforward_equals_the_models_sum_for_whole_offsets():
+    """A whole-count torque feedforward gives the float cascade the bit-true model's duty
+    (the speed loop's output plus it, clipped to the loop's limit), where the loops
+    themselves are exact; the sum's clip is an ff_sat event."""
+    from cosim.model import ModelCascade
+    from firmware_model.scenarios import AxisGains
+
+    axis = AxisPlan()
+    gains = AxisGains(kp_pos=2.0, kp_spd=3.0, ki_spd=0.0)
+    flt = FloatCascade(axis, gains.kp_pos, gains.kp_spd, gains.ki_spd)
+    fix = ModelCascade(axis, gains)
+    limit = axis.spd_loop.out_limit
+    seen_clip = False
+    for k, (position, command, torque) in enumerate(
+            [(0, 0, 9), (4, 10, -9), (8, 40, 0), (20, 300, 500), (30, 300, -limit - 50),
+             (31, 31, 17)]):
+        a = flt.pos_tick(position, command, torque=torque)
+        b = fix.pos_tick(position, command, torque=torque)
+        assert a * 256 == b
+        assert flt.speed_tick(position) == fix.speed_tick(position), k
+        seen_clip |= flt.events["ff_sat"]
+    assert seen_clip and fix.events["ff_sat"] >= 1
