@@ -72,8 +72,7 @@ def feedforward_leads(robot, plan, gains, *, current_full_scale=None):
     -------
     numpy.ndarray, shape (dof,)
     """
-    key = (robot.name, tuple((j.name, j.position_min, j.position_max) for j in robot.joints),
-           repr(robot))
+    key = repr(robot)       # the whole description: links, payload and joint ranges
     if key not in _INERTIA:
         _INERTIA[key] = joint_inertia(robot)
     axis = plan.axis

@@ -32,6 +32,7 @@ Parameters (name: meaning, allowed range):
 ``feedforward``       speed feedforward mode (:data:`FEEDFORWARD_MODES`)
 ``feedforward_gain``  ``FF_GAIN`` of every axis, within :data:`GAIN_FORMAT`
 ``feedforward_accel_s``  s of planned acceleration in the firmware's feedforward, [0, 0.1]
+``friction_feedforward``  ``on`` or ``off``: the firmware's friction feedforward (TRQ_FF)
 ``ramp_s``            s of a line's or a circle's pace ramps, [0, 1] and at most half of its
                       ``move_time_s`` (``trajectory.ramp_s``)
 ``quantum_us``        co-simulation quantum, us, (0, 100]
@@ -162,6 +163,7 @@ PARAMETERS = {
     "feedforward_gain": _GAIN,
     "feedforward_accel_s": _Range(0.0, FEEDFORWARD_ACCEL_MAX_S,
                                   what="s of the planned acceleration, firmware feedforward"),
+    "friction_feedforward": ("on", "off"),
     "ramp_s": _Range(0.0, 1.0, what="s of the pace's ramps, line or circle"),
     "quantum_us": _Range(0.0, 100.0, low_open=True, what="us"),
     "payload_kg": _Range(0.0, 100.0, what="kg"),
@@ -540,6 +542,8 @@ def _scenario_of(point, scenario=None):
         options = replace(options, feedforward_gain=point["feedforward_gain"])
     if "feedforward_accel_s" in point:
         options = replace(options, feedforward_accel_s=point["feedforward_accel_s"])
+    if "friction_feedforward" in point:
+        options = replace(options, friction_feedforward=point["friction_feedforward"] == "on")
     if options.feedforward_accel_s != AUTO_LEAD and options.feedforward_accel_s \
             and options.feedforward != "firmware":
         raise SweepError(f"feedforward_accel_s = {options.feedforward_accel_s:g} needs "

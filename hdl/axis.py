@@ -375,9 +375,11 @@ cur_scale_log2, current_loop, current_limit
         plan = self._plan
         fmt = SPEED_REF_FORMAT
         gain_frac = GAIN_FORMAT.frac_bits
-        # |src| >= 2**(frac + int_bits_of_ref) saturates the term whatever the (non-zero)
-        # gain, so the source is clamped to +/-(2**35 - 1) (36 bits) first without
-        # changing any result.
+        # With the smallest non-zero gain (one LSB, 2**-12) the term is src / 2**12, past
+        # the reference's limit (2**23 - 1) from |src| = 2**35: any |src| >= 2**35
+        # saturates the term whatever the gain, so the source is clamped to
+        # +/-(2**36 - 1) (src_bits = 37 signed bits, one to spare) first without changing
+        # any result.
         src_bits = fmt.width + gain_frac + 1
         tick = self.pos_tick
         source = self.ff_source

@@ -64,7 +64,6 @@ from description.formats import ANGLE_IO_BITS, COUNTS_WIDTH, LENGTH_FORMAT
 from description.robot import POSE_NAMES, load_robot
 
 from .cordic import Cordic, CordicMode, CordicPlan, Sqrt, SqrtPlan, _add_carry
-from .fixed import Q
 
 
 __all__ = ["LENGTH_FORMAT", "ANGLE_IO_BITS", "DEFAULT_ANGLE_BITS", "DEFAULT_ITERATIONS_PER_CYCLE",

@@ -277,7 +277,7 @@ class PWMChannel(Planned, wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        P, dt = self._plan.half_period, self._plan.dead_time
+        P = self._plan.half_period
         carrier = self.carrier
 
         # Ones' complement magnitude: |d| for d >= 0, |d| - 1 for d < 0, so no adder.

@@ -4,7 +4,7 @@ The Nios II (here: :mod:`firmware_model`) reaches everything through the Avalon-
 ``bus``; the map is :class:`description.regmap.RegisterMap`, printed in the README.
 """
 
-from amaranth.hdl import Module, Signal, Cat, Const, Mux
+from amaranth.hdl import Module, Signal, Const, Mux
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 

@@ -37,5 +37,5 @@ def test_a_bad_robot_field_is_a_user_error(tmp_path, capsys):
     assert cli.main(["run", str(scenario), "--json"]) == 2
     out, err = capsys.readouterr()
     assert out == ""
-    assert err == (f"motion-ic run: error: scenario.robot: joints[1].gear_ratio must be > 0, "
-                   f"got -3\n")
+    assert err == ("motion-ic run: error: scenario.robot: joints[1].gear_ratio must be > 0, "
+                   "got -3\n")

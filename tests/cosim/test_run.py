@@ -1,19 +1,16 @@
 """Closed-loop runs: short windows of the seed scenarios, bad input, interruption."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
 import numpy as np
-import pytest
 
 from cosim.run import RunOptions, run_scenario
 from cosim.outputs import summarize
 from firmware_model.scenarios import builtin_scenarios
-from firmware_model.planner import PlannerError
 from description.plan import ICPlan
 
 

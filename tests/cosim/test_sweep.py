@@ -348,3 +348,13 @@ def test_a_ramp_reaches_the_points_trajectory_and_is_checked_against_its_move():
     with pytest.raises(SweepError, match=r"ramp_s = 0.3 must be at most half of the "
                                          r"scenario's move_time_s \(0.5 s\)"):
         _scenario_of({**points[0], "ramp_s": 0.3})
+
+
+def test_friction_feedforward_is_a_named_choice_that_reaches_the_points_scenario():
+    from cosim.sweep import _scenario_of
+
+    points = design_points(grid(friction_feedforward=["on", "off"]))
+    assert [_scenario_of(p).options.friction_feedforward for p in points] == [True, False]
+    with pytest.raises(SweepError, match=r"friction_feedforward.* must be one of on, off, "
+                                         r"got 'yes'"):
+        design_points(grid(friction_feedforward=["on", "yes"]))

@@ -5,7 +5,6 @@ import pytest
 
 from reference.kinematics import forward
 from hdl.models.ik import encode_pose, solve_raw
-from description.regmap import AXIS_MODES
 from hdl.top import MotionIC
 
 from bus_bench import run

@@ -65,7 +65,7 @@ def test_following_error_trips_after_its_time_over_the_limit(ferr_time):
         await _command(ctx, axis, -limit - 1)
         ticks = 0
         while not ctx.get(axis.fault) & FOLLOWING:
-            fault = await _tick(ctx, axis)
+            await _tick(ctx, axis)
             ticks += 1
             assert ticks <= 10
         seen["ticks"] = ticks
