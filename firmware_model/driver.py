@@ -541,39 +541,30 @@ class ICDriver:
             raise DriverError(f"write_setpoints needs {self.n_axes} values (one per axis), "
                               f"got {len(values)}")
         raws = [self._counts(n, "position command", c) for n, c in enumerate(values)]
-        ff_raws = None
-        if feedforward is not None:
-            speeds = list(feedforward)
-            if len(speeds) != self.n_axes:
-                raise DriverError(f"feedforward needs {self.n_axes} values (one per axis), "
-                                  f"got {len(speeds)}")
-            fmt = self.regmap.register("axis0.FF_CMD").fmt
-            ff_raws = []
-            for n, v in enumerate(speeds):
-                try:
-                    ff_raws.append(fmt.quantize(f"axis {n} feedforward (counts/speed period)",
-                                                v))
-                except ValueError as exc:
-                    raise DriverError(str(exc)) from None
-        trq_raws = None
-        if torque is not None:
-            values = list(torque)
-            if len(values) != self.n_axes:
-                raise DriverError(f"torque needs {self.n_axes} values (one per axis), "
-                                  f"got {len(values)}")
-            fmt = self.regmap.register("axis0.TRQ_FF").fmt
-            trq_raws = []
-            for n, v in enumerate(values):
-                try:
-                    trq_raws.append(fmt.quantize(f"axis {n} torque feedforward", v))
-                except ValueError as exc:
-                    raise DriverError(str(exc)) from None
+        ff_raws = self._per_axis_raws("feedforward", feedforward, "FF_CMD",
+                                      "feedforward (counts/speed period)")
+        trq_raws = self._per_axis_raws("torque", torque, "TRQ_FF", "torque feedforward")
         for n, raw in enumerate(raws):
             if ff_raws is not None:
                 self.write(f"axis{n}.FF_CMD", ff_raws[n])
             if trq_raws is not None:
                 self.write(f"axis{n}.TRQ_FF", trq_raws[n])
             self.write(f"axis{n}.POS_CMD", raw)
+
+    def _per_axis_raws(self, name, values, register, what):
+        """One value per axis rounded to ``register``'s format (None for None), or a
+        :class:`DriverError` naming the axis and the format."""
+        if values is None:
+            return None
+        values = list(values)
+        if len(values) != self.n_axes:
+            raise DriverError(f"{name} needs {self.n_axes} values (one per axis), "
+                              f"got {len(values)}")
+        fmt = self.regmap.register(f"axis0.{register}").fmt
+        try:
+            return [fmt.quantize(f"axis {n} {what}", v) for n, v in enumerate(values)]
+        except ValueError as exc:
+            raise DriverError(str(exc)) from None
 
     # ------------------------------------------------------------------ state
     def read_axis(self, n):
