@@ -339,8 +339,9 @@ cur_scale_log2, current_loop, current_limit
         """The speed loop's output with the torque feedforward: ``clip(out + offset)`` to the
         loop's output limit, where ``offset`` is ``trq_ff`` in position mode (0 in the other
         modes and while the loop is reset), taken when the loop's output takes a new value,
-        so that the sum changes once per evaluation, in the cycle the output does. A clipped
-        sum raises the ``ff_sat`` event with the evaluation. Returns the sum and the event.
+        so that the sum changes once per evaluation, in the cycle the output does (a reset
+        clears it with the output, at the next edge). A clipped sum raises the ``ff_sat``
+        event with the evaluation. Returns the sum and the event.
         """
         limit = self._plan.spd_loop.out_limit
         width = len(self.trq_ff)
@@ -350,7 +351,10 @@ cur_scale_log2, current_loop, current_limit
             m.d.sync += held.eq(offset_now)
         with m.If(reset):
             m.d.sync += held.eq(0)
-        offset = Mux(spd_loop.valid & ~reset, offset_now, held)
+        # The reset is not in this path (it comes from the trip logic through the enable):
+        # the loop's output and ``held`` are cleared by it at the next edge, so the sum is
+        # 0 from the cycle after a reset on, as the loop's own output.
+        offset = Mux(spd_loop.valid, offset_now, held)
         total = Signal(signed(max(width, len(spd_loop.out)) + 1), name="trq_ff_total")
         m.d.comb += total.eq(spd_loop.out + offset)
         high, low = total > limit, total < -limit
