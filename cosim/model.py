@@ -49,7 +49,6 @@ class ModelCascade:
         self.events = Counter()
         self._speed_fmt = axis.speed_estimator.speed_format
         self._trq_format = axis.pwm.duty_format
-        self.trq_ff = 0
         if probe is not None:
             record = probe("")
             names = {"ff_src": "ff.src", "ff_term": "ff.term", "ff_total": "ff.total",
