@@ -671,6 +671,13 @@ class AxisPlan:
         return self.pos_loop.latency + (2 if self.pipelined else 1)
 
     @property
+    def spd_out_latency(self):
+        """Cycles from the speed loop's strobe to its output with the torque feedforward
+        (``TRQ_FF``): the loop's latency, and one for the sum's register when
+        :attr:`pipelined`."""
+        return self.spd_loop.latency + (1 if self.pipelined else 0)
+
+    @property
     def ff_delta_shift(self):
         """Left shift that turns a position command's difference per position tick (counts)
         into the speed-reference format (counts per speed period, ``SPEED_REF_FORMAT``'s

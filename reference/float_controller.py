@@ -218,7 +218,7 @@ class FloatCascade:
     @property
     def speed_latency(self):
         """Cycles from a speed tick to the gateware's new speed-loop output."""
-        return self._axis.speed_estimator.latency + self._axis.spd_loop.latency + self._offset
+        return self._axis.speed_estimator.latency + self._axis.spd_out_latency + self._offset
 
     @property
     def position_latency(self):

@@ -70,7 +70,7 @@ async def cascade_matches_model(dut):
         dut.speed_tick.value = 1
         await cycles(dut, 1)
         dut.speed_tick.value = 0
-        await cycles(dut, 1 + axis.spd_loop.latency + 1)
+        await cycles(dut, 1 + axis.plan.spd_out_latency + 1)
         got = (dut.speed.value.to_signed(), dut.speed_ref.value.to_signed(),
                dut.duty.value.to_signed())
         w = want[k]

@@ -50,7 +50,7 @@ def run_program(axis, program):
             await ctx.tick().repeat(settle_cycles(axis))
             assert ctx.get(axis.position) == step["position"]
             await pulse(ctx, axis.pos_tick, axis.plan.speed_ref_latency + 1)
-            await pulse(ctx, axis.speed_tick, 1 + axis.spd_loop.latency + 1)
+            await pulse(ctx, axis.speed_tick, 1 + axis.plan.spd_out_latency + 1)
             got.append((ctx.get(axis.speed), ctx.get(axis.speed_ref), ctx.get(axis.duty)))
 
     sim = Simulator(axis)
@@ -293,7 +293,7 @@ def test_current_loop_cascade_bit_exact():
             if period % 8 == 0:
                 spd_cmd = rng.randint(-(30 << 8), 30 << 8)
                 ctx.set(axis.spd_cmd, spd_cmd)
-                await pulse(ctx, axis.speed_tick, 1 + axis.spd_loop.latency + 1)
+                await pulse(ctx, axis.speed_tick, 1 + axis.plan.spd_out_latency + 1)
                 cur_ref = spd.step(spd_cmd, 0, kp_s, ki_s).out   # the encoder stands still
                 assert ctx.get(axis.cur_ref) == cur_ref
             current = max(-2048, min(2047, cur_ref + rng.randint(-600, 600)))
@@ -348,25 +348,30 @@ def test_symmetric_clip_on_bits_is_the_two_comparisons():
                                                    (50e6, True)])
 def test_torque_feedforward_adds_to_the_speed_loop_output_and_saturates(clk_freq, current_loop):
     """In position mode TRQ_FF adds to the speed loop's output (the duty, or with the
-    current loop the current reference), changing in the very cycle the loop's output does;
-    a sum past the loop's limit is clipped to it and raises the sticky ff_sat; the other
-    modes do not take it."""
+    current loop the current reference), changing in the very cycle the loop's output does
+    (the 100 MHz build: one cycle later, the sum registered); a sum past the loop's limit is
+    clipped to it and raises the sticky ff_sat; the other modes do not take it."""
     axis = Axis(clk_freq, qep_filter=1, current_loop=current_loop)
     limit = axis.plan.spd_loop.out_limit
     out = axis.cur_ref if current_loop else axis.duty
     ff_sat = 1 << FAULT_BIT["ff_sat"]
     kp = GAIN_FORMAT.quantize("kp", 1.0)
 
+    # The cycle after the loop's ``valid`` in which the sum changes.
+    lag = axis.plan.spd_out_latency - axis.plan.spd_loop.latency
+    assert lag == (1 if clk_freq > 50e6 else 0)
+
     async def speed_eval(ctx):
         """A speed tick; returns the output each cycle until the loop's result is out and
-        the cycle in which ``valid`` pulsed."""
+        the cycle in which the sum changes (``valid``, plus the register's cycle in the
+        100 MHz build)."""
         ctx.set(axis.speed_tick, 1)
         await ctx.tick()
         ctx.set(axis.speed_tick, 0)
         seen, valid_at = [], None
-        for k in range(axis.speed_estimator.latency + axis.spd_loop.latency + 3):
+        for k in range(axis.speed_estimator.latency + axis.plan.spd_out_latency + 3):
             if ctx.get(axis.spd_loop.valid):
-                valid_at = k
+                valid_at = k + lag
             seen.append(ctx.get(out))
             await ctx.tick()
         return seen, valid_at

@@ -172,7 +172,7 @@ def _run_group(group, programs):
                 for axis in axes:
                     ctx.set(getattr(axis, signal), 0)
                 latency = (first.pos_loop.latency if signal == "pos_tick"
-                           else 1 + first.spd_loop.latency)
+                           else 1 + first.plan.spd_out_latency)
                 await ctx.tick().repeat(latency + n)
             for k, axis in enumerate(axes):
                 got[k].append((ctx.get(axis.speed), ctx.get(axis.speed_ref),
@@ -262,7 +262,7 @@ def test_shared_current_loops_bit_exact_on_every_axis(clk_freq):
                 await ctx.tick()
                 for axis in axes:
                     ctx.set(axis.speed_tick, 0)
-                await ctx.tick().repeat(1 + plan.spd_loop.latency + len(axes))
+                await ctx.tick().repeat(1 + plan.spd_out_latency + len(axes))
                 for k, axis in enumerate(axes):
                     assert ctx.get(axis.cur_ref) == cur_ref[k], f"axis {k} period {period}"
             currents = [max(-2048, min(2047, cur_ref[k] + rng.randint(-600, 600)))
