@@ -341,7 +341,7 @@ cur_scale_log2, current_loop, current_limit
         modes and while the loop is reset), taken when the loop's output takes a new value,
         so that the sum changes once per evaluation, in the cycle the output does (a reset
         clears it with the output, at the next edge); in the :attr:`~AxisPlan.pipelined`
-        build one cycle later, registered. A clipped sum raises the ``ff_sat`` event with
+        build two cycles later (the sum and its clip each registered). A clipped sum raises the ``ff_sat`` event with
         the evaluation. Returns the sum and the event.
         """
         limit = self._plan.spd_loop.out_limit
@@ -350,18 +350,22 @@ cur_scale_log2, current_loop, current_limit
         out = Signal(signed(len(spd_loop.out)), name="spd_out")
         if self._plan.pipelined:
             # The 100 MHz build: the sum registered in the cycle the loop's output appears
-            # (out one cycle later, :attr:`description.plan.AxisPlan.spd_out_latency`), so
-            # that the mode's selection, the adder and the clip are not one path with the
-            # duty's selection and the stall check after them.
+            # and clipped a cycle later, the result registered again (out two cycles after
+            # the loop's, :attr:`description.plan.AxisPlan.spd_out_latency`), so that the
+            # mode's selection, the adder, the clip's comparisons and the duty's selection
+            # with the stall check after it are not one path.
             total = Signal(signed(max(width, len(spd_loop.out)) + 1), name="trq_ff_total")
-            m.d.comb += total.eq(spd_loop.out + offset_now)
+            ready = Signal(name="trq_ff_total_valid")
+            m.d.sync += ready.eq(spd_loop.valid & ~reset)
+            with m.If(spd_loop.valid):
+                m.d.sync += total.eq(spd_loop.out + offset_now)
             high, low = total > limit, total < -limit
             event = Signal(name="trq_ff_sat_event")
-            m.d.sync += event.eq(spd_loop.valid & ~reset & (high | low))
-            with m.If(spd_loop.valid):
+            m.d.sync += event.eq(ready & (high | low))
+            with m.If(ready):
                 m.d.sync += out.eq(Mux(high, limit, Mux(low, -limit, total)))
             with m.If(reset):
-                m.d.sync += [out.eq(0), event.eq(0)]
+                m.d.sync += [total.eq(0), ready.eq(0), out.eq(0), event.eq(0)]
             return out, event
         held = Signal(signed(width), name="trq_ff_held")
         with m.If(spd_loop.valid):

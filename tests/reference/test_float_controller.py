@@ -142,10 +142,10 @@ def test_limits_and_gains_come_from_the_axis():
     assert cascade.pos_loop.kp == kp_pos * 2.0 ** axis.pos_loop.scale_log2
     assert cascade.spd_loop.out_limit == axis.spd_loop.out_limit
     assert cascade.speed_latency == axis.speed_estimator.latency + axis.spd_loop.latency
-    # The 100 MHz build registers the torque feedforward's sum: one cycle more.
+    # The 100 MHz build registers the torque feedforward's sum and its clip: two more.
     fast = AxisPlan(100e6)
     assert FloatCascade(fast, *SEED_GAINS).speed_latency == \
-        fast.speed_estimator.latency + fast.spd_loop.latency + 1
+        fast.speed_estimator.latency + fast.spd_loop.latency + 2
     fmt = axis.pos_loop
     far = 1e12
     assert cascade.pos_tick(0.0, far) == fmt.out_limit * 2.0 ** -fmt.out_frac_bits
