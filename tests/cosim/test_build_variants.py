@@ -48,3 +48,52 @@ def test_profile_guided_build_when_asked_and_by_default_outside_the_suite(monkey
             logs[pgo] = (engine.library.parent / "build.log").read_text()
     assert "-fprofile-use" in logs[True] and "training run" in logs[True]
     assert "-fprofile" not in logs[None]
+
+
+def test_verilog_of_a_plan_is_cached_by_plan_and_gateware_source(monkeypatch, tmp_path):
+    """The IC's Verilog is converted once per plan and gateware source: a second build
+    reads the text the first wrote; another plan, or a changed source, converts again; an IC
+    given as an elaboratable is converted as it is."""
+    from cosim.engines import build as build_module
+    from hdl.top import MotionIC, MotionICWithoutIK
+
+    plan = ICPlan.build(robot="scara")
+    first = _build_plan(plan, trace=False, opt="-O3", cache_dir=tmp_path)[0]
+    written = sorted(p.name for p in (tmp_path / "verilog").iterdir())
+    assert len(written) == 2 and not any(name.endswith(".tmp") for name in written)
+    fresh = convert_with_header(Design("motion_ic", MotionICWithoutIK(plan), plan.parameters),
+                                command=build_module._COMMAND)
+    assert first["motion_ic"] == fresh
+
+    converted = []
+    real = build_module.convert_with_header
+
+    def counting(design, **kwargs):
+        converted.append(design.name)
+        return real(design, **kwargs)
+
+    monkeypatch.setattr(build_module, "convert_with_header", counting)
+    again = _build_plan(plan, trace=False, opt="-O3", cache_dir=tmp_path)[0]
+    assert again == first and converted == []
+    # A trace build keeps the IC whole: a module of its own in the cache.
+    _build_plan(plan, trace=True, opt="-O3", cache_dir=tmp_path)
+    assert converted == ["motion_ic"]
+    other = ICPlan.build(robot="scara", ik_variant="folded")
+    _build_plan(other, trace=False, opt="-O3", cache_dir=tmp_path)
+    assert converted == ["motion_ic", "motion_ic", "motion_ic_ik"]
+    monkeypatch.setattr(build_module, "_gateware_digest", lambda: "edited source")
+    _build_plan(plan, trace=False, opt="-O3", cache_dir=tmp_path)
+    assert converted[3:] == ["motion_ic", "motion_ic_ik"]
+    _build_plan(MotionIC(plan=plan), trace=True, opt="-O3", cache_dir=tmp_path)
+    _build_plan(MotionIC(plan=plan), trace=True, opt="-O3", cache_dir=tmp_path)
+    assert converted[5:] == ["motion_ic", "motion_ic"]
+    # The digest covers the gateware's source files.
+    monkeypatch.undo()
+    digest = build_module._gateware_digest()
+    assert isinstance(digest, str) and len(digest) == 64
+    monkeypatch.setenv("AMARANTH_USE_YOSYS", "system")
+    build_module._gateware_digest.cache_clear()
+    try:
+        assert build_module._gateware_digest() is None
+    finally:
+        build_module._gateware_digest.cache_clear()
