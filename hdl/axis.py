@@ -401,9 +401,11 @@ cur_scale_log2, current_loop, current_limit
         gain_frac = GAIN_FORMAT.frac_bits
         # With the smallest non-zero gain (one LSB, 2**-12) the term is src / 2**12, past
         # the reference's limit (2**23 - 1) from |src| = 2**35: any |src| >= 2**35
-        # saturates the term whatever the gain, so the source is clamped to
-        # +/-(2**36 - 1) (src_bits = 37 signed bits, one to spare) first without changing
-        # any result.
+        # saturates the term whatever the non-zero gain. So the product takes the source's
+        # low src_bits = 37 bits (signed, one to spare), and a source that does not fit
+        # them forces the term's clip to its sign's limit unless the gain is 0 (then the
+        # term is 0, the product of any source): the results of the source clamped to
+        # 37 bits, without a 37-bit multiplexer.
         src_bits = fmt.width + gain_frac + 1
         tick = self.pos_tick
         source = self.ff_source
@@ -415,6 +417,8 @@ cur_scale_log2, current_loop, current_limit
         wanted = Mux(source == FF_SOURCES["ic"], delta,
                      Mux(source == FF_SOURCES["firmware"], self.ff_cmd, 0))
         src = Signal(signed(src_bits), name="ff_src")
+        src_over = Signal(name="ff_src_over")       # the source does not fit src_bits
+        src_negative = Signal(name="ff_src_negative")
         on = Signal(name="ff_on")
         with m.If(tick):
             m.d.sync += [
@@ -433,8 +437,10 @@ cur_scale_log2, current_loop, current_limit
             wanted, when = wanted_r, clamp_now
         else:
             when = tick
+        top = wanted[src_bits - 1:]
         with m.If(when):
-            m.d.sync += src.eq(_clip_symmetric(wanted, src_bits)[0])
+            m.d.sync += [src.eq(wanted[:src_bits].as_signed()),
+                         src_over.eq(~(top.all() | ~top.any())), src_negative.eq(wanted[-1])]
         with m.If(pos_reset):
             m.d.sync += live.eq(0)
 
@@ -471,7 +477,11 @@ cur_scale_log2, current_loop, current_limit
             rounded_r = Signal(signed(product_bits - gain_frac + 1), name="ff_rounded")
             m.d.sync += rounded_r.eq(rounded)
             rounded = rounded_r
-        term_value, term_over = _clip_symmetric(rounded, fmt.width)
+        # (The source and its flags hold from their tick on, as the gain does: by the time
+        # the loop's output takes the term, every stage has taken them.)
+        forced = src_over & gain.any()
+        term_value, term_over = _clip_symmetric(rounded, fmt.width, force=forced,
+                                                force_negative=src_negative)
         m.d.sync += [term.eq(term_value), term_clip.eq(on & term_over)]
 
         # The sum with the loop's new output, in the cycle that output appears (pipelined:
@@ -549,18 +559,23 @@ cur_scale_log2, current_loop, current_limit
         m.d.comb += events.stall.eq(stall)
 
 
-def _clip_symmetric(value, width):
+def _clip_symmetric(value, width, *, force=None, force_negative=None):
     """``clip(value, -L, L)`` with ``L = 2**(width - 1) - 1`` for a signed ``value`` wider
     than ``width`` bits, and whether it clipped: ``(clipped, over)``, ``clipped`` of
     ``width`` signed bits. Tested on bits, not with two comparators of the input's width:
     above ``L`` when non-negative with a bit from ``width - 1`` up set; below ``-L`` when
-    negative with one of them clear, or exactly ``-2**(width - 1)``."""
+    negative with one of them clear, or exactly ``-2**(width - 1)``. With ``force`` set the
+    result is ``-L`` if ``force_negative`` else ``L``, clipped, whatever ``value`` is (the
+    same two selections, their select signals widened)."""
     value = Value.cast(value)
     assert value.shape().signed and len(value) > width
     keep = width - 1
     sign, upper = value[-1], value[keep:]
     high = ~sign & upper.any()
     low = sign & (~upper.all() | ~value[:keep].any())
+    if force is not None:
+        high = Mux(force, ~force_negative, high)
+        low = low | (force & force_negative)
     limit = (1 << keep) - 1
     clipped = Mux(high, limit, Mux(low, -limit, value[:width].as_signed()))
     return clipped, high | low

@@ -180,6 +180,12 @@ def test_feedforward_product_over_the_source_range(clk_freq):
                            min(GAIN_FORMAT.max_raw, inside + 1)])
         top += src >= 1 << 34 and gain * src < limit << GAIN_FORMAT.frac_bits
         steps.append((cmd, gain))
+    # Sources at the gateware's 37 bits and just past them (a difference of 2**29 counts
+    # is 2**36 after the shift), either sign, with a gain of 0, one LSB and the largest.
+    edge = 1 << (36 - plan.ff_delta_shift)
+    for delta in (edge - 1, -(edge - 1), edge, -edge, 3 * edge, -3 * edge):
+        for gain in (0, 1, GAIN_FORMAT.max_raw):
+            steps += [(0, 0), (delta, gain)]
     wait = plan.speed_ref_latency + 1
     got, want = [], []
 
