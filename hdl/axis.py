@@ -590,8 +590,14 @@ def _ones_magnitude(value):
 
 def _over(value, limit):
     """``|value| > limit`` for a signed ``value`` and an unsigned ``limit``, as one
-    comparator (:func:`_ones_magnitude`)."""
-    return _ones_magnitude(value) > Cat(Const(0, 1), limit)
+    comparator (:func:`_ones_magnitude`) as wide as the limit, and for a value wider than
+    the limit whether any of the magnitude's bits above the limit's is set."""
+    magnitude, limit = _ones_magnitude(value), Value.cast(limit)
+    width = len(limit) + 1
+    low = magnitude[:width] > Cat(Const(0, 1), limit)
+    if len(magnitude) <= width:
+        return low
+    return magnitude[width:].any() | low
 
 
 class StickyFaults(wiring.Component):

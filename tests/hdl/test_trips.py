@@ -207,3 +207,29 @@ def test_overcurrent_trips_on_the_first_sample_over_the_limit():
 
     _sim(axis, bench)
     assert seen == [0, 0, 0, OVERCURRENT | TRIPPED, 0]
+
+
+@pytest.mark.parametrize("value_bits,limit_bits", [(6, 3), (4, 4), (3, 5), (7, 2)])
+def test_over_is_the_magnitude_above_the_limit_for_every_width(value_bits, limit_bits):
+    """The trips' ``|value| > limit``, for values wider, as wide and narrower than the limit,
+    every value and limit."""
+    from amaranth import Module, Signal, signed
+    from hdl.axis import _over
+
+    value, limit, over = Signal(signed(value_bits)), Signal(limit_bits), Signal()
+    m = Module()
+    m.d.comb += over.eq(_over(value, limit))
+    wrong = []
+
+    async def bench(ctx):
+        for v in range(-(1 << (value_bits - 1)), 1 << (value_bits - 1)):
+            for lim in range(1 << limit_bits):
+                ctx.set(value, v)
+                ctx.set(limit, lim)
+                if ctx.get(over) != (abs(v) > lim):
+                    wrong.append((v, lim))
+
+    sim = Simulator(m)
+    sim.add_testbench(bench)
+    sim.run()
+    assert wrong == []
