@@ -538,7 +538,8 @@ cur_scale_log2, current_loop, current_limit
         # The decision is registered: the fault follows one cycle after the tick, and
         # neither the count's comparison nor the trip's OR lengthens the other's path.
         following = Signal(name="following_event")
-        m.d.sync += following.eq(tick & ferr_over & (ferr_next >= self.ferr_time))
+        m.d.sync += following.eq(tick & ferr_over & self._reached(m, ferr_next, self.ferr_time,
+                                                                  "ferr"))
         m.d.comb += events.following.eq(following)
 
         # Stall: the duty at a limit and the measured speed at most one count per speed
@@ -555,8 +556,22 @@ cur_scale_log2, current_loop, current_limit
         with m.If(tick):
             m.d.sync += stall_run.eq(Mux(stalled, stall_next, 0))
         stall = Signal(name="stall_event")
-        m.d.sync += stall.eq(tick & stalled & (stall_next >= self.stall_time))
+        m.d.sync += stall.eq(tick & stalled & self._reached(m, stall_next, self.stall_time,
+                                                            "stall"))
         m.d.comb += events.stall.eq(stall)
+
+    def _reached(self, m, count_next, time, name):
+        """``count_next >= time``, a trip count's next value against its time. In the
+        :attr:`~AxisPlan.pipelined` build the comparison is registered, so that the count's
+        increment and the comparison are not one path into the event: the count changes
+        only on a tick, so the cycle before a tick compares the same count (and a time
+        written in the very cycle before a tick counts from the next tick on)."""
+        reached = count_next >= time
+        if not self._plan.pipelined:
+            return reached
+        registered = Signal(name=f"{name}_reached")
+        m.d.sync += registered.eq(reached)
+        return registered
 
 
 def _clip_symmetric(value, width, *, force=None, force_negative=None):

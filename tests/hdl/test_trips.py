@@ -44,9 +44,10 @@ async def _step_encoder(ctx, axis, count, step=1):
     return count
 
 
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
 @pytest.mark.parametrize("ferr_time", [0, 1, 3])
-def test_following_error_trips_after_its_time_over_the_limit(ferr_time):
-    axis = Axis(qep_filter=1)
+def test_following_error_trips_after_its_time_over_the_limit(ferr_time, clk_freq):
+    axis = Axis(clk_freq, qep_filter=1)
     limit = 100
     seen = {}
 
@@ -78,8 +79,9 @@ def test_following_error_trips_after_its_time_over_the_limit(ferr_time):
     assert seen["tripped"] and not seen["running"] and seen["gates"] == 0
 
 
-def test_following_error_count_restarts_when_the_error_is_back_in():
-    axis = Axis(qep_filter=1)
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
+def test_following_error_count_restarts_when_the_error_is_back_in(clk_freq):
+    axis = Axis(clk_freq, qep_filter=1)
     seen = []
 
     async def bench(ctx):
@@ -126,9 +128,10 @@ async def _speed_tick(ctx, axis):
     await ctx.tick().repeat(axis.speed_estimator.latency + 1)
 
 
+@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
 @pytest.mark.parametrize("sign", [1, -1])
-def test_stall_trips_on_saturated_duty_with_the_speed_at_most_one_count(sign):
-    axis = Axis(qep_filter=1)
+def test_stall_trips_on_saturated_duty_with_the_speed_at_most_one_count(sign, clk_freq):
+    axis = Axis(clk_freq, qep_filter=1)
     duty_max = axis.pwm.duty_max
     seen = {}
 
