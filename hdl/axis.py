@@ -341,8 +341,8 @@ cur_scale_log2, current_loop, current_limit
         modes and while the loop is reset), taken when the loop's output takes a new value,
         so that the sum changes once per evaluation, in the cycle the output does (a reset
         clears it with the output, at the next edge); in the :attr:`~AxisPlan.pipelined`
-        build two cycles later (the sum and its clip each registered). A clipped sum raises the ``ff_sat`` event with
-        the evaluation. Returns the sum and the event.
+        build two cycles later (the sum and its clip each registered). A clipped sum raises
+        the ``ff_sat`` event with the evaluation. Returns the sum and the event.
         """
         limit = self._plan.spd_loop.out_limit
         width = len(self.trq_ff)
