@@ -20,7 +20,8 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
-from .fixed import Rounding, hdl_shift_round
+from .feedforward import FeedforwardTerms, clip_symmetric as _clip_symmetric, \
+    feedforward_signature, source_width
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
 from .qep import QEP
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
@@ -50,13 +51,17 @@ cur_scale_log2, current_loop, current_limit
         The whole configuration at once (what :class:`hdl.top.MotionIC` passes); the
         parameters above are then not used. Every sub-block is built from its part of it.
     shared : bool
-        Leave out what the IC's axes share: the loops' datapaths and the PWM carrier. The
-        axis then drives one port per loop (``pos_link``, ``spd_link``, ``cur_link``, each
-        :func:`hdl.loops.loop_signature` flipped) that the IC connects to the
-        :class:`hdl.loops.SharedLoops` serving all its axes, and takes its carrier on the
-        port ``carrier`` (:class:`hdl.pwm.CarrierSignature` flipped) from the one
+        Leave out what the IC's axes share: the loops' datapaths, the speed feedforward
+        term's datapath and the PWM carrier. The axis then drives one port per loop
+        (``pos_link``, ``spd_link``, ``cur_link``, each :func:`hdl.loops.loop_signature`
+        flipped) that the IC connects to the :class:`hdl.loops.SharedLoops` serving all its
+        axes, and one for its feedforward term (``ff_link``,
+        :func:`hdl.feedforward.feedforward_signature` flipped) that it connects to the
+        :class:`hdl.feedforward.FeedforwardTerms` of all its axes; it takes its carrier on
+        the port ``carrier`` (:class:`hdl.pwm.CarrierSignature` flipped) from the one
         :class:`hdl.pwm.Carrier`; its PWM is a :class:`hdl.pwm.PWMChannel`. False (the
-        default) gives the axis a :class:`hdl.loops.PI` per loop and a whole
+        default) gives the axis a :class:`hdl.loops.PI` per loop, a
+        :class:`hdl.feedforward.FeedforwardTerms` of its own and a whole
         :class:`hdl.pwm.PWM`.
 
     Members
@@ -117,6 +122,8 @@ cur_scale_log2, current_loop, current_limit
         self._qep = QEP(plan=plan.qep)
         self._speed = SpeedEstimator(plan=plan.speed_estimator)
         self._shared = shared = bool(shared)
+        # The feedforward term's datapath: the axis's own, or (shared) outside.
+        self._ff = None if shared else FeedforwardTerms(plan=plan, n=1)
         if shared:
             # The loops' facts (shift, limits, latency) still read as the axis's own.
             self._pos_loop, self._spd_loop = plan.pos_loop, plan.spd_loop
@@ -162,6 +169,7 @@ cur_scale_log2, current_loop, current_limit
             ports["carrier"] = In(CarrierSignature(plan.pwm))
             ports["pos_link"] = In(loop_signature(plan.pos_loop))
             ports["spd_link"] = In(loop_signature(plan.spd_loop))
+            ports["ff_link"] = In(feedforward_signature(plan))
             if current_loop:
                 ports["cur_link"] = In(loop_signature(plan.cur_loop))
         super().__init__(ports)
@@ -398,91 +406,33 @@ cur_scale_log2, current_loop, current_limit
         """
         plan = self._plan
         fmt = SPEED_REF_FORMAT
-        gain_frac = GAIN_FORMAT.frac_bits
-        # With the smallest non-zero gain (one LSB, 2**-12) the term is src / 2**12, past
-        # the reference's limit (2**23 - 1) from |src| = 2**35: any |src| >= 2**35
-        # saturates the term whatever the non-zero gain. So the product takes the source's
-        # low src_bits = 37 bits (signed, one to spare), and a source that does not fit
-        # them forces the term's clip to its sign's limit unless the gain is 0 (then the
-        # term is 0, the product of any source): the results of the source clamped to
-        # 37 bits, without a 37-bit multiplexer.
-        src_bits = fmt.width + gain_frac + 1
         tick = self.pos_tick
         source = self.ff_source
         live = Signal(name="ff_live")           # the last tick's loop was closed
         previous = Signal(POSITION_FORMAT.shape, name="ff_previous_cmd")
-        delta = Signal(signed(POSITION_FORMAT.width + 1 + plan.ff_delta_shift),
-                       name="ff_delta")
+        delta = Signal(signed(source_width(plan)), name="ff_delta")
         m.d.comb += delta.eq(Mux(live, self.pos_cmd - previous, 0) << plan.ff_delta_shift)
         wanted = Mux(source == FF_SOURCES["ic"], delta,
                      Mux(source == FF_SOURCES["firmware"], self.ff_cmd, 0))
-        src = Signal(signed(src_bits), name="ff_src")
-        src_over = Signal(name="ff_src_over")       # the source does not fit src_bits
-        src_negative = Signal(name="ff_src_negative")
         on = Signal(name="ff_on")
+        # The source and the gain as they are at the tick, held until the next: the term's
+        # datapath (:class:`hdl.feedforward.FeedforwardTerms`, shared by the axes or the
+        # axis's own) takes them when it takes the axis, and has the term out when the
+        # position loop's output is.
+        link = self.ff_link if self._shared else self._ff.ch[0]
         with m.If(tick):
             m.d.sync += [
                 on.eq(source != FF_SOURCES["off"]),
                 previous.eq(self.pos_cmd), live.eq(~pos_reset),
+                link.source.eq(wanted), link.gain.eq(self.ff_gain),
             ]
-        if plan.pipelined:
-            # The difference registered at the tick and clamped a cycle later, so that its
-            # subtraction and the clamp's comparisons are not one path; the term is still
-            # out when the loop's output is (the product's cycles fit the P's latency).
-            wanted_r = Signal(wanted.shape(), name="ff_wanted")
-            clamp_now = Signal(name="ff_clamp_now")
-            m.d.sync += clamp_now.eq(tick)
-            with m.If(tick):
-                m.d.sync += wanted_r.eq(wanted)
-            wanted, when = wanted_r, clamp_now
-        else:
-            when = tick
-        top = wanted[src_bits - 1:]
-        with m.If(when):
-            m.d.sync += [src.eq(wanted[:src_bits].as_signed()),
-                         src_over.eq(~(top.all() | ~top.any())), src_negative.eq(wanted[-1])]
         with m.If(pos_reset):
             m.d.sync += live.eq(0)
-
-        gain = Signal.like(self.ff_gain, name="ff_gain_sampled")
-        with m.If(tick):
-            m.d.sync += gain.eq(self.ff_gain)
-        product_bits = src_bits + GAIN_FORMAT.width + 1
-        product = Signal(signed(product_bits), name="ff_product")
-        if plan.pipelined:
-            # Three limbs of the source, each in a multiplier of its own, summed a cycle
-            # later: two unsigned 17-bit limbs and the signed top one, so that with the gain
-            # (16 unsigned bits, 17 signed) each product fits one 18x18 signed multiplier
-            # (as the loops' limbs, `hdl.loops`). The low and the top products do not
-            # overlap (the low one is below 2**33, the top one starts at bit 34), so the
-            # sum is their concatenation plus the middle product: one adder.
-            limb = 17
-            assert GAIN_FORMAT.width < limb and 2 * limb < src_bits <= 2 * limb + 17
-            lo = Signal(limb + GAIN_FORMAT.width, name="ff_product_lo")
-            mid = Signal(limb + GAIN_FORMAT.width, name="ff_product_mid")
-            hi = Signal(signed(src_bits - 2 * limb + GAIN_FORMAT.width + 1),
-                        name="ff_product_hi")
-            m.d.sync += [lo.eq(src[:limb] * gain), mid.eq(src[limb:2 * limb] * gain),
-                         hi.eq(src[2 * limb:].as_signed() * gain)]
-            # (lo + (hi << 2 * limb)) >> limb: lo's upper bits, a 0 (lo < 2**33), hi.
-            outer = Cat(lo[limb:], Const(0, 2 * limb - len(lo)), hi).as_signed()
-            m.d.sync += product.eq(Cat(lo[:limb], outer + mid))
-        else:
-            m.d.sync += product.eq(src * gain)
-        term = Signal(fmt.shape, name="ff_term")
-        term_clip = Signal(name="ff_term_clipped")
-        rounded = hdl_shift_round(product, gain_frac, Rounding.NEAREST)
-        if plan.pipelined:
-            # The rounding adder registered before the clip.
-            rounded_r = Signal(signed(product_bits - gain_frac + 1), name="ff_rounded")
-            m.d.sync += rounded_r.eq(rounded)
-            rounded = rounded_r
-        # (The source and its flags hold from their tick on, as the gain does: by the time
-        # the loop's output takes the term, every stage has taken them.)
-        forced = src_over & gain.any()
-        term_value, term_over = _clip_symmetric(rounded, fmt.width, force=forced,
-                                                force_negative=src_negative)
-        m.d.sync += [term.eq(term_value), term_clip.eq(on & term_over)]
+        if not self._shared:
+            m.submodules.ff = self._ff
+            m.d.comb += [self._ff.issue.eq(tick), self._ff.index.eq(0)]
+        term = link.term
+        term_clip = on & link.over
 
         # The sum with the loop's new output, in the cycle that output appears (pipelined:
         # the sum registered there and clipped a cycle later, so that the shared loop's
@@ -574,28 +524,6 @@ cur_scale_log2, current_loop, current_limit
         return registered
 
 
-def _clip_symmetric(value, width, *, force=None, force_negative=None):
-    """``clip(value, -L, L)`` with ``L = 2**(width - 1) - 1`` for a signed ``value`` wider
-    than ``width`` bits, and whether it clipped: ``(clipped, over)``, ``clipped`` of
-    ``width`` signed bits. Tested on bits, not with two comparators of the input's width:
-    above ``L`` when non-negative with a bit from ``width - 1`` up set; below ``-L`` when
-    negative with one of them clear, or exactly ``-2**(width - 1)``. With ``force`` set the
-    result is ``-L`` if ``force_negative`` else ``L``, clipped, whatever ``value`` is (the
-    same two selections, their select signals widened)."""
-    value = Value.cast(value)
-    assert value.shape().signed and len(value) > width
-    keep = width - 1
-    sign, upper = value[-1], value[keep:]
-    high = ~sign & upper.any()
-    low = sign & (~upper.all() | ~value[:keep].any())
-    if force is not None:
-        high = Mux(force, ~force_negative, high)
-        low = low | (force & force_negative)
-    limit = (1 << keep) - 1
-    clipped = Mux(high, limit, Mux(low, -limit, value[:width].as_signed()))
-    return clipped, high | low
-
-
 def _ones_magnitude(value):
     """``2x + sign`` of a signed ``value``, with ``x`` its ones' complement magnitude
     (``|v|`` for ``v >= 0``, ``|v| - 1`` below): ``|v| > c`` is ``2x + sign > 2c``."""
@@ -654,7 +582,9 @@ class AxisGroup(Elaboratable):
     (:class:`hdl.loops.SharedLoops`, one per loop type) and the one PWM carrier
     (:class:`hdl.pwm.Carrier`) they all compare with: the servo part of the IC, whose
     ports are the axes' own. Axis ``k``'s loops sample and answer ``k`` cycles after a tick
-    common to all axes (:meth:`description.plan.ICPlan.loop_offset`).
+    common to all axes (:meth:`description.plan.ICPlan.loop_offset`). The shared servo's
+    speed feedforward terms come from one :class:`hdl.feedforward.FeedforwardTerms`, which
+    takes the axes in the order the position loops' datapath does.
 
     Parameters
     ----------
@@ -682,6 +612,8 @@ class AxisGroup(Elaboratable):
             if plan.current_loop:
                 loops["cur"] = plan.cur_loop
             self.engines = {name: SharedLoops(plan=loop, n=n) for name, loop in loops.items()}
+        #: The speed feedforward terms' datapath of the shared servo (None: per axis).
+        self.feedforward = FeedforwardTerms(plan=plan, n=n) if self.shared else None
 
     def elaborate(self, platform):
         m = Module()
@@ -693,6 +625,12 @@ class AxisGroup(Elaboratable):
             m.submodules[f"{name}_loops"] = engine
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, getattr(axis, f"{name}_link"), engine.ch[k])
+        if self.feedforward is not None:
+            m.submodules.ff_terms = ff = self.feedforward
+            pos = self.engines["pos"]
+            m.d.comb += [ff.issue.eq(pos.issue), ff.index.eq(pos.index)]
+            for k, axis in enumerate(self.axes):
+                wiring.connect(m, axis.ff_link, ff.ch[k])
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
         return m

@@ -382,6 +382,14 @@ class SharedLoops(Planned, wiring.Component):
         The loops' configuration.
     n : int
         Number of loops served, in [1, 64].
+
+    Members
+    -------
+    ch : array of ``n`` :func:`loop_signature` ports
+        One per loop.
+    issue : Out(1), index : Out(range(n))
+        The take: high in the cycle a loop is taken, with its number (what a datapath
+        working beside this one, :class:`hdl.feedforward.FeedforwardTerms`, follows).
     """
 
     def __init__(self, *, plan, n):
@@ -391,7 +399,8 @@ class SharedLoops(Planned, wiring.Component):
             raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
         self._plan = plan
         self._n = n
-        super().__init__({"ch": Out(loop_signature(plan)).array(n)})
+        super().__init__({"ch": Out(loop_signature(plan)).array(n),
+                          "issue": Out(1), "index": Out(range(n))})
 
     @property
     def n(self):
@@ -427,7 +436,7 @@ class SharedLoops(Planned, wiring.Component):
                                   for k in range(n)]))
         issue = Signal()
         index = Signal(range(n))
-        m.d.comb += issue.eq(want.any())
+        m.d.comb += [issue.eq(want.any()), self.issue.eq(issue), self.index.eq(index)]
         for k in reversed(range(n)):
             with m.If(want[k]):
                 m.d.comb += index.eq(k)
