@@ -20,8 +20,7 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
-from .feedforward import FeedforwardTerms, clip_symmetric as _clip_symmetric, \
-    feedforward_signature, source_width
+from .feedforward import FeedforwardTerms, feedforward_signature, source_width
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
 from .qep import QEP
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
@@ -418,7 +417,7 @@ cur_scale_log2, current_loop, current_limit
         # The source and the gain as they are at the tick, held until the next: the term's
         # datapath (:class:`hdl.feedforward.FeedforwardTerms`, shared by the axes or the
         # axis's own) takes them when it takes the axis, and has the term out when the
-        # position loop's output is.
+        # position loop's output is, and their sum.
         link = self.ff_link if self._shared else self._ff.ch[0]
         with m.If(tick):
             m.d.sync += [
@@ -430,30 +429,21 @@ cur_scale_log2, current_loop, current_limit
             m.d.sync += live.eq(0)
         if not self._shared:
             m.submodules.ff = self._ff
-            m.d.comb += [self._ff.issue.eq(tick), self._ff.index.eq(0)]
-        term = link.term
-        term_clip = on & link.over
+            m.d.comb += [self._ff.index.eq(0), self._ff.loop_out.eq(pos_loop.out)]
 
-        # The sum with the loop's new output, in the cycle that output appears (pipelined:
-        # the sum registered there and clipped a cycle later, so that the shared loop's
-        # output, the adder and the clip's selection are not one path at 100 MHz).
+        # The sum with the loop's new output, out of the term's datapath in the cycle that
+        # output appears (pipelined: a cycle later, the sum registered there), registered.
         ref = Signal(fmt.shape, name="position_speed_ref")
         event = Signal(name="ff_sat_event")
-        total = Signal(signed(fmt.width + 1), name="ff_total")
         m.d.sync += event.eq(0)
         if plan.pipelined:
             ready = Signal(name="ff_total_valid")
-            term_clip_r = Signal(name="ff_term_clipped_summed")
             m.d.sync += ready.eq(pos_loop.valid & ~pos_reset)
-            with m.If(pos_loop.valid):
-                m.d.sync += [total.eq(pos_loop.out + term), term_clip_r.eq(term_clip)]
-            term_clip = term_clip_r
         else:
             ready = pos_loop.valid
-            m.d.comb += total.eq(pos_loop.out + term)
-        total_value, sum_clip = _clip_symmetric(total, fmt.width)
         with m.If(ready):
-            m.d.sync += [ref.eq(total_value), event.eq(term_clip | sum_clip)]
+            m.d.sync += [ref.eq(link.total),
+                         event.eq((on & link.term_over) | link.total_over)]
         with m.If(pos_reset):
             m.d.sync += [ref.eq(0), event.eq(0)]
         return ref, event
@@ -628,7 +618,7 @@ class AxisGroup(Elaboratable):
         if self.feedforward is not None:
             m.submodules.ff_terms = ff = self.feedforward
             pos = self.engines["pos"]
-            m.d.comb += [ff.issue.eq(pos.issue), ff.index.eq(pos.index)]
+            m.d.comb += [ff.index.eq(pos.index), ff.loop_out.eq(pos.result)]
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, axis.ff_link, ff.ch[k])
         for k, axis in enumerate(self.axes):

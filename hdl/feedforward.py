@@ -1,12 +1,14 @@
-"""The speed feedforward's term, ``clip(round(FF_GAIN * src))`` in the speed-reference format,
-of ``n`` axes formed by one datapath: one multiplier (one set of limbs at 100 MHz), one
-rounding adder and one clip, which take the axes in the order the position loops' shared
-datapath takes them (:class:`hdl.loops.SharedLoops`), so that each axis's term is out in the
-cycle its position loop's output is.
+"""The speed feedforward of ``n`` axes formed by one datapath: the term
+``clip(round(FF_GAIN * src))`` in the speed-reference format (one multiplier, one set of limbs
+at 100 MHz, one rounding adder, one clip), and its sum with the position loop's output,
+clipped again. The datapath takes the axes in the order the position loops' shared datapath
+takes them (:class:`hdl.loops.SharedLoops`), so that each axis's term meets its loop's output
+in the cycle that output is out, and the sum is out for the axis to register when its loop's
+``valid`` says.
 
 The axis forms its source and samples its gain at the position tick
 (:meth:`hdl.axis.Axis._feedforward`); this block narrows the source to the product's bits,
-multiplies, rounds and clips. The arithmetic is the one :mod:`hdl.models.axis` models.
+multiplies, rounds, clips and adds. The arithmetic is the one :mod:`hdl.models.axis` models.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed
@@ -41,14 +43,19 @@ def source_width(plan):
 
 
 def feedforward_signature(plan):
-    """The ports of one axis's term, as :class:`FeedforwardTerms` offers them (an axis with
-    the shared servo drives it flipped): the ``source`` and ``gain`` the axis took at its
-    tick, and the ``term`` with ``over``, whether it was clipped (or forced to a limit)."""
+    """The ports of one axis's feedforward, as :class:`FeedforwardTerms` offers them (an axis
+    with the shared servo drives it flipped): the ``source`` and ``gain`` the axis took at its
+    tick; the speed reference ``total`` (the loop's output plus the term, clipped), with
+    ``term_over`` (the term was clipped, or forced to a limit) and ``total_over`` (the sum
+    was clipped), shown in the cycle :attr:`FeedforwardTerms.out_latency` after the axis's
+    take. Every axis's outputs are the datapath's one result: they are the axis's own only
+    in that cycle."""
     return wiring.Signature({
         "source": In(signed(source_width(plan))),
         "gain": In(GAIN_FORMAT.shape),
-        "term": Out(SPEED_REF_FORMAT.shape),
-        "over": Out(1),
+        "total": Out(SPEED_REF_FORMAT.shape),
+        "term_over": Out(1),
+        "total_over": Out(1),
     })
 
 
@@ -75,19 +82,22 @@ def clip_symmetric(value, width, *, force=None, force_negative=None):
 
 
 class FeedforwardTerms(Planned, wiring.Component):
-    """The feedforward terms of ``n`` axes of one plan, one datapath for all.
+    """The speed feedforward of ``n`` axes of one plan, one datapath for all.
 
-    An axis is taken in the cycle ``issue`` is high with its number on ``index`` (the
-    position loops' datapath's take, :attr:`hdl.loops.SharedLoops.issue`; a lone axis: its
-    position tick). Its ``term`` and ``over`` take their new values :attr:`latency` cycles
-    later, so the term is out in the cycle the position loop's output is (the loop's
-    latency, :attr:`description.plan.LoopPlan.latency`). The ``source`` and ``gain`` are read
-    the cycle after the take, and must hold until the term is out (the axis samples them at
-    its tick).
+    An axis is taken in the cycle its number is on ``index`` (the position loops'
+    datapath's take, :attr:`hdl.loops.SharedLoops.index`; a lone axis: 0). The datapath
+    evaluates whatever axis ``index`` names in every cycle; an axis uses the result of the
+    cycles its loop is taken in. The ``source`` and ``gain`` are read the cycle after the take and must
+    hold until the sum is out (the axis samples them at its tick); ``loop_out``, the
+    position loop's output, is read :attr:`latency` cycles after the take, in the cycle the
+    loop's ``valid`` is high (:attr:`hdl.loops.SharedLoops.result`; a lone axis: its
+    loop's ``out``). The sum is out on every channel :attr:`out_latency` cycles after the
+    take.
 
     Stages: the selection, the product (at 100 MHz: the selection registered, three limbs of
     the source each in a multiplier of its own, their sum), the rounding (registered at
-    100 MHz), the clip into the axis's term register.
+    100 MHz) and the term's clip into the term's register, then the sum with the loop's
+    output (registered at 100 MHz) and its clip.
 
     Parameters
     ----------
@@ -106,8 +116,8 @@ class FeedforwardTerms(Planned, wiring.Component):
         self._n = n
         super().__init__({
             "ch": Out(feedforward_signature(plan)).array(n),
-            "issue": In(1),
             "index": In(range(n)),
+            "loop_out": In(signed(plan.pos_loop.out_width)),
         })
 
     @property
@@ -116,8 +126,15 @@ class FeedforwardTerms(Planned, wiring.Component):
 
     @property
     def latency(self):
-        """Cycles from a take to the term: 3 (the position loop's), 6 pipelined."""
-        return 6 if self._plan.pipelined else 3
+        """Cycles from a take to the term, and to the loop's output it is added to: the
+        position loop's latency (3; 6 pipelined)."""
+        return self._plan.pos_loop.latency
+
+    @property
+    def out_latency(self):
+        """Cycles from a take to the sum on the channels: :attr:`latency`, and one more
+        pipelined (the sum registered before its clip)."""
+        return self.latency + (1 if self._plan.pipelined else 0)
 
     def elaborate(self, platform):
         m = Module()
@@ -127,20 +144,16 @@ class FeedforwardTerms(Planned, wiring.Component):
         gain_frac = GAIN_FORMAT.frac_bits
         fmt = SPEED_REF_FORMAT
         src_bits = PRODUCT_SOURCE_BITS
-        # The take and its axis, one register per stage.
-        stage_index, stage_live = [self.index], [self.issue]
-        for s in range(1, self.latency):
-            nxt, live = Signal(range(n), name=f"index{s}"), Signal(name=f"live{s}")
-            m.d.sync += [nxt.eq(stage_index[-1]), live.eq(stage_live[-1])]
-            stage_index.append(nxt)
-            stage_live.append(live)
+        assert self.latency == (6 if piped else 3)
 
         def pick(values, sel):
             return Array(values)[sel] if n > 1 else values[0]
 
         # The cycle after the take: the axis's source and gain.
-        wanted = pick([c.source for c in ch], stage_index[1])
-        gain_now = pick([c.gain for c in ch], stage_index[1])
+        taken = Signal(range(n), name="taken")
+        m.d.sync += taken.eq(self.index)
+        wanted = pick([c.source for c in ch], taken)
+        gain_now = pick([c.gain for c in ch], taken)
         top = wanted[src_bits - 1:]
         src_now = wanted[:src_bits].as_signed()
         # The source does not fit src_bits: the term is forced to its sign's limit unless
@@ -195,9 +208,24 @@ class FeedforwardTerms(Planned, wiring.Component):
             m.d.sync += [product.eq(src_now * gain_now), forced.eq(forced_now),
                          negative.eq(negative_now)]
             rounded = hdl_shift_round(product, gain_frac, Rounding.NEAREST)
-        term, over = clip_symmetric(rounded, fmt.width, force=forced, force_negative=negative)
-        last = stage_index[-1]
-        for k in range(n):
-            with m.If(stage_live[-1] & (last == k)):
-                m.d.sync += [ch[k].term.eq(term), ch[k].over.eq(over)]
+        term_value, term_clip = clip_symmetric(rounded, fmt.width, force=forced,
+                                               force_negative=negative)
+        term = Signal(fmt.shape, name="ff_term")
+        term_over = Signal(name="ff_term_over")
+        m.d.sync += [term.eq(term_value), term_over.eq(term_clip)]
+
+        # The sum with the loop's output, in the cycle that output is out (pipelined: the
+        # sum registered there and clipped a cycle later, so that the loop's output, the
+        # adder and the clip's selection are not one path at 100 MHz).
+        total = Signal(signed(fmt.width + 1), name="ff_total")
+        over = term_over
+        if piped:
+            over = Signal(name="ff_term_over_summed")
+            m.d.sync += [total.eq(self.loop_out + term), over.eq(term_over)]
+        else:
+            m.d.comb += total.eq(self.loop_out + term)
+        total_value, total_clip = clip_symmetric(total, fmt.width)
+        for c in ch:
+            m.d.comb += [c.total.eq(total_value), c.term_over.eq(over),
+                         c.total_over.eq(total_clip)]
         return m

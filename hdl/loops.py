@@ -390,6 +390,9 @@ class SharedLoops(Planned, wiring.Component):
     issue : Out(1), index : Out(range(n))
         The take: high in the cycle a loop is taken, with its number (what a datapath
         working beside this one, :class:`hdl.feedforward.FeedforwardTerms`, follows).
+    result : Out(signed(out_width))
+        The datapath's output of the cycle before: in the cycle a loop's ``valid`` is high
+        it is that loop's new ``out`` (in the other cycles, whatever the datapath holds).
     """
 
     def __init__(self, *, plan, n):
@@ -400,7 +403,8 @@ class SharedLoops(Planned, wiring.Component):
         self._plan = plan
         self._n = n
         super().__init__({"ch": Out(loop_signature(plan)).array(n),
-                          "issue": Out(1), "index": Out(range(n))})
+                          "issue": Out(1), "index": Out(range(n)),
+                          "result": Out(signed(plan.out_width))})
 
     @property
     def n(self):
@@ -482,6 +486,7 @@ class SharedLoops(Planned, wiring.Component):
             ]
 
         done = stage_index[latency - 1]
+        m.d.sync += self.result.eq(core.next_out)
         if plan.integral:
             m.d.comb += [write.addr.eq(done), write.data.eq(core.next_acc)]
         for k in range(n):

@@ -330,7 +330,7 @@ def test_symmetric_clip_on_bits_is_the_two_comparisons():
     """The feedforward's clips, tested on bits: every value of a 7-bit input against
     ``clip(v, -7, 7)`` of a 4-bit result, the asymmetric -8 included."""
     from amaranth.hdl import Module, Signal, signed
-    from hdl.axis import _clip_symmetric
+    from hdl.feedforward import clip_symmetric as _clip_symmetric
 
     m = Module()
     value = Signal(signed(7))

@@ -1,6 +1,6 @@
-"""The speed feedforward terms' datapath (:class:`hdl.feedforward.FeedforwardTerms`): each
-axis's term is the model's ``clip(round(FF_GAIN * src))``, out exactly ``latency`` cycles after
-the axis is taken, whatever the order of the takes, and no other axis's term moves."""
+"""The speed feedforward's shared datapath (:class:`hdl.feedforward.FeedforwardTerms`): each
+axis's speed reference is the model's ``clip(loop output + clip(round(FF_GAIN * src)))``, out
+exactly ``out_latency`` cycles after the axis is taken, whatever the order of the takes."""
 
 import gc
 import random
@@ -17,22 +17,30 @@ from hdl.feedforward import FeedforwardTerms, source_width
 from hdl.loops import GAIN_FORMAT
 
 
-def model_term(src, gain):
-    """The term and its clip flag as :mod:`hdl.models.axis` forms them."""
+def model(src, gain, loop_out):
+    """The speed reference and its two clip flags as :mod:`hdl.models.axis` forms them."""
     limit = SPEED_REF_FORMAT.max_raw
     raw = shift_round(gain * src, GAIN_FORMAT.frac_bits, Rounding.NEAREST)
-    return max(-limit, min(limit, raw)), abs(raw) > limit
+    term = max(-limit, min(limit, raw))
+    total = loop_out + term
+    return max(-limit, min(limit, total)), abs(raw) > limit, abs(total) > limit
 
 
 @pytest.mark.parametrize("clk_freq", [50e6, 100e6])
-def test_terms_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
+def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
+    """Takes one per cycle (with gaps) of axes in a random order, each with a new source and
+    gain set at its take and held while it is in flight: in the cycle ``out_latency`` after
+    each take the channels show that axis's sum with the loop output given ``latency``
+    cycles after the take, and its flags, as the model's."""
     plan = AxisPlan(clk_freq)
     n = 3
     dut = FeedforwardTerms(plan=plan, n=n)
     assert dut.latency == plan.pos_loop.latency
+    assert dut.out_latency == dut.latency + (1 if plan.pipelined else 0)
     width = source_width(plan)
+    out_limit = plan.pos_loop.out_limit
     rng = random.Random(5)
-    checked, clipped, forced = 0, 0, 0
+    counts = dict(checked=0, term_over=0, total_over=0, forced=0)
 
     def source():
         # Every length, and often around the product's 37 bits and the widest.
@@ -40,60 +48,48 @@ def test_terms_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
         return rng.choice([-1, 1]) * rng.randint(0, (1 << bits) - 1)
 
     async def bench(ctx):
-        nonlocal checked, clipped, forced
         await ctx.tick().repeat(2)
-        for burst in range(60):
-            # A burst: some axes taken back to back in a random order (with a gap now and
-            # then), each with a new source and gain set at its take and held.
-            order = rng.sample(range(n), rng.randint(1, n))
-            takes = []
-            for k in order:
-                src, gain = source(), rng.choice([0, 1, rng.randint(0, GAIN_FORMAT.max_raw),
-                                                   GAIN_FORMAT.max_raw])
-                ctx.set(dut.ch[k].source, src)
-                ctx.set(dut.ch[k].gain, gain)
-                ctx.set(dut.issue, 1)
-                ctx.set(dut.index, k)
-                await ctx.tick()
-                ctx.set(dut.issue, 0)
-                takes.append((k, src, gain))
-                if rng.random() < 0.3:
-                    await ctx.tick()
-            # Every term out latency cycles after the last take (the exact cycle is checked
-            # below); the axes not taken keep theirs.
-            before = {k: (ctx.get(dut.ch[k].term), ctx.get(dut.ch[k].over)) for k in range(n)}
-            await ctx.tick().repeat(dut.latency)
-            for k, src, gain in takes:
-                want = model_term(src, gain)
-                assert (ctx.get(dut.ch[k].term), ctx.get(dut.ch[k].over)) == want, \
-                    f"burst {burst}: axis {k} source {src} gain {gain}"
-                checked += 1
-                clipped += want[1]
-                forced += abs(src) >= 1 << 36 and gain != 0
-            for k in set(range(n)) - {k for k, _, _ in takes}:
-                assert (ctx.get(dut.ch[k].term), ctx.get(dut.ch[k].over)) == before[k]
-
-        # The timing: a take's term is out exactly latency cycles after it, not before.
-        for k in range(n):
-            src, gain = 12345 * (k + 1), 4096
-            ctx.set(dut.ch[k].source, src)
-            ctx.set(dut.ch[k].gain, gain)
-            ctx.set(dut.issue, 1)
-            ctx.set(dut.index, k)
+        schedule = {}           # cycle -> (axis, source, gain, loop output)
+        busy = {}               # axis -> last cycle its sources must hold
+        horizon = 800
+        for cycle in range(horizon + dut.out_latency + 1):
+            take = None
+            if cycle < horizon and rng.random() < 0.7:
+                k = rng.randrange(n)
+                if busy.get(k, -1) < cycle:
+                    src = source()
+                    gain = rng.choice([0, 1, rng.randint(0, GAIN_FORMAT.max_raw),
+                                       GAIN_FORMAT.max_raw])
+                    out = rng.choice([rng.randint(-out_limit, out_limit), out_limit,
+                                      -out_limit, 0])
+                    take = (k, src, gain, out)
+                    schedule[cycle] = take
+                    busy[k] = cycle + dut.out_latency
+                    ctx.set(dut.ch[k].source, src)
+                    ctx.set(dut.ch[k].gain, gain)
+            # Any index when no axis is taken: the datapath's result is then not used.
+            ctx.set(dut.index, take[0] if take else rng.randrange(n))
+            fed = schedule.get(cycle - dut.latency)
+            ctx.set(dut.loop_out, fed[3] if fed else rng.randint(-out_limit, out_limit))
+            shown = schedule.get(cycle - dut.out_latency)
+            if shown is not None:
+                k, src, gain, out = shown
+                want = model(src, gain, out)
+                for c in dut.ch:
+                    got = (ctx.get(c.total), ctx.get(c.term_over), ctx.get(c.total_over))
+                    assert got == want, f"cycle {cycle}: axis {k} {shown}"
+                counts["checked"] += 1
+                counts["term_over"] += want[1]
+                counts["total_over"] += want[2] and not want[1]
+                counts["forced"] += abs(src) >= 1 << 36 and gain != 0
             await ctx.tick()
-            ctx.set(dut.issue, 0)
-            old = ctx.get(dut.ch[k].term)
-            assert old != src
-            for _ in range(dut.latency - 1):
-                assert ctx.get(dut.ch[k].term) == old
-                await ctx.tick()
-            assert ctx.get(dut.ch[k].term) == src
 
     sim = Simulator(dut)
     sim.add_clock(1 / clk_freq)
     sim.add_testbench(bench)
     sim.run()
-    assert checked > 100 and clipped > 10 and forced > 3
+    assert counts["checked"] > 150, counts
+    assert counts["term_over"] > 10 and counts["total_over"] > 5 and counts["forced"] > 3, counts
 
 
 def test_feedforward_terms_checked(rejects):
