@@ -20,7 +20,7 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
-from .feedforward import FeedforwardTerms, feedforward_signature, source_width
+from .feedforward import FeedforwardTerms, feedforward_signature
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
 from .qep import QEP
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
@@ -408,22 +408,22 @@ cur_scale_log2, current_loop, current_limit
         tick = self.pos_tick
         source = self.ff_source
         live = Signal(name="ff_live")           # the last tick's loop was closed
-        previous = Signal(POSITION_FORMAT.shape, name="ff_previous_cmd")
-        delta = Signal(signed(source_width(plan)), name="ff_delta")
-        m.d.comb += delta.eq(Mux(live, self.pos_cmd - previous, 0) << plan.ff_delta_shift)
-        wanted = Mux(source == FF_SOURCES["ic"], delta,
-                     Mux(source == FF_SOURCES["firmware"], self.ff_cmd, 0))
         on = Signal(name="ff_on")
-        # The source and the gain as they are at the tick, held until the next: the term's
-        # datapath (:class:`hdl.feedforward.FeedforwardTerms`, shared by the axes or the
-        # axis's own) takes them when it takes the axis, and has the term out when the
-        # position loop's output is, and their sum.
+        # What the source is formed from, as it is at the tick, held until the next: the
+        # feedforward's datapath (:class:`hdl.feedforward.FeedforwardTerms`, shared by the
+        # axes or the axis's own) takes it when it takes the axis, forms the source and the
+        # term, and has their sum with the position loop's output when that output is out.
+        # Its ``command`` is the command of the last tick, ``before`` the one of the tick
+        # before; the difference counts only if the loop was closed at that tick.
         link = self.ff_link if self._shared else self._ff.ch[0]
+        kind = Mux((source == FF_SOURCES["ic"]) & ~live, FF_SOURCES["off"], source)
         with m.If(tick):
             m.d.sync += [
                 on.eq(source != FF_SOURCES["off"]),
-                previous.eq(self.pos_cmd), live.eq(~pos_reset),
-                link.source.eq(wanted), link.gain.eq(self.ff_gain),
+                live.eq(~pos_reset),
+                link.command.eq(self.pos_cmd), link.before.eq(link.command),
+                link.ff_cmd.eq(self.ff_cmd), link.kind.eq(kind),
+                link.gain.eq(self.ff_gain),
             ]
         with m.If(pos_reset):
             m.d.sync += live.eq(0)

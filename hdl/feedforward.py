@@ -6,9 +6,11 @@ takes them (:class:`hdl.loops.SharedLoops`), so that each axis's term meets its 
 in the cycle that output is out, and the sum is out for the axis to register when its loop's
 ``valid`` says.
 
-The axis forms its source and samples its gain at the position tick
-(:meth:`hdl.axis.Axis._feedforward`); this block narrows the source to the product's bits,
-multiplies, rounds, clips and adds. The arithmetic is the one :mod:`hdl.models.axis` models.
+The axis samples at its position tick what the source is formed from (the position command,
+the command of the tick before, the firmware's feedforward and which of them the source is)
+and the gain (:meth:`hdl.axis.Axis._feedforward`); this block forms the source, narrows it to
+the product's bits, multiplies, rounds, clips and adds. The arithmetic is the one
+:mod:`hdl.models.axis` models.
 """
 
 from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed
@@ -17,7 +19,7 @@ from amaranth.lib.wiring import In, Out
 
 from description.formats import GAIN_FORMAT
 from description.plan import AxisPlan
-from description.regmap import POSITION_FORMAT, SPEED_REF_FORMAT
+from description.regmap import FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT
 
 from .fixed import Rounding, hdl_shift_round
 from .plans import Planned
@@ -44,14 +46,19 @@ def source_width(plan):
 
 def feedforward_signature(plan):
     """The ports of one axis's feedforward, as :class:`FeedforwardTerms` offers them (an axis
-    with the shared servo drives it flipped): the ``source`` and ``gain`` the axis took at its
-    tick; the speed reference ``total`` (the loop's output plus the term, clipped), with
-    ``term_over`` (the term was clipped, or forced to a limit) and ``total_over`` (the sum
-    was clipped), shown in the cycle :attr:`FeedforwardTerms.out_latency` after the axis's
-    take. Every axis's outputs are the datapath's one result: they are the axis's own only
-    in that cycle."""
+    with the shared servo drives it flipped). In, as the axis took them at its tick: the
+    position ``command``, the command of the tick ``before``, the firmware's ``ff_cmd``, the
+    ``kind`` of source (:data:`description.regmap.FF_SOURCES`; ``ic`` only if the loop was
+    closed at the tick before, else ``off``) and the ``gain``. Out: the speed reference
+    ``total`` (the loop's output plus the term, clipped), with ``term_over`` (the term was
+    clipped, or forced to a limit) and ``total_over`` (the sum was clipped), shown in the
+    cycle :attr:`FeedforwardTerms.out_latency` after the axis's take. Every axis's outputs
+    are the datapath's one result: they are the axis's own only in that cycle."""
     return wiring.Signature({
-        "source": In(signed(source_width(plan))),
+        "command": In(POSITION_FORMAT.shape),
+        "before": In(POSITION_FORMAT.shape),
+        "ff_cmd": In(SPEED_REF_FORMAT.shape),
+        "kind": In(2),
         "gain": In(GAIN_FORMAT.shape),
         "total": Out(SPEED_REF_FORMAT.shape),
         "term_over": Out(1),
@@ -87,15 +94,17 @@ class FeedforwardTerms(Planned, wiring.Component):
     An axis is taken in the cycle its number is on ``index`` (the position loops'
     datapath's take, :attr:`hdl.loops.SharedLoops.index`; a lone axis: 0). The datapath
     evaluates whatever axis ``index`` names in every cycle; an axis uses the result of the
-    cycles its loop is taken in. The ``source`` and ``gain`` are read the cycle after the take and must
-    hold until the sum is out (the axis samples them at its tick); ``loop_out``, the
+    cycles its loop is taken in. The axis's inputs are read the cycle after the take and
+    must hold until the sum is out (the axis samples them at its tick); ``loop_out``, the
     position loop's output, is read :attr:`latency` cycles after the take, in the cycle the
-    loop's ``valid`` is high (:attr:`hdl.loops.SharedLoops.result`; a lone axis: its
-    loop's ``out``). The sum is out on every channel :attr:`out_latency` cycles after the
-    take.
+    loop's ``valid`` is high (:attr:`hdl.loops.SharedLoops.result`; a lone axis: its loop's
+    ``out``). The sum is out on every channel :attr:`out_latency` cycles after the take.
 
-    Stages: the selection, the product (at 100 MHz: the selection registered, three limbs of
-    the source each in a multiplier of its own, their sum), the rounding (registered at
+    The source (:data:`description.regmap.FF_SOURCES`): ``(command - before) <<
+    ff_delta_shift`` (``ic``), ``ff_cmd`` (``firmware``) or 0.
+
+    Stages: the selection and the source, the product (at 100 MHz: the source registered,
+    three limbs of it each in a multiplier of its own, their sum), the rounding (registered at
     100 MHz) and the term's clip into the term's register, then the sum with the loop's
     output (registered at 100 MHz) and its clip.
 
@@ -152,36 +161,45 @@ class FeedforwardTerms(Planned, wiring.Component):
         # The cycle after the take: the axis's source and gain.
         taken = Signal(range(n), name="taken")
         m.d.sync += taken.eq(self.index)
-        wanted = pick([c.source for c in ch], taken)
+        command = pick([c.command for c in ch], taken)
+        before = pick([c.before for c in ch], taken)
+        ff_cmd = pick([c.ff_cmd for c in ch], taken)
+        kind = pick([c.kind for c in ch], taken)
         gain_now = pick([c.gain for c in ch], taken)
-        top = wanted[src_bits - 1:]
-        src_now = wanted[:src_bits].as_signed()
-        # The source does not fit src_bits: the term is forced to its sign's limit unless
-        # the gain is 0.
-        forced_now = ~(top.all() | ~top.any()) & gain_now.any()
-        negative_now = wanted[-1]
+        delta = Signal(signed(source_width(plan)), name="ff_delta")
+        m.d.comb += delta.eq((command - before) << plan.ff_delta_shift)
+        wanted_now = Mux(kind == FF_SOURCES["ic"], delta,
+                         Mux(kind == FF_SOURCES["firmware"], ff_cmd, 0))
+
+        def narrowed(wanted, gain):
+            """The product's source, and whether the term is forced: the source does not
+            fit src_bits (then the term is its sign's limit unless the gain is 0)."""
+            top = wanted[src_bits - 1:]
+            return (wanted[:src_bits].as_signed(), ~(top.all() | ~top.any()) & gain.any(),
+                    wanted[-1])
 
         product_bits = src_bits + GAIN_FORMAT.width + 1
         product = Signal(signed(product_bits), name="ff_product")
-        forced = Signal(name="ff_forced")
-        negative = Signal(name="ff_negative")
         if piped:
-            # The selection registered, then three limbs of the source, each in a
-            # multiplier of its own, summed a cycle later: two unsigned 17-bit limbs and
-            # the signed top one, so that with the gain (16 unsigned bits, 17 signed) each
-            # product fits one 18x18 signed multiplier (as the loops' limbs, `hdl.loops`).
-            # The low and the top products do not overlap (the low one is below 2**33, the
-            # top one starts at bit 34), so the sum is their concatenation plus the middle
-            # product: one adder.
-            src = Signal(signed(src_bits), name="ff_src")
+            # The source registered, then three limbs of it, each in a multiplier of its
+            # own, summed a cycle later: two unsigned 17-bit limbs and the signed top one,
+            # so that with the gain (16 unsigned bits, 17 signed) each product fits one
+            # 18x18 signed multiplier (as the loops' limbs, `hdl.loops`). The low and the
+            # top products do not overlap (the low one is below 2**33, the top one starts
+            # at bit 34), so the sum is their concatenation plus the middle product: one
+            # adder. The flags are formed beside the limbs, and go along.
+            wanted = Signal(signed(source_width(plan)), name="ff_wanted")
             gain = Signal(GAIN_FORMAT.shape, name="ff_gain")
-            flags = [(forced_now, "forced"), (negative_now, "negative")]
+            m.d.sync += [wanted.eq(wanted_now), gain.eq(gain_now)]
+            src, forced_2, negative_2 = narrowed(wanted, gain)
             regs = []
-            for value, name in flags:
-                r = Signal(name=f"ff_{name}_1")
-                m.d.sync += r.eq(value)
-                regs.append(r)
-            m.d.sync += [src.eq(src_now), gain.eq(gain_now)]
+            for value, name in ((forced_2, "forced"), (negative_2, "negative")):
+                chain = value
+                for stage in (2, 3, 4):
+                    r = Signal(name=f"ff_{name}_{stage}")
+                    m.d.sync += r.eq(chain)
+                    chain = r
+                regs.append(chain)
             limb = 17
             assert GAIN_FORMAT.width < limb and 2 * limb < src_bits <= 2 * limb + 17
             lo = Signal(limb + GAIN_FORMAT.width, name="ff_product_lo")
@@ -193,18 +211,13 @@ class FeedforwardTerms(Planned, wiring.Component):
             # (lo + (hi << 2 * limb)) >> limb: lo's upper bits, a 0 (lo < 2**33), hi.
             outer = Cat(lo[limb:], Const(0, 2 * limb - len(lo)), hi).as_signed()
             m.d.sync += product.eq(Cat(lo[:limb], outer + mid))
-            # The flags go along: one register per stage to the rounding's.
-            for stage in (2, 3):
-                nxt = []
-                for (r, (_, name)) in zip(regs, flags):
-                    s = Signal(name=f"ff_{name}_{stage}")
-                    m.d.sync += s.eq(r)
-                    nxt.append(s)
-                regs = nxt
-            m.d.sync += [forced.eq(regs[0]), negative.eq(regs[1])]
+            forced, negative = regs
             rounded = Signal(signed(product_bits - gain_frac + 1), name="ff_rounded")
             m.d.sync += rounded.eq(hdl_shift_round(product, gain_frac, Rounding.NEAREST))
         else:
+            src_now, forced_now, negative_now = narrowed(wanted_now, gain_now)
+            forced = Signal(name="ff_forced")
+            negative = Signal(name="ff_negative")
             m.d.sync += [product.eq(src_now * gain_now), forced.eq(forced_now),
                          negative.eq(negative_now)]
             rounded = hdl_shift_round(product, gain_frac, Rounding.NEAREST)

@@ -12,8 +12,8 @@ from amaranth.sim import Simulator
 
 from description.fixed import Rounding, shift_round
 from description.plan import AxisPlan
-from description.regmap import SPEED_REF_FORMAT
-from hdl.feedforward import FeedforwardTerms, source_width
+from description.regmap import FF_SOURCES, SPEED_REF_FORMAT
+from hdl.feedforward import FeedforwardTerms
 from hdl.loops import GAIN_FORMAT
 
 
@@ -28,8 +28,9 @@ def model(src, gain, loop_out):
 
 @pytest.mark.parametrize("clk_freq", [50e6, 100e6])
 def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
-    """Takes one per cycle (with gaps) of axes in a random order, each with a new source and
-    gain set at its take and held while it is in flight: in the cycle ``out_latency`` after
+    """Takes one per cycle (with gaps) of axes in a random order, each with a new source
+    (every kind, differences of every length) and gain set at its take and held while it is
+    in flight: in the cycle ``out_latency`` after
     each take the channels show that axis's sum with the loop output given ``latency``
     cycles after the take, and its flags, as the model's."""
     plan = AxisPlan(clk_freq)
@@ -37,15 +38,27 @@ def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
     dut = FeedforwardTerms(plan=plan, n=n)
     assert dut.latency == plan.pos_loop.latency
     assert dut.out_latency == dut.latency + (1 if plan.pipelined else 0)
-    width = source_width(plan)
     out_limit = plan.pos_loop.out_limit
     rng = random.Random(5)
     counts = dict(checked=0, term_over=0, total_over=0, forced=0)
 
-    def source():
-        # Every length, and often around the product's 37 bits and the widest.
-        bits = rng.choice([rng.randint(1, width - 1), 36, 37, 38, width - 1])
-        return rng.choice([-1, 1]) * rng.randint(0, (1 << bits) - 1)
+    shift = plan.ff_delta_shift
+    position_max = (1 << 31) - 1
+
+    def inputs():
+        """A kind of source and what it is formed from; the model's source."""
+        kind = rng.choice([FF_SOURCES["ic"], FF_SOURCES["ic"], FF_SOURCES["firmware"],
+                           FF_SOURCES["off"], 3])
+        # Differences of every length, and often around the product's 37 bits (2**29
+        # counts and more after the shift) and the widest.
+        bits = rng.choice([rng.randint(1, 32), 36 - shift, 37 - shift, 38 - shift, 32])
+        delta = rng.choice([-1, 1]) * rng.randint(0, (1 << bits) - 1)
+        before = rng.randint(max(-position_max - 1, -position_max - 1 - delta),
+                             min(position_max, position_max - delta))
+        command = before + delta
+        ff_cmd = rng.randint(SPEED_REF_FORMAT.min_raw, SPEED_REF_FORMAT.max_raw)
+        src = {FF_SOURCES["ic"]: delta << shift, FF_SOURCES["firmware"]: ff_cmd}.get(kind, 0)
+        return dict(command=command, before=before, ff_cmd=ff_cmd, kind=kind), src
 
     async def bench(ctx):
         await ctx.tick().repeat(2)
@@ -57,7 +70,7 @@ def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
             if cycle < horizon and rng.random() < 0.7:
                 k = rng.randrange(n)
                 if busy.get(k, -1) < cycle:
-                    src = source()
+                    given, src = inputs()
                     gain = rng.choice([0, 1, rng.randint(0, GAIN_FORMAT.max_raw),
                                        GAIN_FORMAT.max_raw])
                     out = rng.choice([rng.randint(-out_limit, out_limit), out_limit,
@@ -65,7 +78,8 @@ def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
                     take = (k, src, gain, out)
                     schedule[cycle] = take
                     busy[k] = cycle + dut.out_latency
-                    ctx.set(dut.ch[k].source, src)
+                    for name, value in given.items():
+                        ctx.set(getattr(dut.ch[k], name), value)
                     ctx.set(dut.ch[k].gain, gain)
             # Any index when no axis is taken: the datapath's result is then not used.
             ctx.set(dut.index, take[0] if take else rng.randrange(n))
