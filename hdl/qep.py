@@ -53,6 +53,9 @@ class GlitchFilter(wiring.Component):
         Synchronised input sample.
     o : Out(1)
         Filtered level; resets to 0.
+    o_next : Out(1)
+        The level ``o`` takes at the next clock edge (combinational), for a decoder that
+        registers what it derives from the level one cycle ahead.
 
     Raises
     ------
@@ -62,6 +65,7 @@ class GlitchFilter(wiring.Component):
 
     i: In(1)
     o: Out(1)
+    o_next: Out(1)
 
     def __init__(self, *, length):
         check_filter_len(length)
@@ -86,18 +90,22 @@ class GlitchFilter(wiring.Component):
             history = Signal(self._length - 1)
             samples = Cat(self.i, history)
             m.d.sync += history.eq(samples[:-1])
-            with m.If(Mux(self.o, ~samples.any(), samples.all())):
-                m.d.sync += self.o.eq(self.i)
+            m.d.comb += self.o_next.eq(Mux(Mux(self.o, ~samples.any(), samples.all()),
+                                           self.i, self.o))
+            m.d.sync += self.o.eq(self.o_next)
             return m
         # Counts consecutive samples that disagree with the output; any agreeing sample
         # starts the count again, which is what drops a short pulse.
         run = Signal(range(self._length))
+        m.d.comb += self.o_next.eq(self.o)
         with m.If(self.i == self.o):
             m.d.sync += run.eq(0)
         with m.Elif(run == self._length - 1):
-            m.d.sync += [self.o.eq(self.i), run.eq(0)]
+            m.d.comb += self.o_next.eq(self.i)
+            m.d.sync += run.eq(0)
         with m.Else():
             m.d.sync += run.eq(run + 1)
+        m.d.sync += self.o.eq(self.o_next)
         return m
 
 
@@ -188,14 +196,14 @@ class QEP(Planned, wiring.Component):
 
         # The synchroniser flops are reset with everything else, so a reset leaves the
         # QEP exactly as it powers up.
-        filtered = {}
+        filtered, filters = {}, {}
         for name in ("a", "b", "z"):
             sync = Signal(name=f"{name}_sync")
             m.submodules[f"{name}_cdc"] = FFSynchronizer(
                 getattr(self, name), sync, stages=SYNC_STAGES, reset_less=False)
             m.submodules[f"{name}_filter"] = filt = GlitchFilter(length=self._plan.filter_len)
             m.d.comb += filt.i.eq(sync)
-            filtered[name] = filt.o
+            filtered[name], filters[name] = filt.o, filt
 
         a, b, z = filtered["a"], filtered["b"], filtered["z"]
         # The decoder compares each filtered sample with the previous one.
@@ -204,23 +212,38 @@ class QEP(Planned, wiring.Component):
         z_prev = Signal()
         m.d.sync += [a_prev.eq(a), b_prev.eq(b), z_prev.eq(z)]
 
-        a_edge = a ^ a_prev
-        b_edge = b ^ b_prev
-        # Exactly one channel moved: a legal count.
+        # Exactly one channel moved: a legal count. In the up sequence 00 -> 10 -> 11 -> 01
+        # an A edge leaves A != B and a B edge leaves A == B; the opposite outcome is the
+        # down sequence.
         step = Signal()
-        # In the up sequence 00 -> 10 -> 11 -> 01 an A edge leaves A != B and a B edge
-        # leaves A == B; the opposite outcome is the down sequence.
         up = Signal()
-        m.d.comb += [
-            step.eq(a_edge ^ b_edge),
-            up.eq(Mux(a_edge, a != b, a == b)),
-        ]
+        if self._plan.pipelined:
+            # The edges, the count and its direction registered from the filters' next
+            # levels (the same values in the same cycles), so that the counter's adder
+            # starts from flip-flops: no filter output routed through the decode into it.
+            a_next, b_next = filters["a"].o_next, filters["b"].o_next
+            a_edge, b_edge = Signal(name="a_edge"), Signal(name="b_edge")
+            edge_a_next, edge_b_next = a_next ^ a, b_next ^ b
+            step_next = edge_a_next ^ edge_b_next
+            up_next = Mux(edge_a_next, a_next != b_next, a_next == b_next)
+            down = Signal(name="down")
+            m.d.sync += [
+                a_edge.eq(edge_a_next), b_edge.eq(edge_b_next),
+                step.eq(step_next), up.eq(up_next), down.eq(step_next & ~up_next),
+            ]
+        else:
+            a_edge = a ^ a_prev
+            b_edge = b ^ b_prev
+            m.d.comb += [
+                step.eq(a_edge ^ b_edge),
+                up.eq(Mux(a_edge, a != b, a == b)),
+            ]
+            down = step & ~up
 
         # One adder for +1 and -1 on a legal count, 0 otherwise: the addend is a function of
         # `step` and `up` alone. A count past a limit is dropped: the position saturates, it
         # never wraps.
         width = fmt.shape.width
-        down = step & ~up
         total = Signal(width)
         m.d.comb += total.eq(self.position + Cat(step, down.replicate(width - 1)))
         at_limit = Signal()

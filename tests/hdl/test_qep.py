@@ -118,9 +118,10 @@ def ideal_position(dut, waveform):
     return np.concatenate([np.zeros(delay, dtype=np.int64), decoded])[:len(decoded)]
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("filter_len", FILTER_LENS)
-def test_random_walk_with_short_glitches(filter_len):
-    dut = QEP(filter_len=filter_len, width=16)
+def test_random_walk_with_short_glitches(filter_len, pipelined):
+    dut = QEP(filter_len=filter_len, width=16, pipelined=pipelined)
     rng = np.random.default_rng(filter_len)
     counts_per_index = 4 * len(model.GRAY_UP)
     clean = encoder_walk(rng, n_edges=300, min_dwell=filter_len + 1,
@@ -149,9 +150,10 @@ def test_random_walk_with_short_glitches(filter_len):
     assert np.array_equal(trace["index_pos"][rises], trace["position"][rises])
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("filter_len", FILTER_LENS)
-def test_random_walk_with_long_glitches(filter_len):
-    dut = QEP(filter_len=filter_len, width=16)
+def test_random_walk_with_long_glitches(filter_len, pipelined):
+    dut = QEP(filter_len=filter_len, width=16, pipelined=pipelined)
     rng = np.random.default_rng(50 + filter_len)
     # Rests long enough to hold a pulse of up to twice the filter with margins.
     clean = encoder_walk(rng, n_edges=150, min_dwell=filter_len + 1,
@@ -179,9 +181,10 @@ def test_random_walk_with_long_glitches(filter_len):
     assert not trace["illegal"].any()
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("filter_len", FILTER_LENS)
-def test_latency(filter_len):
-    dut = QEP(filter_len=filter_len, width=16)
+def test_latency(filter_len, pipelined):
+    dut = QEP(filter_len=filter_len, width=16, pipelined=pipelined)
     rest = dut.latency + 1
     # One up step: A rises while B is low.
     a = np.array([0] * rest + [1] * (2 * dut.latency))
@@ -195,10 +198,11 @@ def test_latency(filter_len):
     assert trace["dir"][changed] == 1
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("filter_len", FILTER_LENS)
 @pytest.mark.parametrize("pin", ["a", "b", "z"])
-def test_pulse_at_filter_length_is_accepted(filter_len, pin):
-    dut = QEP(filter_len=filter_len, width=16)
+def test_pulse_at_filter_length_is_accepted(filter_len, pin, pipelined):
+    dut = QEP(filter_len=filter_len, width=16, pipelined=pipelined)
     rest = dut.latency + 1
     pulses = {filter_len - 1: False, filter_len: True}
     samples = []
@@ -224,9 +228,10 @@ def test_pulse_at_filter_length_is_accepted(filter_len, pin):
     assert not quiet.any()
 
 
+@pytest.mark.parametrize("pipelined", [False, True])
 @pytest.mark.parametrize("filter_len", FILTER_LENS)
-def test_illegal_transitions(filter_len):
-    dut = QEP(filter_len=filter_len, width=16)
+def test_illegal_transitions(filter_len, pipelined):
+    dut = QEP(filter_len=filter_len, width=16, pipelined=pipelined)
     rng = np.random.default_rng(100 + filter_len)
     phases = len(model.GRAY_UP)
     dwell = filter_len + 1
@@ -375,11 +380,12 @@ def test_glitch_filter_matches_model_either_side_of_the_shift_register_limit(len
     runs = rng.integers(1, 2 * length + 2, 400)
     x = np.concatenate([np.full(r, k % 2) for k, r in enumerate(runs)])
     dut = GlitchFilter(length=length)
-    out = []
+    out, ahead = [], []
 
     async def bench(ctx):
         for v in x:
             ctx.set(dut.i, int(v))
+            ahead.append(ctx.get(dut.o_next))
             await ctx.tick()
             out.append(ctx.get(dut.o))
 
@@ -389,4 +395,6 @@ def test_glitch_filter_matches_model_either_side_of_the_shift_register_limit(len
     sim.run()
     want = model.glitch_filter(x, length)
     assert np.array_equal(np.array(out), want)
+    # o_next is the level o takes at the edge that follows.
+    assert ahead == out
     assert len(set(np.flatnonzero(np.diff(want)))) > 20      # the output really moves
