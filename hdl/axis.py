@@ -20,7 +20,7 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
-from .feedforward import FeedforwardTerms, feedforward_signature
+from .feedforward import FeedforwardTerms, feedforward_signature, source_value
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
 from .qep import QEP
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
@@ -421,10 +421,20 @@ cur_scale_log2, current_loop, current_limit
             m.d.sync += [
                 on.eq(source != FF_SOURCES["off"]),
                 live.eq(~pos_reset),
-                link.command.eq(self.pos_cmd), link.before.eq(link.command),
-                link.ff_cmd.eq(self.ff_cmd), link.kind.eq(kind),
                 link.gain.eq(self.ff_gain),
             ]
+        if plan.pipelined:
+            # The 100 MHz build forms the source here, at the tick, from the command of the
+            # tick before (``feedforward_signature``).
+            previous = Signal(POSITION_FORMAT.shape, name="ff_previous_cmd")
+            with m.If(tick):
+                m.d.sync += [previous.eq(self.pos_cmd),
+                             link.source.eq(source_value(plan, self.pos_cmd, previous,
+                                                         self.ff_cmd, kind))]
+        else:
+            with m.If(tick):
+                m.d.sync += [link.command.eq(self.pos_cmd), link.before.eq(link.command),
+                             link.ff_cmd.eq(self.ff_cmd), link.kind.eq(kind)]
         with m.If(pos_reset):
             m.d.sync += live.eq(0)
         if not self._shared:

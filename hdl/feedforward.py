@@ -49,21 +49,37 @@ def feedforward_signature(plan):
     with the shared servo drives it flipped). In, as the axis took them at its tick: the
     position ``command``, the command of the tick ``before``, the firmware's ``ff_cmd``, the
     ``kind`` of source (:data:`description.regmap.FF_SOURCES`; ``ic`` only if the loop was
-    closed at the tick before, else ``off``) and the ``gain``. Out: the speed reference
+    closed at the tick before, else ``off``) and the ``gain``; in the
+    :attr:`~AxisPlan.pipelined` build the ``source`` the axis formed from them instead of the
+    four. Out: the speed reference
     ``total`` (the loop's output plus the term, clipped), with ``term_over`` (the term was
     clipped, or forced to a limit) and ``total_over`` (the sum was clipped), shown in the
     cycle :attr:`FeedforwardTerms.out_latency` after the axis's take. Every axis's outputs
     are the datapath's one result: they are the axis's own only in that cycle."""
+    if plan.pipelined:
+        # The 100 MHz build: the axis forms the source itself (a subtraction after the
+        # axes' selection does not fit the datapath's first stage at 100 MHz).
+        inputs = {"source": In(signed(source_width(plan)))}
+    else:
+        inputs = {"command": In(POSITION_FORMAT.shape), "before": In(POSITION_FORMAT.shape),
+                  "ff_cmd": In(SPEED_REF_FORMAT.shape), "kind": In(2)}
     return wiring.Signature({
-        "command": In(POSITION_FORMAT.shape),
-        "before": In(POSITION_FORMAT.shape),
-        "ff_cmd": In(SPEED_REF_FORMAT.shape),
-        "kind": In(2),
+        **inputs,
         "gain": In(GAIN_FORMAT.shape),
         "total": Out(SPEED_REF_FORMAT.shape),
         "term_over": Out(1),
         "total_over": Out(1),
     })
+
+
+def source_value(plan, command, before, ff_cmd, kind):
+    """The feedforward's source (:data:`description.regmap.FF_SOURCES`): ``(command -
+    before) << ff_delta_shift`` for ``ic``, ``ff_cmd`` for ``firmware``, else 0; as wide as
+    :func:`source_width`."""
+    delta = ((command - before) << plan.ff_delta_shift).as_signed()
+    assert len(delta) == source_width(plan)
+    return Mux(kind == FF_SOURCES["ic"], delta,
+               Mux(kind == FF_SOURCES["firmware"], ff_cmd, 0))
 
 
 def clip_symmetric(value, width, *, force=None, force_negative=None):
@@ -161,15 +177,15 @@ class FeedforwardTerms(Planned, wiring.Component):
         # The cycle after the take: the axis's source and gain.
         taken = Signal(range(n), name="taken")
         m.d.sync += taken.eq(self.index)
-        command = pick([c.command for c in ch], taken)
-        before = pick([c.before for c in ch], taken)
-        ff_cmd = pick([c.ff_cmd for c in ch], taken)
-        kind = pick([c.kind for c in ch], taken)
         gain_now = pick([c.gain for c in ch], taken)
-        delta = Signal(signed(source_width(plan)), name="ff_delta")
-        m.d.comb += delta.eq((command - before) << plan.ff_delta_shift)
-        wanted_now = Mux(kind == FF_SOURCES["ic"], delta,
-                         Mux(kind == FF_SOURCES["firmware"], ff_cmd, 0))
+        if piped:
+            wanted_now = pick([c.source for c in ch], taken)
+        else:
+            command = pick([c.command for c in ch], taken)
+            before = pick([c.before for c in ch], taken)
+            ff_cmd = pick([c.ff_cmd for c in ch], taken)
+            kind = pick([c.kind for c in ch], taken)
+            wanted_now = source_value(plan, command, before, ff_cmd, kind)
 
         def narrowed(wanted, gain):
             """The product's source, and whether the term is forced: the source does not
@@ -181,7 +197,7 @@ class FeedforwardTerms(Planned, wiring.Component):
         product_bits = src_bits + GAIN_FORMAT.width + 1
         product = Signal(signed(product_bits), name="ff_product")
         if piped:
-            # The source registered, then three limbs of it, each in a multiplier of its
+            # The axis's source registered, then three limbs of it, each in a multiplier of its
             # own, summed a cycle later: two unsigned 17-bit limbs and the signed top one,
             # so that with the gain (16 unsigned bits, 17 signed) each product fits one
             # 18x18 signed multiplier (as the loops' limbs, `hdl.loops`). The low and the

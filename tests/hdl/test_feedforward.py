@@ -78,7 +78,8 @@ def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
                     take = (k, src, gain, out)
                     schedule[cycle] = take
                     busy[k] = cycle + dut.out_latency
-                    for name, value in given.items():
+                    # (The 100 MHz build takes the source the axis formed.)
+                    for name, value in ({"source": src} if plan.pipelined else given).items():
                         ctx.set(getattr(dut.ch[k], name), value)
                     ctx.set(dut.ch[k].gain, gain)
             # Any index when no axis is taken: the datapath's result is then not used.
