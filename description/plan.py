@@ -673,9 +673,9 @@ class AxisPlan:
     @property
     def spd_out_latency(self):
         """Cycles from the speed loop's strobe to its output with the torque feedforward
-        (``TRQ_FF``): the loop's latency, and two when :attr:`pipelined` (the sum
-        registered, then its clip)."""
-        return self.spd_loop.latency + (2 if self.pipelined else 0)
+        (``TRQ_FF``): the loop's latency and one for the sum's register (two when
+        :attr:`pipelined`: the sum, then its clip)."""
+        return self.spd_loop.latency + (2 if self.pipelined else 1)
 
     @property
     def ff_delta_shift(self):

@@ -20,7 +20,8 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ
 
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
-from .feedforward import FeedforwardTerms, feedforward_signature, source_value
+from .feedforward import (FeedforwardTerms, TorqueSums, feedforward_signature, source_value,
+                          torque_signature)
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
 from .qep import QEP
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
@@ -123,6 +124,7 @@ cur_scale_log2, current_loop, current_limit
         self._shared = shared = bool(shared)
         # The feedforward term's datapath: the axis's own, or (shared) outside.
         self._ff = None if shared else FeedforwardTerms(plan=plan, n=1)
+        self._trq = None if shared else TorqueSums(plan=plan, n=1)
         if shared:
             # The loops' facts (shift, limits, latency) still read as the axis's own.
             self._pos_loop, self._spd_loop = plan.pos_loop, plan.spd_loop
@@ -169,6 +171,7 @@ cur_scale_log2, current_loop, current_limit
             ports["pos_link"] = In(loop_signature(plan.pos_loop))
             ports["spd_link"] = In(loop_signature(plan.spd_loop))
             ports["ff_link"] = In(feedforward_signature(plan))
+            ports["trq_link"] = In(torque_signature(plan))
             if current_loop:
                 ports["cur_link"] = In(loop_signature(plan.cur_loop))
         super().__init__(ports)
@@ -345,49 +348,35 @@ cur_scale_log2, current_loop, current_limit
     def _torque_feedforward(self, m, spd_loop, *, in_position, reset):
         """The speed loop's output with the torque feedforward: ``clip(out + offset)`` to the
         loop's output limit, where ``offset`` is ``trq_ff`` in position mode (0 in the other
-        modes and while the loop is reset), taken when the loop's output takes a new value,
-        so that the sum changes once per evaluation, in the cycle the output does (a reset
-        clears it with the output, at the next edge); in the :attr:`~AxisPlan.pipelined`
-        build two cycles later (the sum and its clip each registered). A clipped sum raises
-        the ``ff_sat`` event with the evaluation. Returns the sum and the event.
+        modes), taken in the cycle the loop's output takes a new value, the sum registered:
+        it changes once per evaluation, a cycle after the output does (a reset clears it
+        with the output); in the :attr:`~AxisPlan.pipelined` build two cycles after (the
+        sum and its clip each registered): :attr:`~AxisPlan.spd_out_latency`. The adder and
+        the clip are the :class:`hdl.feedforward.TorqueSums` the axes share (or the axis's
+        own). A clipped sum raises the ``ff_sat`` event with the result. Returns the sum and
+        the event.
         """
-        limit = self._plan.spd_loop.out_limit
-        width = len(self.trq_ff)
-        offset_now = Mux(in_position, self.trq_ff, 0)
+        link = self.trq_link if self._shared else self._trq.ch[0]
+        m.d.comb += link.offset.eq(Mux(in_position, self.trq_ff, 0))
+        if not self._shared:
+            m.submodules.trq = self._trq
+            m.d.comb += [self._trq.index.eq(0), self._trq.loop_out.eq(spd_loop.out)]
         out = Signal(signed(len(spd_loop.out)), name="spd_out")
+        event = Signal(name="trq_ff_sat_event")
+        ready = spd_loop.valid & ~reset
         if self._plan.pipelined:
-            # The 100 MHz build: the sum registered in the cycle the loop's output appears
-            # and clipped a cycle later, the result registered again (out two cycles after
-            # the loop's, :attr:`description.plan.AxisPlan.spd_out_latency`), so that the
-            # mode's selection, the adder, the clip's comparisons and the duty's selection
-            # with the stall check after it are not one path.
-            total = Signal(signed(max(width, len(spd_loop.out)) + 1), name="trq_ff_total")
-            ready = Signal(name="trq_ff_total_valid")
-            m.d.sync += ready.eq(spd_loop.valid & ~reset)
-            with m.If(spd_loop.valid):
-                m.d.sync += total.eq(spd_loop.out + offset_now)
-            high, low = total > limit, total < -limit
-            event = Signal(name="trq_ff_sat_event")
-            m.d.sync += event.eq(ready & (high | low))
-            with m.If(ready):
-                m.d.sync += out.eq(Mux(high, limit, Mux(low, -limit, total)))
-            with m.If(reset):
-                m.d.sync += [total.eq(0), ready.eq(0), out.eq(0), event.eq(0)]
-            return out, event
-        held = Signal(signed(width), name="trq_ff_held")
-        with m.If(spd_loop.valid):
-            m.d.sync += held.eq(offset_now)
+            # The sum is out of its datapath a cycle after the loop's output.
+            ready_r = Signal(name="trq_ff_total_valid")
+            m.d.sync += ready_r.eq(ready)
+            ready = ready_r
+        m.d.sync += event.eq(ready & link.over)
+        with m.If(ready):
+            m.d.sync += out.eq(link.total)
         with m.If(reset):
-            m.d.sync += held.eq(0)
-        # The reset is not in this path (it comes from the trip logic through the enable):
-        # the loop's output and ``held`` are cleared by it at the next edge, so the sum is
-        # 0 from the cycle after a reset on, as the loop's own output.
-        offset = Mux(spd_loop.valid, offset_now, held)
-        total = Signal(signed(max(width, len(spd_loop.out)) + 1), name="trq_ff_total")
-        m.d.comb += total.eq(spd_loop.out + offset)
-        high, low = total > limit, total < -limit
-        m.d.comb += out.eq(Mux(high, limit, Mux(low, -limit, total)))
-        return out, spd_loop.valid & ~reset & (high | low)
+            m.d.sync += [out.eq(0), event.eq(0)]
+            if self._plan.pipelined:
+                m.d.sync += ready.eq(0)
+        return out, event
 
     def _feedforward(self, m, pos_loop, pos_reset):
         """The speed reference of position mode: ``clip(out + term)``, registered one cycle
@@ -612,8 +601,10 @@ class AxisGroup(Elaboratable):
             if plan.current_loop:
                 loops["cur"] = plan.cur_loop
             self.engines = {name: SharedLoops(plan=loop, n=n) for name, loop in loops.items()}
-        #: The speed feedforward terms' datapath of the shared servo (None: per axis).
+        #: The speed feedforward's and the torque feedforward's datapaths of the shared
+        #: servo (None: per axis).
         self.feedforward = FeedforwardTerms(plan=plan, n=n) if self.shared else None
+        self.torque = TorqueSums(plan=plan, n=n) if self.shared else None
 
     def elaborate(self, platform):
         m = Module()
@@ -631,6 +622,11 @@ class AxisGroup(Elaboratable):
             m.d.comb += [ff.index.eq(pos.index), ff.loop_out.eq(pos.result)]
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, axis.ff_link, ff.ch[k])
+            m.submodules.trq_sums = trq = self.torque
+            spd = self.engines["spd"]
+            m.d.comb += [trq.index.eq(spd.result_index), trq.loop_out.eq(spd.result)]
+            for k, axis in enumerate(self.axes):
+                wiring.connect(m, axis.trq_link, trq.ch[k])
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
         return m

@@ -6,6 +6,10 @@ takes them (:class:`hdl.loops.SharedLoops`), so that each axis's term meets its 
 in the cycle that output is out, and the sum is out for the axis to register when its loop's
 ``valid`` says.
 
+The torque feedforward's sum with the speed loop's output, clipped to the loop's limit, is
+one adder and one clip for all axes too (:class:`TorqueSums`), fed with the speed loops'
+shared datapath's result and the axis it belongs to.
+
 The axis samples at its position tick what the source is formed from (the position command,
 the command of the tick before, the firmware's feedforward and which of them the source is)
 and the gain (:meth:`hdl.axis.Axis._feedforward`); this block forms the source, narrows it to
@@ -19,13 +23,14 @@ from amaranth.lib.wiring import In, Out
 
 from description.formats import GAIN_FORMAT
 from description.plan import AxisPlan
-from description.regmap import FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT
+from description.regmap import CURRENT_FORMAT, FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT
 
 from .fixed import Rounding, hdl_shift_round
 from .plans import Planned
 
 
-__all__ = ["FeedforwardTerms", "feedforward_signature", "source_width", "clip_symmetric"]
+__all__ = ["FeedforwardTerms", "TorqueSums", "feedforward_signature", "torque_signature",
+           "source_width", "clip_symmetric"]
 
 
 #: Bits of the source the product takes. With the smallest non-zero gain (one LSB, 2**-12)
@@ -257,4 +262,85 @@ class FeedforwardTerms(Planned, wiring.Component):
         for c in ch:
             m.d.comb += [c.total.eq(total_value), c.term_over.eq(over),
                          c.total_over.eq(total_clip)]
+        return m
+
+
+def torque_signature(plan):
+    """The ports of one axis's torque feedforward, as :class:`TorqueSums` offers them (an
+    axis with the shared servo drives it flipped): the ``offset`` (``TRQ_FF`` in position
+    mode, else 0) in; the speed loop's output plus the offset, clipped to the loop's output
+    limit, ``total``, and ``over`` (it was clipped), shown in the cycle the axis's speed loop
+    shows its new output (a cycle later at 100 MHz). Every axis's outputs are the datapath's
+    one result: they are the axis's own only in that cycle."""
+    loop = plan.spd_loop
+    return wiring.Signature({
+        "offset": In(signed(torque_width(plan))),
+        "total": Out(signed(loop.out_width)),
+        "over": Out(1),
+    })
+
+
+def torque_width(plan):
+    """Width of ``TRQ_FF``: the duty's, or with the current loop the current's."""
+    return CURRENT_FORMAT.width if plan.current_loop else plan.duty_format.width
+
+
+class TorqueSums(Planned, wiring.Component):
+    """The speed loops' outputs plus the torque feedforward, ``clip(out + offset)`` to the
+    loop's output limit, of ``n`` axes of one plan: one adder and one clip for all.
+
+    ``loop_out`` is the speed loop's output and ``index`` the axis whose output it is, in
+    the cycle that axis's loop shows it (:attr:`hdl.loops.SharedLoops.result` and
+    :attr:`~hdl.loops.SharedLoops.result_index`; a lone axis: its loop's ``out`` and 0). The
+    sum and its flag are on every channel in that cycle, and (:attr:`AxisPlan.pipelined`)
+    a cycle later, the sum registered before its clip. The axis registers them.
+
+    Parameters
+    ----------
+    plan : AxisPlan
+        The plan of every axis served.
+    n : int
+        Number of axes, in [1, 64].
+    """
+
+    def __init__(self, *, plan, n):
+        if not isinstance(plan, AxisPlan):
+            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
+            raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
+        self._plan = plan
+        self._n = n
+        super().__init__({
+            "ch": Out(torque_signature(plan)).array(n),
+            "index": In(range(n)),
+            "loop_out": In(signed(plan.spd_loop.out_width)),
+        })
+
+    @property
+    def n(self):
+        return self._n
+
+    @property
+    def latency(self):
+        """Cycles from ``loop_out`` to the sum on the channels: 0, 1 pipelined."""
+        return 1 if self._plan.pipelined else 0
+
+    def elaborate(self, platform):
+        m = Module()
+        plan, n = self._plan, self._n
+        limit = plan.spd_loop.out_limit
+        offsets = [c.offset for c in self.ch]
+        offset = Array(offsets)[self.index] if n > 1 else offsets[0]
+        total = Signal(signed(max(torque_width(plan), plan.spd_loop.out_width) + 1),
+                       name="trq_ff_total")
+        if plan.pipelined:
+            # The sum registered before its clip, so that the offset's selection, the adder
+            # and the clip's comparisons are not one path at 100 MHz.
+            m.d.sync += total.eq(self.loop_out + offset)
+        else:
+            m.d.comb += total.eq(self.loop_out + offset)
+        high, low = total > limit, total < -limit
+        for c in self.ch:
+            m.d.comb += [c.total.eq(Mux(high, limit, Mux(low, -limit, total))),
+                         c.over.eq(high | low)]
         return m

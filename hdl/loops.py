@@ -393,6 +393,8 @@ class SharedLoops(Planned, wiring.Component):
     result : Out(signed(out_width))
         The datapath's output of the cycle before: in the cycle a loop's ``valid`` is high
         it is that loop's new ``out`` (in the other cycles, whatever the datapath holds).
+    result_index : Out(range(n))
+        The loop ``result`` belongs to, in that cycle.
     """
 
     def __init__(self, *, plan, n):
@@ -404,7 +406,8 @@ class SharedLoops(Planned, wiring.Component):
         self._n = n
         super().__init__({"ch": Out(loop_signature(plan)).array(n),
                           "issue": Out(1), "index": Out(range(n)),
-                          "result": Out(signed(plan.out_width))})
+                          "result": Out(signed(plan.out_width)),
+                          "result_index": Out(range(n))})
 
     @property
     def n(self):
@@ -486,7 +489,7 @@ class SharedLoops(Planned, wiring.Component):
             ]
 
         done = stage_index[latency - 1]
-        m.d.sync += self.result.eq(core.next_out)
+        m.d.sync += [self.result.eq(core.next_out), self.result_index.eq(done)]
         if plan.integral:
             m.d.comb += [write.addr.eq(done), write.data.eq(core.next_acc)]
         for k in range(n):

@@ -13,7 +13,7 @@ from amaranth.sim import Simulator
 from description.fixed import Rounding, shift_round
 from description.plan import AxisPlan
 from description.regmap import FF_SOURCES, SPEED_REF_FORMAT
-from hdl.feedforward import FeedforwardTerms
+from hdl.feedforward import FeedforwardTerms, TorqueSums, torque_width
 from hdl.loops import GAIN_FORMAT
 
 
@@ -115,3 +115,52 @@ def test_feedforward_terms_checked(rejects):
         with pytest.raises(TypeError, match=r"plan must be an AxisPlan, not 'axis'"):
             FeedforwardTerms(plan="axis", n=2)
         gc.collect()
+
+
+@pytest.mark.parametrize("clk_freq,current_loop", [(50e6, False), (100e6, False),
+                                                   (50e6, True)])
+def test_torque_sums_are_the_clipped_sums_of_the_axis_named(clk_freq, current_loop):
+    """Every cycle a loop output and the axis it belongs to: ``latency`` cycles later the
+    channels show ``clip(loop output + that axis's offset)`` and whether it clipped."""
+    plan = AxisPlan(clk_freq, current_loop=current_loop)
+    n = 3
+    dut = TorqueSums(plan=plan, n=n)
+    assert dut.latency == (1 if plan.pipelined else 0)
+    limit = plan.spd_loop.out_limit
+    half = 1 << (torque_width(plan) - 1)
+    rng = random.Random(11)
+    fed, clipped = [], 0
+
+    async def bench(ctx):
+        nonlocal clipped
+        for cycle in range(300):
+            offsets = [rng.choice([rng.randint(-half, half - 1), 0, limit, -limit])
+                       for _ in range(n)]
+            k = rng.randrange(n)
+            out = rng.randint(-limit, limit)
+            for c, offset in zip(dut.ch, offsets):
+                ctx.set(c.offset, offset)
+            ctx.set(dut.index, k)
+            ctx.set(dut.loop_out, out)
+            fed.append(out + offsets[k])
+            # Combinational: the sum now; pipelined: from the next edge on.
+            if dut.latency:
+                await ctx.tick()
+            else:
+                await ctx.delay(1 / clk_freq)
+            total = fed[-1]
+            want = (max(-limit, min(limit, total)), abs(total) > limit)
+            for c in dut.ch:
+                assert (ctx.get(c.total), ctx.get(c.over)) == want, (cycle, total)
+            clipped += want[1]
+
+    sim = Simulator(dut)
+    if dut.latency:
+        sim.add_clock(1 / clk_freq)
+    sim.add_testbench(bench)
+    sim.run()
+    assert len(fed) == 300 and 20 < clipped < 280
+
+
+def test_torque_sums_checked(rejects):
+    rejects(lambda: TorqueSums(plan=AxisPlan(), n=65), r"n must be an integer in \[1, 64\]")

@@ -141,8 +141,9 @@ def test_limits_and_gains_come_from_the_axis():
     kp_pos = GAIN_FORMAT.from_raw(GAIN_FORMAT.quantize("kp", SEED_GAINS[0]))
     assert cascade.pos_loop.kp == kp_pos * 2.0 ** axis.pos_loop.scale_log2
     assert cascade.spd_loop.out_limit == axis.spd_loop.out_limit
-    assert cascade.speed_latency == axis.speed_estimator.latency + axis.spd_loop.latency
-    # The 100 MHz build registers the torque feedforward's sum and its clip: two more.
+    # The torque feedforward's sum is registered: one cycle more than the loop's; the
+    # 100 MHz build registers the sum and its clip: two more.
+    assert cascade.speed_latency == axis.speed_estimator.latency + axis.spd_loop.latency + 1
     fast = AxisPlan(100e6)
     assert FloatCascade(fast, *SEED_GAINS).speed_latency == \
         fast.speed_estimator.latency + fast.spd_loop.latency + 2
@@ -189,7 +190,8 @@ def test_shared_servo_offsets_reach_the_latencies():
     for servo, step in (("shared", 1), ("per_axis", 0)):
         plan = ICPlan.build(3, servo=servo)
         cascades = float_cascades(plan, gains)
-        base = plan.axis.speed_estimator.latency + plan.axis.spd_loop.latency
+        # (The torque feedforward's sum registered: one cycle after the loop's output.)
+        base = plan.axis.speed_estimator.latency + plan.axis.spd_loop.latency + 1
         assert [c.speed_latency for c in cascades] == [base + step * k for k in range(3)]
         # The speed reference (loop output plus feedforward) is registered once more.
         assert [c.position_latency for c in cascades] == \
