@@ -109,7 +109,30 @@ def clip_symmetric(value, width, *, force=None, force_negative=None):
     return clipped, high | low
 
 
-class FeedforwardTerms(Planned, wiring.Component):
+class _AxesDatapath(Planned, wiring.Component):
+    """A datapath serving ``n`` axes of one plan: a port ``ch[k]`` per axis (of the class's
+    ``_signature``), the axis taken on ``index`` and the loop's output ``loop_out`` (of the
+    plan's loop named ``_loop``)."""
+
+    def __init__(self, *, plan, n):
+        if not isinstance(plan, AxisPlan):
+            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
+            raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
+        self._plan = plan
+        self._n = n
+        super().__init__({
+            "ch": Out(self._signature(plan)).array(n),
+            "index": In(range(n)),
+            "loop_out": In(signed(getattr(plan, self._loop).out_width)),
+        })
+
+    @property
+    def n(self):
+        return self._n
+
+
+class FeedforwardTerms(_AxesDatapath):
     """The speed feedforward of ``n`` axes of one plan, one datapath for all.
 
     An axis is taken in the cycle its number is on ``index`` (the position loops'
@@ -129,30 +152,11 @@ class FeedforwardTerms(Planned, wiring.Component):
     100 MHz) and the term's clip into the term's register, then the sum with the loop's
     output (registered at 100 MHz) and its clip.
 
-    Parameters
-    ----------
-    plan : AxisPlan
-        The plan of every axis served.
-    n : int
-        Number of axes, in [1, 64].
+    Takes ``plan`` (the :class:`AxisPlan` of every axis served) and ``n`` (the number of
+    axes, in [1, 64]).
     """
 
-    def __init__(self, *, plan, n):
-        if not isinstance(plan, AxisPlan):
-            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
-        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
-            raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
-        self._plan = plan
-        self._n = n
-        super().__init__({
-            "ch": Out(feedforward_signature(plan)).array(n),
-            "index": In(range(n)),
-            "loop_out": In(signed(plan.pos_loop.out_width)),
-        })
-
-    @property
-    def n(self):
-        return self._n
+    _signature, _loop = staticmethod(feedforward_signature), "pos_loop"
 
     @property
     def latency(self):
@@ -285,7 +289,7 @@ def torque_width(plan):
     return CURRENT_FORMAT.width if plan.current_loop else plan.duty_format.width
 
 
-class TorqueSums(Planned, wiring.Component):
+class TorqueSums(_AxesDatapath):
     """The speed loops' outputs plus the torque feedforward, ``clip(out + offset)`` to the
     loop's output limit, of ``n`` axes of one plan: one adder and one clip for all.
 
@@ -295,30 +299,11 @@ class TorqueSums(Planned, wiring.Component):
     sum and its flag are on every channel in that cycle, and (:attr:`AxisPlan.pipelined`)
     a cycle later, the sum registered before its clip. The axis registers them.
 
-    Parameters
-    ----------
-    plan : AxisPlan
-        The plan of every axis served.
-    n : int
-        Number of axes, in [1, 64].
+    Takes ``plan`` (the :class:`AxisPlan` of every axis served) and ``n`` (the number of
+    axes, in [1, 64]).
     """
 
-    def __init__(self, *, plan, n):
-        if not isinstance(plan, AxisPlan):
-            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
-        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
-            raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
-        self._plan = plan
-        self._n = n
-        super().__init__({
-            "ch": Out(torque_signature(plan)).array(n),
-            "index": In(range(n)),
-            "loop_out": In(signed(plan.spd_loop.out_width)),
-        })
-
-    @property
-    def n(self):
-        return self._n
+    _signature, _loop = staticmethod(torque_signature), "spd_loop"
 
     @property
     def latency(self):
