@@ -3,7 +3,7 @@
 Slow end-to-end cases carry ``@pytest.mark.slow``. They are skipped by default, run in a
 reduced form with ``--slow=reduced`` (what CI does) and in full with ``--slow=full``; the
 environment variable ``MOTION_IC_SLOW`` sets the same. A slow test reads the level through
-the ``slow_level`` fixture and sizes its stimulus from it. When they run, they run first.
+the ``slow_level`` fixture and sizes its stimulus from it.
 """
 
 import os
@@ -32,10 +32,6 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     if config.getoption("--slow") != "off":
-        # The slow cases first (in their order), so that with several workers
-        # (pytest-xdist) the longest ones start at once instead of one of them ending the
-        # run on one worker while the other waits.
-        items.sort(key=lambda item: "slow" not in item.keywords)
         return
     skip = pytest.mark.skip(reason="slow: run with --slow=reduced or --slow=full")
     for item in items:
