@@ -51,18 +51,19 @@ cur_scale_log2, current_loop, current_limit
         The whole configuration at once (what :class:`hdl.top.MotionIC` passes); the
         parameters above are then not used. Every sub-block is built from its part of it.
     shared : bool
-        Leave out what the IC's axes share: the loops' datapaths, the speed feedforward
-        term's datapath and the PWM carrier. The axis then drives one port per loop
-        (``pos_link``, ``spd_link``, ``cur_link``, each :func:`hdl.loops.loop_signature`
-        flipped) that the IC connects to the :class:`hdl.loops.SharedLoops` serving all its
-        axes, and one for its feedforward term (``ff_link``,
-        :func:`hdl.feedforward.feedforward_signature` flipped) that it connects to the
-        :class:`hdl.feedforward.FeedforwardTerms` of all its axes; it takes its carrier on
-        the port ``carrier`` (:class:`hdl.pwm.CarrierSignature` flipped) from the one
+        Leave out what the IC's axes share: the loops' datapaths, the feedforward's
+        datapaths and the PWM carrier. The axis then drives one port per loop (``pos_link``,
+        ``spd_link``, ``cur_link``, each :func:`hdl.loops.loop_signature` flipped) that the
+        IC connects to the :class:`hdl.loops.SharedLoops` serving all its axes, one for its
+        speed feedforward (``ff_link``, :func:`hdl.feedforward.feedforward_signature`
+        flipped) to the :class:`hdl.feedforward.FeedforwardTerms` of all its axes and one
+        for its torque feedforward (``trq_link``, :func:`hdl.feedforward.torque_signature`
+        flipped) to their :class:`hdl.feedforward.TorqueSums`; it takes its carrier on the
+        port ``carrier`` (:class:`hdl.pwm.CarrierSignature` flipped) from the one
         :class:`hdl.pwm.Carrier`; its PWM is a :class:`hdl.pwm.PWMChannel`. False (the
         default) gives the axis a :class:`hdl.loops.PI` per loop, a
-        :class:`hdl.feedforward.FeedforwardTerms` of its own and a whole
-        :class:`hdl.pwm.PWM`.
+        :class:`hdl.feedforward.FeedforwardTerms` and a :class:`hdl.feedforward.TorqueSums`
+        of its own and a whole :class:`hdl.pwm.PWM`.
 
     Members
     -------
@@ -122,7 +123,7 @@ cur_scale_log2, current_loop, current_limit
         self._qep = QEP(plan=plan.qep)
         self._speed = SpeedEstimator(plan=plan.speed_estimator)
         self._shared = shared = bool(shared)
-        # The feedforward term's datapath: the axis's own, or (shared) outside.
+        # The feedforward's datapaths: the axis's own, or (shared) outside.
         self._ff = None if shared else FeedforwardTerms(plan=plan, n=1)
         self._trq = None if shared else TorqueSums(plan=plan, n=1)
         if shared:
@@ -572,8 +573,9 @@ class AxisGroup(Elaboratable):
     (:class:`hdl.pwm.Carrier`) they all compare with: the servo part of the IC, whose
     ports are the axes' own. Axis ``k``'s loops sample and answer ``k`` cycles after a tick
     common to all axes (:meth:`description.plan.ICPlan.loop_offset`). The shared servo's
-    speed feedforward terms come from one :class:`hdl.feedforward.FeedforwardTerms`, which
-    takes the axes in the order the position loops' datapath does.
+    speed feedforward comes from one :class:`hdl.feedforward.FeedforwardTerms`, which takes
+    the axes in the order the position loops' datapath does, and its torque feedforward from
+    one :class:`hdl.feedforward.TorqueSums` on the speed loops' datapath's result.
 
     Parameters
     ----------
