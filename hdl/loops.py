@@ -387,9 +387,9 @@ class SharedLoops(Planned, wiring.Component):
     -------
     ch : array of ``n`` :func:`loop_signature` ports
         One per loop.
-    issue : Out(1), index : Out(range(n))
-        The take: high in the cycle a loop is taken, with its number (what a datapath
-        working beside this one, :class:`hdl.feedforward.FeedforwardTerms`, follows).
+    index : Out(range(n))
+        The loop taken in this cycle, if one is (what a datapath working beside this one,
+        :class:`hdl.feedforward.FeedforwardTerms`, follows).
     result : Out(signed(out_width))
         The datapath's output of the cycle before: in the cycle a loop's ``valid`` is high
         it is that loop's new ``out`` (in the other cycles, whatever the datapath holds).
@@ -405,7 +405,7 @@ class SharedLoops(Planned, wiring.Component):
         self._plan = plan
         self._n = n
         super().__init__({"ch": Out(loop_signature(plan)).array(n),
-                          "issue": Out(1), "index": Out(range(n)),
+                          "index": Out(range(n)),
                           "result": Out(signed(plan.out_width)),
                           "result_index": Out(range(n))})
 
@@ -443,7 +443,7 @@ class SharedLoops(Planned, wiring.Component):
                                   for k in range(n)]))
         issue = Signal()
         index = Signal(range(n))
-        m.d.comb += [issue.eq(want.any()), self.issue.eq(issue), self.index.eq(index)]
+        m.d.comb += [issue.eq(want.any()), self.index.eq(index)]
         for k in reversed(range(n)):
             with m.If(want[k]):
                 m.d.comb += index.eq(k)
