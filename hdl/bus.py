@@ -28,10 +28,13 @@ of one that was not returns its reset value (0).
 The other registers are read through an AND-OR multiplexer whose one-hot select the
 read's first cycle registers from the pins' address: the second cycle's data is still the
 register's value in that cycle, but no address decoder sits between the pins and
-``readdata``.
+``readdata``. The first cycle registers which mirrored register is read, too, so
+``readdata`` depends on flip-flops alone (and is 0 outside a read's second cycle): a
+compiled model evaluates the multiplexer once per cycle, and only in that cycle, not at
+every change of the pins.
 """
 
-from amaranth.hdl import Cat, Const, Mux, Signal, Value
+from amaranth.hdl import Array, Cat, Const, Mux, Signal, Value
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -40,10 +43,13 @@ from .fixed import hdl_saturate
 from description.regmap import Access
 
 
-__all__ = ["avalon_signature", "RegisterBank"]
+__all__ = ["avalon_signature", "RegisterBank", "PLAIN_READ"]
 
 
 DATA_WIDTH = 32
+#: Name of the signal that carries the read multiplexer of the live registers (neither
+#: mirrored nor a unit's): the compiled model keeps it as a variable of its own.
+PLAIN_READ = "read_plain"
 
 
 def avalon_signature(address_width):
@@ -77,13 +83,23 @@ class RegisterBank:
     def __init__(self, regmap):
         self.regmap = regmap
         self._reads = {}
+        self._unit_reads = set()
         self._writes = {}
         self._mirrored = []
         self._strobes = {}
 
-    def read(self, name, value):
+    def read(self, name, value, *, unit=False):
+        """What a read of ``name`` returns: ``value``, live.
+
+        With ``unit`` the value is an output of a unit that a co-simulation may run as a
+        model of its own (the IK unit's results and status): such values, the IC's input
+        ports in that build, are multiplexed apart from the rest and ORed in last, so that
+        the rest of the read multiplexer never depends on a port (same logic, same
+        timing)."""
         reg = self.regmap.register(name)
         self._reads[name] = _extend(value, reg.fmt)
+        if unit:
+            self._unit_reads.add(name)
 
     def store(self, name, signal, cfg_error, *, mirror=False):
         """A RW register backed by ``signal``; an out-of-format write saturates and pulses
@@ -132,7 +148,7 @@ class RegisterBank:
         if missing:
             raise ValueError(f"registers without hardware: {', '.join(sorted(set(missing)))}")
 
-        # Read: comb data in the second cycle, from the pins' address.
+        # Read: comb data in the second cycle, from what the first registered.
         pending = Signal()
         first_read = bus.read & ~pending
         m.d.comb += bus.waitrequest.eq(first_read)
@@ -145,8 +161,20 @@ class RegisterBank:
             mirror_write = memory.write_port()
             mirror_read = memory.read_port(transparent_for=(mirror_write,))
             written = Signal(len(mirrored))
+            # The read's first cycle registers which mirrored register it addresses, as it
+            # registers the select below, so that nothing from the pins reaches `readdata`.
+            mirror_hit = Signal()
+            mirror_index = Signal(range(len(mirrored)))
             from_mirror = Signal()
             m.d.comb += [mirror_read.addr.eq(bus.address), mirror_read.en.eq(1)]
+            m.d.sync += mirror_hit.eq(0)
+            with m.If(first_read), m.Switch(bus.address):
+                for address, mapped in self.regmap.entries.items():
+                    if mapped.name in mirrored:
+                        with m.Case(address >> 2):
+                            m.d.sync += [mirror_hit.eq(1),
+                                         mirror_index.eq(mirrored[mapped.name])]
+            m.d.comb += from_mirror.eq(mirror_hit & written.bit_select(mirror_index, 1))
         # The other registers: the read's first cycle registers a one-hot select of the
         # addressed one (the master holds the address through the wait state; anything
         # else, mirrored, write-only, unmapped or no read at all, selects none), and the
@@ -155,7 +183,8 @@ class RegisterBank:
         leaves = sorted(
             ((address >> 2, self._reads[mapped.name]) for address, mapped
              in self.regmap.entries.items()
-             if mapped.name in self._reads and mapped.name not in mirrored),
+             if mapped.name in self._reads and mapped.name not in mirrored
+             and mapped.name not in self._unit_reads),
             key=lambda leaf: (-len(leaf[1]), leaf[1].shape().signed, leaf[0]))
         # The select is decoded as a product: the word address split into a high and a low
         # part, each decoded once, at the split that needs the fewest decoders.
@@ -170,21 +199,56 @@ class RegisterBank:
             m.d.comb += signal.eq(bus.address[:split] == l)
         select = Signal(len(leaves), name="read_select")
         m.d.sync += select.eq(Cat(high[w >> split] & low[w % (1 << split)] for w in words))
-        plain_bits = []
-        for b in range(DATA_WIDTH):
-            terms = [select[index] & (value[b] if len(value) > b else value[-1])
-                     for index, (_, value) in enumerate(leaves)
-                     if len(value) > b or (value.shape().signed and len(value))]
-            # One reduction, not a chain of ORs as deep as the map is long.
-            plain_bits.append(Cat(*terms).any() if terms else Const(0, 1))
-        plain = Cat(*plain_bits)
+        # The second cycle ORs within one of two groups of registers (split at a high part
+        # of the address), picked by the group's number that the first cycle registers
+        # (0: none). The same OR to a synthesiser, but a simulator walks half the
+        # multiplexer in a read's second cycle and none of it in any other cycle.
+        highs = sorted(high)
+        count = {h: sum(1 for w in words if w >> split == h) for h in highs}
+        half = min(range(1, len(highs) + 1),
+                   key=lambda n: abs(2 * sum(count[h] for h in highs[:n]) - len(words)))
+        group_of = {h: 1 if n < half else 2 for n, h in enumerate(highs)}
+        group = Signal(range(3), name="read_group")
+        m.d.sync += group.eq(0)
+        with m.If(first_read), m.Switch(bus.address[split:]):
+            for h in highs:
+                with m.Case(h):
+                    m.d.sync += group.eq(group_of[h])
+        plain = Signal(DATA_WIDTH, name=PLAIN_READ)
+        with m.Switch(group):
+            for k in (1, 2):
+                bits = []
+                for b in range(DATA_WIDTH):
+                    terms = [select[index] & (value[b] if len(value) > b else value[-1])
+                             for index, (word, value) in enumerate(leaves)
+                             if group_of[word >> split] == k
+                             and (len(value) > b or (value.shape().signed and len(value)))]
+                    # One reduction, not a chain of ORs as deep as the map is long.
+                    bits.append(Cat(*terms).any() if terms else Const(0, 1))
+                with m.Case(k):
+                    m.d.comb += plain.eq(Cat(*bits))
+        # A unit's outputs (see read()): the first cycle registers which one is read, the
+        # second picks it by that index, so a simulator reads one of them, not all.
+        if self._unit_reads:
+            unit_leaves = [(address >> 2, self._reads[mapped.name])
+                           for address, mapped in self.regmap.entries.items()
+                           if mapped.name in self._unit_reads]
+            # Index 0 is no unit's register (what the second cycle of any other read, and
+            # every cycle outside a read, picks): 0.
+            unit_index = Signal(range(len(unit_leaves) + 1))
+            m.d.sync += unit_index.eq(0)
+            with m.If(first_read), m.Switch(bus.address):
+                for k, (word, _) in enumerate(unit_leaves, start=1):
+                    with m.Case(word):
+                        m.d.sync += unit_index.eq(k)
+            unit_words = [Const(0, DATA_WIDTH)]
+            for _, value in unit_leaves:
+                word = Signal(DATA_WIDTH)
+                m.d.comb += word.eq(value)       # extended as the value's shape says
+                unit_words.append(word)
+            plain = plain | Array(unit_words)[unit_index]
+        # Outside a read's second cycle nothing is selected or picked: `readdata` is 0.
         if mirrored:
-            with m.If(bus.read & pending):
-                with m.Switch(bus.address):
-                    for address, mapped in self.regmap.entries.items():
-                        if mapped.name in mirrored:
-                            with m.Case(address >> 2):
-                                m.d.comb += from_mirror.eq(written[mirrored[mapped.name]])
             m.d.comb += bus.readdata.eq(Mux(from_mirror, mirror_read.data, plain))
         else:
             m.d.comb += bus.readdata.eq(plain)

@@ -292,11 +292,11 @@ class _ICLogic(Planned):
         status = Signal(layout(self._regmap.register("ik.STATUS")), name="ik_status")
         m.d.comb += [status.busy.eq(busy), status.valid.eq(valid),
                      status.out_of_reach.eq(ik.out_of_reach), status.joint_limit.eq(ik.joint_limit)]
-        bank.read("ik.STATUS", status.as_value())
+        bank.read("ik.STATUS", status.as_value(), unit=True)
         bank.read("ik.CYCLES", cycles)
         for i in range(dof):
-            bank.read(f"ik.COUNTS{i}", ik.counts[i])
-            bank.read(f"ik.JOINT{i}", ik.position[i])
+            bank.read(f"ik.COUNTS{i}", ik.counts[i], unit=True)
+            bank.read(f"ik.JOINT{i}", ik.position[i], unit=True)
 
 
 

@@ -34,6 +34,7 @@ from amaranth.lib.wiring import In, Out
 
 from cosim import toolchain
 from description.plan import ICPlan
+from hdl.bus import PLAIN_READ
 from hdl.ik_folded import ik_unit
 from hdl.top import MotionIC, MotionICWithoutIK
 from hdl.verilog import Design, convert_with_header
@@ -62,6 +63,12 @@ _LIBRARY = "libmotion_ic.so"
 _VERILATOR_FLAGS = ("--cc", "--timescale", "1ps/1ps",
                     "--x-assign", "fast", "--x-initial", "fast", "--noassert",
                     *toolchain.VERILATOR_WARNINGS)
+#: Verilator configuration of the IC's model: the bus's multiplexer of the live registers
+#: stays a variable of its own. Inlined into `readdata`, which also depends on ports (the
+#: IK unit's outputs when the unit is a model of its own), it was evaluated with the
+#: input-port logic at every eval, two per cycle, besides once after the clock edge.
+_CONFIG = ("`verilator_config\n"
+           f'public_flat_rd -module "{TOP}" -var "{PLAIN_READ}"\n')
 #: VCD time units (ps, as --timescale says) per second.
 TIME_PER_SECOND = 10 ** 12
 _BUILD_JOBS = str(os.cpu_count() or 1)
@@ -246,7 +253,7 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, cach
     sources, verilator_flags, harness_flags, link_flags = _build_plan(
         ic, trace=trace, opt=opt, split_ik=split_ik, cache_dir=cache_dir)
     key_source = json.dumps({
-        "verilog": sources, "harness": _HARNESS.read_text(),
+        "verilog": sources, "config": _CONFIG, "harness": _HARNESS.read_text(),
         "verilator_flags": verilator_flags, "harness_flags": harness_flags,
         "link_flags": link_flags, "verilator": _version(verilator.path),
         "verilator_package": metadata.version("verilator"), "cxx": _version(cxx.path),
@@ -273,11 +280,14 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, cach
     objs = [work / f"obj_{module}" for module in sources]
     for module, text in sources.items():
         (work / f"{module}.v").write_text(text)
+    (work / f"{TOP}.vlt").write_text(_CONFIG)
 
     def commands(extra):
         cflags = [flag for option in extra for flag in ("-CFLAGS", option)]
         out = [[verilator.path, "--build", "-j", _BUILD_JOBS, *verilator_flags, *cflags,
-                "--top-module", module, str(work / f"{module}.v"), "-Mdir", str(obj)]
+                "--top-module", module,
+                *([str(work / f"{module}.vlt")] if module == TOP else []),
+                str(work / f"{module}.v"), "-Mdir", str(obj)]
                for module, obj in zip(sources, objs)]
         out.append([
             cxx.path, *harness_flags, *extra, *(f"-I{obj}" for obj in objs), f"-I{include}",

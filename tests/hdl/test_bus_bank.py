@@ -1,7 +1,10 @@
 """RegisterBank's read path on its own: every readable register of a map, driven with
-values of every sign and width, reads back extended to the bus's 32 bits."""
+values of every sign and width, reads back extended to the bus's 32 bits, whether it is
+multiplexed with the rest or as a unit's output (``read(..., unit=True)``)."""
 
 import random
+
+import pytest
 
 from amaranth.hdl import Module, Signal, unsigned
 from amaranth.sim import Simulator
@@ -12,17 +15,23 @@ from hdl.avalon import AvalonMaster
 from hdl.bus import RegisterBank, avalon_signature
 
 
-def _bank(regmap):
+def _bank(regmap, unit=lambda name: False, mirror=()):
+    """The bank of ``regmap`` with a Signal per readable register; the registers named in
+    ``mirror`` are storage registers read from the bus's memory."""
     m = Module()
     bus = avalon_signature(regmap.address_width).flip().create()
     bank = RegisterBank(regmap)
     values = {}
     for mapped in regmap.entries.values():
         reg = mapped.register
+        if mapped.name in mirror:
+            values[mapped.name] = Signal(reg.fmt.shape, name=mapped.name.replace(".", "_"))
+            bank.store(mapped.name, values[mapped.name], Signal(), mirror=True)
+            continue
         if reg.access is not Access.WO:
             shape = reg.fmt.shape if reg.fmt is not None else unsigned(reg.width)
             values[mapped.name] = Signal(shape, name=mapped.name.replace(".", "_"))
-            bank.read(mapped.name, values[mapped.name])
+            bank.read(mapped.name, values[mapped.name], unit=unit(mapped.name))
         if reg.access is not Access.RO:
             bank.action(mapped.name, lambda m, data: None)
     flags = Signal(), Signal(), Signal(32)
@@ -30,9 +39,17 @@ def _bank(regmap):
     return m, bus, values
 
 
-def test_every_register_reads_its_live_value_extended():
+#: Which registers a test reads as a unit's outputs: none, the IK unit's (as the top
+#: does), every third one of the map.
+_UNITS = {"none": lambda name: False,
+          "ik": lambda name: name.startswith("ik."),
+          "every_third": lambda name: sum(map(ord, name)) % 3 == 0}
+
+
+@pytest.mark.parametrize("units", sorted(_UNITS))
+def test_every_register_reads_its_live_value_extended(units):
     regmap = ICPlan.build(robot="rvm1", current_loop=True).regmap
-    m, bus, values = _bank(regmap)
+    m, bus, values = _bank(regmap, _UNITS[units])
     master = AvalonMaster(bus)
     rng = random.Random(7)
     seen = []
@@ -76,3 +93,36 @@ def test_a_value_that_changes_during_the_wait_state_reads_its_new_value():
     sim.add_testbench(testbench)
     sim.run()
     assert result == {"wait": 0, "data": 1234}
+
+
+@pytest.mark.parametrize("name", ["axis2.POSITION", "ik.JOINT1", "axis1.KP_POS"])
+def test_the_pins_do_not_reach_readdata_in_the_second_cycle(name):
+    """The first cycle registers what is read, mirrored or not; the second's data follows
+    no pin (a compiled model evaluates the multiplexer once per cycle, not at every pin
+    change)."""
+    regmap = ICPlan.build(robot="rvm1").regmap
+    mirrored = ("axis1.KP_POS", "axis3.KP_POS")
+    m, bus, values = _bank(regmap, _UNITS["ik"], mirror=mirrored)
+    master = AvalonMaster(bus)
+    seen = []
+
+    async def testbench(ctx):
+        for other in mirrored:
+            await master.write(ctx, regmap.address(other), 1000)
+        await master.write(ctx, regmap.address("axis1.KP_POS"), 77)
+        if name not in mirrored:
+            ctx.set(values[name], 77)
+        ctx.set(values["axis0.SPEED"], 99)
+        ctx.set(bus.address, regmap.address(name) >> 2)
+        ctx.set(bus.read, 1)
+        await ctx.tick()
+        seen.append(ctx.get(bus.readdata))
+        for other, read in (("axis0.SPEED", 1), ("axis3.KP_POS", 1), ("global.ID", 0)):
+            ctx.set(bus.address, regmap.address(other) >> 2)
+            ctx.set(bus.read, read)
+            seen.append(ctx.get(bus.readdata))
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert seen == [77] * 4
