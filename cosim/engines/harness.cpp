@@ -156,9 +156,17 @@ struct IKUnit {
 };
 #endif
 
-// Tracing must be allowed before the model is built on the context.
+// Tracing must be allowed before the model is built on the context. A model with public
+// signals registers its scopes in the thread's context (Verilated::threadContextp(), which
+// is the first context the thread used unless set), and its destructor erases them from
+// the thread's context again: each harness makes its own the thread's context while its
+// model is built and destroyed, so that two harnesses in one process (a closed loop and a
+// benchmark's model) never erase a scope from a context that has gone.
 struct Context : VerilatedContext {
-    Context() { traceEverOn(MIC_TRACE); }
+    Context() {
+        traceEverOn(MIC_TRACE);
+        Verilated::threadContextp(this);
+    }
 };
 
 struct Harness {
@@ -271,11 +279,13 @@ MIC_API void mic_destroy(void* handle) {
         delete h->vcd;
     }
 #endif
+    Verilated::threadContextp(&h->context);
     h->model.final();
 #if MIC_IK
     h->ik.model.final();
 #endif
     delete h;
+    Verilated::threadContextp(nullptr);   // not left pointing at the context just deleted
 }
 
 MIC_API int64_t mic_cycle(void* handle) { return static_cast<Harness*>(handle)->cycle; }

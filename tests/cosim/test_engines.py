@@ -414,6 +414,37 @@ def test_past_edges_of_an_empty_run_hold_from_the_next_cycle(engine, small_ic):
     assert seen[-1][1] == 1
 
 
+#: Models of one IC in one process: the first closed after the second, a third after both.
+_THREE_MODELS = """
+import sys
+from cosim.engines.verilator import VerilatorEngine
+from hdl.top import MotionIC
+ic = MotionIC(2, speed_log2=int(sys.argv[1]))
+first = VerilatorEngine(ic); first.run(100)
+second = VerilatorEngine(ic); second.run(100)
+second.close()
+first.close()
+third = VerilatorEngine(ic); third.run(100)
+third.close()
+print("closed")
+"""
+
+
+def test_models_in_one_process_close_in_any_order(small_ic):
+    """A closed loop builds its own model beside a benchmark's: each model's scopes are
+    erased from its own context when it is destroyed (a destroyed context once left the
+    next close waiting on its mutex for ever)."""
+    import subprocess
+    import sys
+
+    verilator_or_skip(small_ic).close()        # built (or from the cache) before the timeout
+    result = subprocess.run([sys.executable, "-c", _THREE_MODELS, str(SMALL_SPEED_LOG2)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip() == "closed"
+
+
+
 # --- cache and waveforms --------------------------------------------------------------------
 def test_second_construction_loads_the_cached_build(small_ic, tmp_path, capfd):
     start = time.perf_counter()
