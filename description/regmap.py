@@ -338,6 +338,9 @@ class RegisterMap:
     duty_format: QFormat
     ik_registers: tuple = ()
     entries: dict = field(init=False, repr=False)
+    #: Byte address of every register by name (``address``; the firmware looks registers
+    #: up by name at every bus access).
+    _addresses: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if not isinstance(self.n_axes, int) or not 1 <= self.n_axes <= 8:
@@ -359,6 +362,7 @@ class RegisterMap:
         for n in range(self.n_axes):
             place(f"axis{n}", self.axis_base(n), axis_regs, AXIS_STRIDE)
         self.entries = dict(sorted(entries.items()))
+        self._addresses = {mapped.name: address for address, mapped in self.entries.items()}
 
     @staticmethod
     def axis_base(n):
@@ -377,10 +381,10 @@ class RegisterMap:
 
     def address(self, name):
         """Byte address of ``"global.FAULT"``, ``"axis2.POS_CMD"``, ``"ik.X"``..."""
-        for mapped in self.entries.values():
-            if mapped.name == name:
-                return mapped.address
-        raise KeyError(f"no register {name!r} in this map")
+        try:
+            return self._addresses[name]
+        except (KeyError, TypeError):
+            raise KeyError(f"no register {name!r} in this map") from None
 
     def register(self, name):
         return self.entries[self.address(name)].register
