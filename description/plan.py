@@ -673,9 +673,10 @@ class AxisPlan:
     @property
     def spd_out_latency(self):
         """Cycles from the speed loop's strobe to its output with the torque feedforward
-        (``TRQ_FF``): the loop's latency and one for the sum's register (two when
-        :attr:`pipelined`: the sum, then its clip)."""
-        return self.spd_loop.latency + (2 if self.pipelined else 1)
+        (``TRQ_FF``): the loop's latency and one for the sum's register (three when
+        :attr:`pipelined`: the sum, its clip, and the axis's register after the datapath
+        the axes share)."""
+        return self.spd_loop.latency + (3 if self.pipelined else 1)
 
     @property
     def ff_delta_shift(self):

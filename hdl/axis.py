@@ -351,8 +351,8 @@ cur_scale_log2, current_loop, current_limit
         loop's output limit, where ``offset`` is ``trq_ff`` in position mode (0 in the other
         modes), taken in the cycle the loop's output takes a new value, the sum registered:
         it changes once per evaluation, a cycle after the output does (a reset clears it
-        with the output); in the :attr:`~AxisPlan.pipelined` build two cycles after (the
-        sum and its clip each registered): :attr:`~AxisPlan.spd_out_latency`. The adder and
+        with the output); in the :attr:`~AxisPlan.pipelined` build three cycles after (the
+        sum, its clip and the axis's register): :attr:`~AxisPlan.spd_out_latency`. The adder and
         the clip are the :class:`hdl.feedforward.TorqueSums` the axes share (or the axis's
         own). A clipped sum raises the ``ff_sat`` event with the result. Returns the sum and
         the event.
@@ -365,18 +365,18 @@ cur_scale_log2, current_loop, current_limit
         out = Signal(signed(len(spd_loop.out)), name="spd_out")
         event = Signal(name="trq_ff_sat_event")
         ready = spd_loop.valid & ~reset
-        if self._plan.pipelined:
-            # The sum is out of its datapath a cycle after the loop's output.
-            ready_r = Signal(name="trq_ff_total_valid")
-            m.d.sync += ready_r.eq(ready)
-            ready = ready_r
+        # The sum is out of its datapath this many cycles after the loop's output.
+        delays = []
+        for k in range(self._plan.spd_out_latency - self._plan.spd_loop.latency - 1):
+            delayed = Signal(name=f"trq_ff_total_valid_{k}")
+            m.d.sync += delayed.eq(ready)
+            delays.append(delayed)
+            ready = delayed
         m.d.sync += event.eq(ready & link.over)
         with m.If(ready):
             m.d.sync += out.eq(link.total)
         with m.If(reset):
-            m.d.sync += [out.eq(0), event.eq(0)]
-            if self._plan.pipelined:
-                m.d.sync += ready.eq(0)
+            m.d.sync += [out.eq(0), event.eq(0), *(d.eq(0) for d in delays)]
         return out, event
 
     def _feedforward(self, m, pos_loop, pos_reset):

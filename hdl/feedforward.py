@@ -297,7 +297,8 @@ class TorqueSums(_AxesDatapath):
     the cycle that axis's loop shows it (:attr:`hdl.loops.SharedLoops.result` and
     :attr:`~hdl.loops.SharedLoops.result_index`; a lone axis: its loop's ``out`` and 0). The
     sum and its flag are on every channel in that cycle, and (:attr:`AxisPlan.pipelined`)
-    a cycle later, the sum registered before its clip. The axis registers them.
+    two cycles later: the sum registered before its clip, and the clip before the channels,
+    which reach across the chip to every axis. The axis registers them.
 
     Takes ``plan`` (the :class:`AxisPlan` of every axis served) and ``n`` (the number of
     axes, in [1, 64]).
@@ -307,8 +308,8 @@ class TorqueSums(_AxesDatapath):
 
     @property
     def latency(self):
-        """Cycles from ``loop_out`` to the sum on the channels: 0, 1 pipelined."""
-        return 1 if self._plan.pipelined else 0
+        """Cycles from ``loop_out`` to the sum on the channels: 0, 2 pipelined."""
+        return 2 if self._plan.pipelined else 0
 
     def elaborate(self, platform):
         m = Module()
@@ -325,7 +326,10 @@ class TorqueSums(_AxesDatapath):
         else:
             m.d.comb += total.eq(self.loop_out + offset)
         high, low = total > limit, total < -limit
+        clipped = Signal.like(self.ch[0].total, name="trq_ff_clipped")
+        over = Signal(name="trq_ff_over")
+        domain = m.d.sync if plan.pipelined else m.d.comb
+        domain += [clipped.eq(Mux(high, limit, Mux(low, -limit, total))), over.eq(high | low)]
         for c in self.ch:
-            m.d.comb += [c.total.eq(Mux(high, limit, Mux(low, -limit, total))),
-                         c.over.eq(high | low)]
+            m.d.comb += [c.total.eq(clipped), c.over.eq(over)]
         return m

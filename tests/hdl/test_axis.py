@@ -355,8 +355,8 @@ def test_symmetric_clip_on_bits_is_the_two_comparisons():
 def test_torque_feedforward_adds_to_the_speed_loop_output_and_saturates(clk_freq, current_loop):
     """In position mode TRQ_FF adds to the speed loop's output (the duty, or with the
     current loop the current reference), changing in the cycle after the loop's output does
-    (the sum registered; the 100 MHz build: two cycles after, the sum and its clip
-    registered); a sum past the loop's limit is clipped to it and raises the sticky ff_sat;
+    (the sum registered; the 100 MHz build: three cycles after, the sum, its clip and the
+    axis's copy registered); a sum past the loop's limit is clipped to it and raises the sticky ff_sat;
     the other modes do not take it."""
     axis = Axis(clk_freq, qep_filter=1, current_loop=current_loop)
     limit = axis.plan.spd_loop.out_limit
@@ -366,7 +366,7 @@ def test_torque_feedforward_adds_to_the_speed_loop_output_and_saturates(clk_freq
 
     # The cycle after the loop's ``valid`` in which the sum changes.
     lag = axis.plan.spd_out_latency - axis.plan.spd_loop.latency
-    assert lag == (2 if clk_freq > 50e6 else 1)
+    assert lag == (3 if clk_freq > 50e6 else 1)
 
     async def speed_eval(ctx):
         """A speed tick; returns the output each cycle until the loop's result is out and

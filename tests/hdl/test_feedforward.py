@@ -125,7 +125,8 @@ def test_torque_sums_are_the_clipped_sums_of_the_axis_named(clk_freq, current_lo
     plan = AxisPlan(clk_freq, current_loop=current_loop)
     n = 3
     dut = TorqueSums(plan=plan, n=n)
-    assert dut.latency == (1 if plan.pipelined else 0)
+    assert dut.latency == (2 if plan.pipelined else 0)
+    assert plan.spd_out_latency == plan.spd_loop.latency + dut.latency + 1
     limit = plan.spd_loop.out_limit
     half = 1 << (torque_width(plan) - 1)
     rng = random.Random(11)
@@ -143,12 +144,15 @@ def test_torque_sums_are_the_clipped_sums_of_the_axis_named(clk_freq, current_lo
             ctx.set(dut.index, k)
             ctx.set(dut.loop_out, out)
             fed.append(out + offsets[k])
-            # Combinational: the sum now; pipelined: from the next edge on.
+            # Combinational: the sum now; pipelined: `latency` edges later.
             if dut.latency:
                 await ctx.tick()
+                if len(fed) < dut.latency:
+                    continue
+                total = fed[-dut.latency]
             else:
                 await ctx.delay(1 / clk_freq)
-            total = fed[-1]
+                total = fed[-1]
             want = (max(-limit, min(limit, total)), abs(total) > limit)
             for c in dut.ch:
                 assert (ctx.get(c.total), ctx.get(c.over)) == want, (cycle, total)

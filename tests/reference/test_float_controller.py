@@ -142,11 +142,11 @@ def test_limits_and_gains_come_from_the_axis():
     assert cascade.pos_loop.kp == kp_pos * 2.0 ** axis.pos_loop.scale_log2
     assert cascade.spd_loop.out_limit == axis.spd_loop.out_limit
     # The torque feedforward's sum is registered: one cycle more than the loop's; the
-    # 100 MHz build registers the sum and its clip: two more.
+    # 100 MHz build registers the sum, its clip and the axis's copy: three more.
     assert cascade.speed_latency == axis.speed_estimator.latency + axis.spd_loop.latency + 1
     fast = AxisPlan(100e6)
     assert FloatCascade(fast, *SEED_GAINS).speed_latency == \
-        fast.speed_estimator.latency + fast.spd_loop.latency + 2
+        fast.speed_estimator.latency + fast.spd_loop.latency + 3
     fmt = axis.pos_loop
     far = 1e12
     assert cascade.pos_tick(0.0, far) == fmt.out_limit * 2.0 ** -fmt.out_frac_bits
