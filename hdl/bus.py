@@ -28,10 +28,11 @@ of one that was not returns its reset value (0).
 The other registers are read through an AND-OR multiplexer whose one-hot select the
 read's first cycle registers from the pins' address: the second cycle's data is still the
 register's value in that cycle, but no address decoder sits between the pins and
-``readdata``. The first cycle registers which mirrored register is read, too, so
-``readdata`` depends on flip-flops alone (and is 0 outside a read's second cycle): a
-compiled model evaluates the multiplexer once per cycle, and only in that cycle, not at
-every change of the pins.
+``readdata``. The first cycle registers which mirrored register is read too, and which
+of two halves of the map the address is in, so ``readdata`` follows flip-flops alone
+(besides the outputs of a unit read with ``read(..., unit=True)``, picked by a registered
+index) and is 0 outside a read's second cycle: a compiled model evaluates the addressed
+half of the multiplexer in that cycle only, not at every cycle or change of the pins.
 """
 
 from amaranth.hdl import Array, Cat, Const, Mux, Signal, Value
@@ -205,7 +206,7 @@ class RegisterBank:
         # multiplexer in a read's second cycle and none of it in any other cycle.
         highs = sorted(high)
         count = {h: sum(1 for w in words if w >> split == h) for h in highs}
-        half = min(range(1, len(highs) + 1),
+        half = min(range(1, len(highs) + 1), default=1,
                    key=lambda n: abs(2 * sum(count[h] for h in highs[:n]) - len(words)))
         group_of = {h: 1 if n < half else 2 for n, h in enumerate(highs)}
         group = Signal(range(3), name="read_group")
