@@ -308,8 +308,9 @@ class TorqueSums(_AxesDatapath):
 
     @property
     def latency(self):
-        """Cycles from ``loop_out`` to the sum on the channels: 0, 2 pipelined."""
-        return 2 if self._plan.pipelined else 0
+        """Cycles from ``loop_out`` to the sum on the channels: 0, 2 pipelined (what
+        :attr:`AxisPlan.spd_out_latency` counts besides the loop and the axis's register)."""
+        return self._plan.spd_out_latency - self._plan.spd_loop.latency - 1
 
     def elaborate(self, platform):
         m = Module()
