@@ -305,6 +305,12 @@ class LoopPlan:
         decision registered before it selects the integrator, and the rounded output and
         its limit comparisons registered before the clip selects. The arithmetic is the
         same; :attr:`latency` is longer.
+    serial : bool
+        One adder for all the sums and comparisons, a step per cycle
+        (:class:`hdl.loops.SerialPI`: the datapath of the loops the axes share at seed 003's
+        clock, :class:`hdl.loops.SharedLoops`). The arithmetic is the same; :attr:`latency`
+        is longer and the datapath takes one loop per :attr:`interval`. Not with
+        ``pipelined``.
     """
 
     in_format: QFormat
@@ -314,6 +320,7 @@ class LoopPlan:
     gain_format: QFormat = GAIN_FORMAT
     integral: bool = True
     pipelined: bool = False
+    serial: bool = False
 
     def __post_init__(self):
         in_format, gain_format, out_limit = self.in_format, self.gain_format, self.out_limit
@@ -329,7 +336,10 @@ class LoopPlan:
                 f"scale_log2 must be <= {finest} "
                 f"for these formats (the output cannot be finer than the product), "
                 f"not {self.scale_log2!r}")
-        _frozen_set(self, integral=bool(self.integral), pipelined=bool(self.pipelined))
+        if self.serial and self.pipelined:
+            raise ValueError("a loop is serial or pipelined, not both")
+        _frozen_set(self, integral=bool(self.integral), pipelined=bool(self.pipelined),
+                    serial=bool(self.serial))
 
     @property
     def shift(self):
@@ -362,7 +372,11 @@ class LoopPlan:
         builds. With :attr:`pipelined`: error, operands, partial products, products,
         (integration trial, candidate, trial output, anti-windup decision, kept
         integrator, output sum,) rounded output and its limit comparisons, output
-        register."""
+        register. With :attr:`serial` (:class:`hdl.loops.SerialPI`): the error, the
+        products, a cycle per pass through the adder (nine for a PI, three for a P loop)
+        and the output register."""
+        if self.serial:
+            return 12 if self.integral else 5
         if self.pipelined:
             return 12 if self.integral else 6
         return 5 if self.integral else 3
@@ -372,7 +386,14 @@ class LoopPlan:
         return {"in_format": str(self.in_format), "out_limit": self.out_limit,
                 "out_frac_bits": self.out_frac_bits, "scale_log2": self.scale_log2,
                 "gain_format": str(self.gain_format), "integral": self.integral,
-                **({"pipelined": True} if self.pipelined else {})}
+                **({"pipelined": True} if self.pipelined else {}),
+                **({"serial": True} if self.serial else {})}
+
+    @property
+    def interval(self):
+        """Cycles between two loops' takes of a datapath that several loops share: the
+        :attr:`latency` when :attr:`serial` (one evaluation at a time), else 1."""
+        return self.latency if self.serial else 1
 
 
 # --- QEP and speed --------------------------------------------------------------------------
@@ -593,6 +614,11 @@ class AxisPlan:
         Speed ticks per position tick (the loop timer's, :attr:`TimerPlan.pos_ratio`): the
         feedforward the IC computes, a position command's difference per position tick, is
         a speed in counts per ``pos_ratio`` speed periods. A power of two in [1, 256].
+    serial_loops : bool
+        The loops are served by the datapaths the IC's axes share
+        (:class:`hdl.loops.SharedLoops`), each a :class:`hdl.loops.SerialPI`
+        (:attr:`LoopPlan.serial`) unless the loops are :attr:`pipelined` (then each the
+        pipelined :class:`hdl.loops.PI`). :meth:`ICPlan.build` sets it for the shared servo.
 
     Attributes
     ----------
@@ -614,6 +640,7 @@ class AxisPlan:
     current_loop: bool = False
     current_limit: int = 1800
     pos_ratio: int = 2
+    serial_loops: bool = False
     pwm: PWMPlan = field(init=False, repr=False, compare=False)
     qep: QEPPlan = field(init=False, repr=False, compare=False)
     speed_estimator: SpeedPlan = field(init=False, repr=False, compare=False)
@@ -643,17 +670,21 @@ class AxisPlan:
                              f"ADC counts, not {self.current_limit!r}")
         duty_max = pwm.duty_max
         # The loops are cut into shorter stages above seed 003's clock.
+        # At seed 003's clock the loops the axes share run on one adder each.
         piped = self.pipelined
+        serial = bool(self.serial_loops) and not piped
         pos_loop = LoopPlan(in_format=POSITION_FORMAT, out_limit=SPEED_REF_FORMAT.max_raw,
                             out_frac_bits=SPEED_REF_FORMAT.frac_bits,
-                            scale_log2=self.pos_scale_log2, integral=False, pipelined=piped)
+                            scale_log2=self.pos_scale_log2, integral=False, pipelined=piped,
+                            serial=serial)
         spd_loop = LoopPlan(in_format=SPEED_REF_FORMAT,
                             out_limit=self.current_limit if current_loop else duty_max,
-                            scale_log2=self.spd_scale_log2, pipelined=piped)
+                            scale_log2=self.spd_scale_log2, pipelined=piped, serial=serial)
         cur_loop = (LoopPlan(in_format=CURRENT_FORMAT, out_limit=duty_max,
-                             scale_log2=self.cur_scale_log2, pipelined=piped)
+                             scale_log2=self.cur_scale_log2, pipelined=piped, serial=serial)
                     if current_loop else None)
-        _frozen_set(self, clk_freq=pwm.clk_freq, current_loop=current_loop, pwm=pwm, qep=qep,
+        _frozen_set(self, clk_freq=pwm.clk_freq, current_loop=current_loop,
+                    serial_loops=bool(self.serial_loops), pwm=pwm, qep=qep,
                     speed_estimator=speed, pos_loop=pos_loop, spd_loop=spd_loop,
                     cur_loop=cur_loop)
 
@@ -704,6 +735,8 @@ class AxisPlan:
                       current_loop=self.current_loop)
         if self.current_loop:
             params.update(cur_scale_log2=self.cur_scale_log2, current_limit=self.current_limit)
+        if self.serial_loops:
+            params.update(serial_loops=True)
         return params
 
 
@@ -823,6 +856,7 @@ class ICPlan:
             speed_log2 = clock.speed_log2
         timer = TimerPlan(clk_freq, speed_log2=speed_log2, pos_ratio=pos_ratio)
         axis = AxisPlan(clk_freq, current_loop=current_loop, pos_ratio=timer.pos_ratio,
+                        serial_loops=servo == "shared",
                         **{**clock.axis_defaults(bool(current_loop)), **axis_kwargs})
         # The position loop's new speed reference (its output plus the feedforward,
         # registered one cycle later) must be out before the speed loop samples it, one
@@ -860,13 +894,27 @@ class ICPlan:
         """Whole clock cycles in ``seconds`` (rounded to the nearest)."""
         return round(seconds * self.clk_freq)
 
-    def loop_offset(self, axis):
-        """Cycles by which axis ``axis``'s loops sample and answer later than a lone axis's:
-        with the shared servo the axes take the one datapath in turn, one per cycle."""
+    def loop_turn(self, axis):
+        """Place of axis ``axis`` in the order in which the shared servo's datapaths take
+        the axes (0 for every axis of the per-axis servo): its loops sample and answer
+        that many of the datapath's :attr:`LoopPlan.interval` later than a lone axis's."""
         if not _is_int(axis) or not 0 <= axis < self.n_axes:
             raise ValueError(f"axis must be an integer in [0, {self.n_axes - 1}], "
                              f"not {axis!r}")
         return axis if self.servo == "shared" else 0
+
+    def loop_offset(self, axis, loop="spd"):
+        """Cycles by which axis ``axis``'s loop ``loop`` (``"pos"``, ``"spd"`` or ``"cur"``)
+        samples and answers later than a lone axis's: with the shared servo the axes take
+        the loop's one datapath in turn, one per :attr:`LoopPlan.interval` (a cycle, or the
+        serial datapath's whole evaluation)."""
+        plans = {"pos": self.axis.pos_loop, "spd": self.axis.spd_loop,
+                 "cur": self.axis.cur_loop}
+        if loop not in plans or plans[loop] is None:
+            raise ValueError(f"loop must be one of "
+                             f"{', '.join(k for k, v in plans.items() if v is not None)}, "
+                             f"not {loop!r}")
+        return self.loop_turn(axis) * plans[loop].interval
 
     @property
     def ik_start_register(self):

@@ -119,6 +119,10 @@ cur_scale_log2, current_loop, current_limit
             spd_scale_log2=spd_scale_log2, cur_scale_log2=cur_scale_log2,
             current_loop=current_loop, current_limit=current_limit)
         speed_width, current_loop = plan.speed_width, plan.current_loop
+        if plan.serial_loops and not shared:
+            raise ValueError("an AxisPlan with serial_loops is for an axis of the shared "
+                             "servo (shared=True): its loops' latencies are the serial "
+                             "datapaths' (hdl.loops.SharedLoops)")
         self._pwm = PWMChannel(plan=plan.pwm) if shared else PWM(plan=plan.pwm)
         self._qep = QEP(plan=plan.qep)
         self._speed = SpeedEstimator(plan=plan.speed_estimator)

@@ -160,8 +160,10 @@ class FeedforwardTerms(_AxesDatapath):
 
     @property
     def latency(self):
-        """Cycles from a take to the term, and to the loop's output it is added to: the
-        position loop's latency (3; 6 pipelined)."""
+        """Cycles from a take to the loop's output the term is added to: the position
+        loop's latency (3; 6 pipelined; 5 serial). The term is out 3 cycles after the take
+        (6 pipelined) and holds while ``index`` holds (the serial datapath holds it until
+        the loop's result)."""
         return self._plan.pos_loop.latency
 
     @property
@@ -178,7 +180,8 @@ class FeedforwardTerms(_AxesDatapath):
         gain_frac = GAIN_FORMAT.frac_bits
         fmt = SPEED_REF_FORMAT
         src_bits = PRODUCT_SOURCE_BITS
-        assert self.latency == (6 if piped else 3)
+        # The term's stages fit the loop's latency exactly, or within it (serial).
+        assert self.latency == 6 if piped else self.latency >= 3
 
         def pick(values, sel):
             return Array(values)[sel] if n > 1 else values[0]

@@ -35,7 +35,7 @@ from .fixed import Rounding, hdl_shift_round
 from .plans import LoopPlan, Planned, plan_of
 
 
-__all__ = ["PI", "SharedLoops", "loop_signature", "GAIN_FORMAT"]
+__all__ = ["PI", "SerialPI", "SharedLoops", "loop_signature", "GAIN_FORMAT"]
 
 
 
@@ -85,6 +85,9 @@ class PI(Planned, wiring.Component):
         self._plan = plan = plan_of(LoopPlan, plan, in_format=in_format, out_limit=out_limit,
                                     out_frac_bits=out_frac_bits, scale_log2=scale_log2,
                                     gain_format=gain_format, integral=integral)
+        if plan.serial:
+            raise ValueError("a serial LoopPlan is SerialPI's (the datapath SharedLoops "
+                             "builds for it), not PI's: its latency is the serial one")
         self._external = bool(external_state)
         # The loop's ports as a user sees them, the same as a SharedLoops channel's.
         ports = dict(loop_signature(plan).members)
@@ -335,6 +338,179 @@ class PI(Planned, wiring.Component):
         return m
 
 
+class SerialPI(Planned, wiring.Component):
+    """The :class:`PI`'s arithmetic on one adder, a step per cycle: the loops' core in the
+    :attr:`~description.plan.LoopPlan.serial` plan (:class:`SharedLoops` at seed 003's
+    clock), where an evaluation every few hundred cycles leaves the datapath idle most of
+    the time.
+
+    The error has a subtractor of its own and the two products a multiplier each; every
+    other sum and every comparison of the :class:`PI` (integration, its clamp, the
+    anti-windup trial output and its two thresholds, the output sum, its limits and its
+    rounding) is one pass through the one adder, in this order (cycle after ``strobe``)::
+
+        0  e = setpoint - feedback
+        1  p = kp * e, i = ki * e
+        2  t = acc_in + i                     (PI only, from here to 8)
+        3  t > I_lim          (t - (I_lim + 1) >= 0)
+        4  t < -I_lim         (t + I_lim < 0)  -> t = clamp(t)
+        5  v = p + t
+        6  v >= over                          (the thresholds of :class:`PI`)
+        7  v < under          -> hold; t = acc_in if hold
+        8  u = p + t
+        9  u >= over, 10 u < under, 11 round(u)  (P: 2, 3, 4 on u = p)
+
+    so it gives, :attr:`~description.plan.LoopPlan.latency` cycles after ``strobe``
+    (12; 5 for a P loop), what a :class:`PI` gives, bit for bit (:mod:`hdl.models.loops`).
+    A new evaluation may start in the cycle ``busy`` is low. The state lives outside, as
+    for a :class:`PI` with ``external_state``: the ``next_*`` outputs are the result in the
+    cycle before its register (``next_valid`` high), ``acc_in`` is read from cycle 2 on and
+    must hold until then.
+
+    Members
+    -------
+    setpoint, feedback, strobe : In
+        Sampled at ``strobe`` (while ``busy`` is low).
+    kp, ki : In
+        Read in the cycle after ``strobe``.
+    acc_in : In
+        The loop's integrator (PI only).
+    busy : Out(1)
+        An evaluation is under way and ends after this cycle or later.
+    next_valid, next_out, next_sat, next_windup, next_acc : Out
+        As for :class:`PI`.
+    """
+
+    def __init__(self, *, plan):
+        if not isinstance(plan, LoopPlan):
+            raise TypeError(f"plan must be a LoopPlan, not {plan!r}")
+        if not plan.serial:
+            raise ValueError("SerialPI needs a serial LoopPlan (LoopPlan(serial=True))")
+        self._plan = plan
+        ports = {
+            "setpoint": In(plan.in_format.shape), "feedback": In(plan.in_format.shape),
+            "strobe": In(1), "kp": In(plan.gain_format.shape), "busy": Out(1),
+            "next_valid": Out(1), "next_out": Out(signed(plan.out_width)),
+            "next_sat": Out(1), "next_windup": Out(1),
+        }
+        if plan.integral:
+            ports.update({"ki": In(plan.gain_format.shape),
+                          "acc_in": In(signed(self.accumulator_width)),
+                          "next_acc": Out(signed(self.accumulator_width))})
+        super().__init__(ports)
+
+    @property
+    def accumulator_width(self):
+        """As :attr:`PI.accumulator_width`."""
+        return max(self.product_width, self.integrator_limit.bit_length() + 1) + 2
+
+    @property
+    def adder_width(self):
+        """Width of the one adder: every sum and every comparison's difference fits it."""
+        return max(self.product_width, self.accumulator_width) + 3
+
+    def elaborate(self, platform):
+        m = Module()
+        plan = self._plan
+        ew, pw, aw, w = self.error_width, self.product_width, self.accumulator_width, \
+            self.adder_width
+        shift, out_limit = plan.shift, plan.out_limit
+        half = (1 << shift) >> 1
+        over = ((out_limit + 1) << shift) - half
+        under = -(out_limit << shift) - half
+        last = plan.latency - 1
+
+        step = Signal(range(last + 1), name="step")
+        m.d.comb += self.busy.eq(step != 0)
+        at = {k: Signal(name=f"at_{k}") for k in range(1, last + 1)}
+        for k, signal in at.items():
+            m.d.comb += signal.eq(step == k)
+        with m.If(step == last):
+            m.d.sync += step.eq(0)
+        with m.Elif((step != 0) | self.strobe):
+            m.d.sync += step.eq(step + 1)
+
+        err = Signal(signed(ew), name="error")
+        with m.If(self.strobe & (step == 0)):
+            m.d.sync += err.eq(self.setpoint - self.feedback)
+        prop = Signal(signed(pw), name="prop")
+        with m.If(at[1]):
+            m.d.sync += prop.eq(err * self.kp)
+
+        # The one adder: a = one of the registers below, b = a product or a constant.
+        a, b = Signal(signed(w), name="adder_a"), Signal(signed(w), name="adder_b")
+        total = Signal(signed(w), name="adder_sum")
+        m.d.comb += total.eq(a + b)
+        negative = total[-1]
+
+        def clip(y, hi, lo):
+            return Mux(hi, out_limit, Mux(lo, -out_limit, y))
+
+        hi_out, lo_out = Signal(name="over_limit"), Signal(name="under_limit")
+        rounded = (total >> shift) if shift else total
+        if not plan.integral:
+            # 2: p >= over, 3: p < under, 4: round(p).
+            m.d.comb += a.eq(prop)
+            with m.If(at[2]):
+                m.d.comb += b.eq(-over)
+                m.d.sync += hi_out.eq(~negative)
+            with m.If(at[3]):
+                m.d.comb += b.eq(-under)
+                m.d.sync += lo_out.eq(negative)
+            with m.If(at[4]):
+                m.d.comb += b.eq(half)
+            m.d.comb += [self.next_valid.eq(at[last]),
+                         self.next_out.eq(clip(rounded, hi_out, lo_out)),
+                         self.next_sat.eq(hi_out | lo_out), self.next_windup.eq(0)]
+            return m
+
+        ilim = self.integrator_limit
+        inc = Signal(signed(pw), name="inc")
+        with m.If(at[1]):
+            m.d.sync += inc.eq(err * self.ki)
+        trial = Signal(signed(aw), name="trial")      # t: the trial, the candidate, kept
+        acc_sum = Signal(signed(w), name="sum")       # v, then u
+        clamp_hi, clamped, ge_over, windup = (Signal(name=n) for n in
+                                              ("clamp_high", "clamped", "ge_over", "windup"))
+        up, down = inc > 0, inc < 0
+        with m.Switch(step):
+            with m.Case(2):
+                m.d.comb += [a.eq(self.acc_in), b.eq(inc)]
+                m.d.sync += trial.eq(total)
+            with m.Case(3):
+                m.d.comb += [a.eq(trial), b.eq(-(ilim + 1))]
+                m.d.sync += clamp_hi.eq(~negative)
+            with m.Case(4):
+                m.d.comb += [a.eq(trial), b.eq(ilim)]
+                m.d.sync += [trial.eq(Mux(clamp_hi, ilim, Mux(negative, -ilim, trial))),
+                             clamped.eq(clamp_hi | negative)]
+            with m.Case(5, 8):
+                m.d.comb += [a.eq(trial), b.eq(prop)]
+                m.d.sync += acc_sum.eq(total)
+            with m.Case(6):
+                m.d.comb += [a.eq(acc_sum), b.eq(-over)]
+                m.d.sync += ge_over.eq(~negative)
+            with m.Case(7):
+                m.d.comb += [a.eq(acc_sum), b.eq(-under)]
+                hold = (ge_over & up) | (negative & down)
+                m.d.sync += [windup.eq(hold | clamped)]
+                with m.If(hold):
+                    m.d.sync += trial.eq(self.acc_in)
+            with m.Case(9):
+                m.d.comb += [a.eq(acc_sum), b.eq(-over)]
+                m.d.sync += hi_out.eq(~negative)
+            with m.Case(10):
+                m.d.comb += [a.eq(acc_sum), b.eq(-under)]
+                m.d.sync += lo_out.eq(negative)
+            with m.Case(11):
+                m.d.comb += [a.eq(acc_sum), b.eq(half)]
+        m.d.comb += [self.next_valid.eq(at[last]),
+                     self.next_out.eq(clip(rounded, hi_out, lo_out)),
+                     self.next_sat.eq(hi_out | lo_out), self.next_windup.eq(windup),
+                     self.next_acc.eq(trial)]
+        return m
+
+
 def loop_signature(plan):
     """The ports of one loop as its user sees them on :class:`PI` (``setpoint``...
     ``windup``); a :class:`SharedLoops` offers one such port per loop it serves, and an
@@ -416,9 +592,11 @@ class SharedLoops(Planned, wiring.Component):
     @property
     def worst_latency(self):
         """Cycles from a common strobe to the last loop's ``valid``."""
-        return self._plan.latency + self._n - 1
+        return self._plan.latency + (self._n - 1) * self._plan.interval
 
     def elaborate(self, platform):
+        if self._plan.serial:
+            return self._elaborate_serial()
         m = Module()
         plan, n = self._plan, self._n
         m.submodules.core = core = PI(plan=plan, external_state=True)
@@ -497,6 +675,81 @@ class SharedLoops(Planned, wiring.Component):
             taken = issue & (index == k)
             result = stage_live[-1] & (done == k) & ~c.reset
             with m.If(taken):
+                m.d.sync += pending[k].eq(0)
+            with m.Elif(c.strobe):
+                m.d.sync += pending[k].eq(1)
+            m.d.sync += [c.valid.eq(result), c.sat.eq(result & core.next_sat),
+                         c.windup.eq(result & core.next_windup)]
+            with m.If(result):
+                m.d.sync += outs[k].eq(core.next_out)
+                if plan.integral:
+                    m.d.comb += write.en.eq(1)
+                    m.d.sync += cleared[k].eq(0)
+            with m.If(c.reset):
+                m.d.sync += [outs[k].eq(0), pending[k].eq(0)]
+                if plan.integral:
+                    m.d.sync += cleared[k].eq(1)
+            m.d.comb += c.out.eq(outs[k])
+        return m
+
+    def _elaborate_serial(self):
+        """The :class:`SerialPI` datapath: one evaluation at a time, so the loop taken is
+        held in a register (``current``) for the whole evaluation, and so is its liveness;
+        the next waiting loop is taken in the cycle the datapath is free."""
+        m = Module()
+        plan, n = self._plan, self._n
+        m.submodules.core = core = SerialPI(plan=plan)
+        ch = self.ch
+        outs = [Signal(signed(plan.out_width), name=f"out{k}") for k in range(n)]
+        pending = Signal(n)
+        want = Signal(n)
+        m.d.comb += want.eq(Cat(*[(c.strobe | pending[k]) & ~c.reset
+                                  for k, c in enumerate(ch)]))
+        issue = Signal()
+        index = Signal(range(n))
+        current = Signal(range(n), name="current")
+        live = Signal(name="live")
+        m.d.comb += issue.eq(want.any() & ~core.busy)
+        for k in reversed(range(n)):
+            with m.If(want[k]):
+                m.d.comb += index.eq(k)
+        resets = Cat(*[c.reset for c in ch])
+        current_reset = resets.bit_select(current, 1)
+        with m.If(issue):
+            m.d.sync += [current.eq(index), live.eq(1)]
+        with m.Elif(current_reset):
+            m.d.sync += live.eq(0)
+        # The loop taken, from its take to its result (what FeedforwardTerms follows).
+        m.d.comb += self.index.eq(Mux(issue, index, current))
+
+        def pick(values, sel):
+            return Array(values)[sel] if n > 1 else values[0]
+
+        m.d.comb += [
+            core.setpoint.eq(pick([c.setpoint for c in ch], index)),
+            core.feedback.eq(pick([c.feedback for c in ch], index)),
+            core.strobe.eq(issue),
+            core.kp.eq(pick([c.kp for c in ch], current)),
+        ]
+        if plan.integral:
+            m.submodules.integrators = memory = Memory(
+                shape=signed(core.accumulator_width), depth=n, init=[])
+            read, write = memory.read_port(), memory.write_port()
+            cleared = Signal(n, init=(1 << n) - 1)
+            read_cleared = Signal()
+            m.d.comb += [read.addr.eq(current), read.en.eq(1)]
+            m.d.sync += read_cleared.eq(cleared.bit_select(current, 1))
+            m.d.comb += [
+                core.ki.eq(pick([c.ki for c in ch], current)),
+                core.acc_in.eq(Mux(read_cleared, 0, read.data)),
+                write.addr.eq(current), write.data.eq(core.next_acc),
+            ]
+        m.d.sync += [self.result.eq(core.next_out), self.result_index.eq(current)]
+        done = core.next_valid & live & ~current_reset
+        for k in range(n):
+            c = ch[k]
+            result = done & (current == k)
+            with m.If(issue & (index == k)):
                 m.d.sync += pending[k].eq(0)
             with m.Elif(c.strobe):
                 m.d.sync += pending[k].eq(1)

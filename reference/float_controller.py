@@ -158,10 +158,12 @@ class FloatCascade:
         Current-loop gains; required exactly when the axis has the current loop.
     register_gains : bool
         See :class:`FloatPI`.
-    offset : int
-        Cycles by which this axis's loops answer later than a lone axis's
-        (:meth:`description.plan.ICPlan.loop_offset`: the shared servo takes the axes in
-        turn); it adds to the latencies below.
+    turn : int
+        The axis's place in the order in which the shared servo's datapaths take the axes
+        (:meth:`description.plan.ICPlan.loop_turn`; 0 for a lone axis): each loop answers
+        that many of its datapath's :attr:`~description.plan.LoopPlan.interval` later than
+        a lone axis's (:meth:`description.plan.ICPlan.loop_offset`), which adds to the
+        latencies below.
     feedforward : str
         The speed feedforward source (a key of :data:`description.regmap.FF_SOURCES`):
         ``"off"``, ``"firmware"`` (the speed :meth:`pos_tick` is given) or ``"ic"`` (the
@@ -187,16 +189,16 @@ class FloatCascade:
     """
 
     def __init__(self, axis, kp_pos, kp_spd, ki_spd, kp_cur=None, ki_cur=None, *,
-                 register_gains=True, offset=0, feedforward="off", ff_gain=1.0):
+                 register_gains=True, turn=0, feedforward="off", ff_gain=1.0):
         has_cur = axis.cur_loop is not None
         if has_cur and (kp_cur is None or ki_cur is None):
             raise ValueError("kp_cur and ki_cur are required: the axis has the current loop")
         if not has_cur and (kp_cur is not None or ki_cur is not None):
             raise ValueError("kp_cur and ki_cur must be None: the axis has no current loop")
-        if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0:
-            raise ValueError(f"offset must be an integer >= 0 cycles, not {offset!r}")
+        if isinstance(turn, bool) or not isinstance(turn, int) or turn < 0:
+            raise ValueError(f"turn must be an integer >= 0, not {turn!r}")
         self._axis = axis
-        self._offset = offset
+        self._turn = turn
         self.pos_loop = FloatPI(axis.pos_loop, kp_pos, name="position loop",
                                 register_gains=register_gains)
         self.spd_loop = FloatPI(axis.spd_loop, kp_spd, ki_spd, name="speed loop",
@@ -218,12 +220,14 @@ class FloatCascade:
     @property
     def speed_latency(self):
         """Cycles from a speed tick to the gateware's new speed-loop output."""
-        return self._axis.speed_estimator.latency + self._axis.spd_out_latency + self._offset
+        axis = self._axis
+        return (axis.speed_estimator.latency + axis.spd_out_latency
+                + self._turn * axis.spd_loop.interval)
 
     @property
     def position_latency(self):
         """Cycles from a position tick to the gateware's new speed reference."""
-        return self._axis.speed_ref_latency + self._offset
+        return self._axis.speed_ref_latency + self._turn * self._axis.pos_loop.interval
 
     @property
     def current_latency(self):
@@ -231,7 +235,7 @@ class FloatCascade:
         sample is registered one cycle before the loop is strobed)."""
         if self.cur_loop is None:
             raise ValueError("the axis has no current loop")
-        return 1 + self._axis.cur_loop.latency + self._offset
+        return 1 + self._axis.cur_loop.latency + self._turn * self._axis.cur_loop.interval
 
     def reset(self, position=0.0):
         """Clear the loops; ``position`` is the speed estimator's previous sample (0 after
@@ -352,6 +356,6 @@ def float_cascades(plan, gains, *, register_gains=True, feedforward="off", ff_ga
     if len(gains) != plan.n_axes:
         raise ValueError(f"gains must hold one set per axis ({plan.n_axes}), got {len(gains)}")
     return tuple(FloatCascade(plan.axis, g.kp_pos, g.kp_spd, g.ki_spd, g.kp_cur, g.ki_cur,
-                              register_gains=register_gains, offset=plan.loop_offset(n),
+                              register_gains=register_gains, turn=plan.loop_turn(n),
                               feedforward=feedforward, ff_gain=ff_gain)
                  for n, g in enumerate(gains))

@@ -73,13 +73,19 @@ def test_loops_are_pipelined_above_the_seed_clock(clk_freq):
     """The 100 MHz build cuts the loops into shorter stages; its latencies, which every
     user reads from the plans, are then longer, and the position tick's lead still covers
     the position loop."""
-    plan = ICPlan.build(clk_freq=clk_freq, current_loop=True)
     piped = clk_freq > 50e6
-    assert ClockPlan(clk_freq).loop_pipelined == plan.axis.pipelined == piped
-    loops = (plan.axis.pos_loop, plan.axis.spd_loop, plan.axis.cur_loop)
-    assert all(loop.pipelined == piped for loop in loops)
-    base = ICPlan.build(clk_freq=50e6, current_loop=True).axis
-    for loop, lone in zip(loops, (base.pos_loop, base.spd_loop, base.cur_loop)):
-        assert (loop.latency > lone.latency) == piped
-        assert ("pipelined" in loop.parameters) == piped
+    # (Against the 50 MHz build's one-cycle-per-stage PI: the shared servo's at 50 MHz is
+    # the serial datapath, LoopPlan.serial, longer too.)
+    base = ICPlan.build(clk_freq=50e6, current_loop=True, servo="per_axis").axis
+    for servo in ("shared", "per_axis"):
+        plan = ICPlan.build(clk_freq=clk_freq, current_loop=True, servo=servo)
+        assert ClockPlan(clk_freq).loop_pipelined == plan.axis.pipelined == piped
+        loops = (plan.axis.pos_loop, plan.axis.spd_loop, plan.axis.cur_loop)
+        assert all(loop.pipelined == piped for loop in loops)
+        serial = servo == "shared" and not piped
+        assert all(loop.serial == serial for loop in loops)
+        for loop, lone in zip(loops, (base.pos_loop, base.spd_loop, base.cur_loop)):
+            assert (loop.latency > lone.latency) == (piped or serial)
+            assert ("pipelined" in loop.parameters) == piped
+        assert plan.timer.pos_lead >= plan.axis.speed_ref_latency
     assert plan.timer.pos_lead >= plan.axis.pos_loop.latency

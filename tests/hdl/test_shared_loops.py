@@ -31,6 +31,12 @@ PLANS.update({f"{name}_pipelined": LoopPlan(**{**plan.parameters, "in_format": p
                                                "gain_format": plan.gain_format,
                                                "pipelined": True})
               for name, plan in list(PLANS.items())})
+# And as the shared servo takes them at 50 MHz: one adder each (LoopPlan.serial).
+PLANS.update({f"{name}_serial": LoopPlan(**{**PLANS[name].parameters,
+                                            "in_format": PLANS[name].in_format,
+                                            "gain_format": PLANS[name].gain_format,
+                                            "serial": True})
+              for name in ("pi", "p")})
 
 
 class _Pair(Elaboratable):
@@ -44,7 +50,7 @@ class _Pair(Elaboratable):
         return m
 
 
-@pytest.mark.parametrize("kind", sorted(PLANS))
+@pytest.mark.parametrize("kind", sorted(k for k in PLANS if not PLANS[k].serial))
 def test_one_loop_is_a_pi_cycle_for_cycle(kind):
     """Random strobes (at least a latency apart: the contract), resets (also in the middle
     of an evaluation), inputs and gains."""
@@ -90,10 +96,87 @@ def test_one_loop_is_a_pi_cycle_for_cycle(kind):
         assert seen["windup"] > 5
 
 
-@pytest.mark.parametrize("kind", ["pi", "pi_pipelined"])
+@pytest.mark.parametrize("kind", ["pi_serial", "p_serial"])
+def test_serial_loop_is_the_model_cycle_for_cycle(kind):
+    """One loop on the serial datapath, every cycle against the model: random strobes (at
+    least a latency apart), resets (also in the middle of an evaluation, which they kill),
+    inputs and gains changing every cycle (read in the cycle after the strobe, as a PI
+    reads them). ``valid`` comes exactly ``latency`` cycles after a strobe no reset met,
+    with the model's output and flags; ``out`` holds it, and a reset clears it."""
+    plan = PLANS[kind]
+    latency = plan.latency
+    assert latency == (12 if plan.integral else 5) and plan.interval == latency
+    dut = SharedLoops(plan=plan, n=1)
+    ch = dut.ch[0]
+    rng = random.Random(6)
+    fmt = plan.in_format
+    model = PIModel.like(plan)
+    seen = {"valid": 0, "sat": 0, "windup": 0, "killed": 0}
+
+    async def bench(ctx):
+        last_strobe = -latency
+        flight = None        # (strobe cycle, setpoint, feedback) of the evaluation under way
+        due = {}             # cycle -> the PIStep the loop shows in it
+        out = 0
+        for cycle in range(4000):
+            values = {
+                "setpoint": rng.randint(fmt.min_raw, fmt.max_raw) if rng.random() < 0.3
+                else rng.randint(-3000, 3000),
+                "feedback": rng.randint(-3000, 3000),
+                "strobe": int(rng.random() < 0.1 and cycle - last_strobe >= latency),
+                "kp": rng.choice([0, GAIN_FORMAT.max_raw, rng.randint(0, GAIN_FORMAT.max_raw)]),
+                "ki": rng.randint(0, GAIN_FORMAT.max_raw),
+                "reset": int(rng.random() < 0.01),
+            }
+            for name in ("setpoint", "feedback", "strobe", "kp", "reset") + \
+                    (("ki",) if plan.integral else ()):
+                ctx.set(getattr(ch, name), values[name])
+            if flight is not None and cycle == flight[0] + 1:
+                # The gains of the cycle after the strobe.
+                start, sp, fb = flight
+                step = model.step(sp, fb, values["kp"], values["ki"] if plan.integral else 0)
+                due[start + latency] = step
+            if values["reset"]:
+                if flight is not None and cycle < flight[0] + latency:
+                    seen["killed"] += 1
+                    due.pop(flight[0] + latency, None)
+                flight = None
+                model.reset()
+            elif values["strobe"]:
+                last_strobe = cycle
+                flight = (cycle, values["setpoint"], values["feedback"])
+            await ctx.tick()
+            now = cycle + 1
+            step = due.pop(now, None)
+            if values["reset"]:
+                out = 0
+            elif step is not None:
+                out = step.out
+            assert ctx.get(ch.valid) == (step is not None), f"valid in cycle {now}"
+            assert ctx.get(ch.out) == out, f"out in cycle {now}"
+            assert ctx.get(ch.sat) == (step is not None and step.sat), f"sat in cycle {now}"
+            assert ctx.get(ch.windup) == (step is not None and step.windup), \
+                f"windup in cycle {now}"
+            if step is not None:
+                seen["valid"] += 1
+                seen["sat"] += step.sat
+                seen["windup"] += step.windup
+                flight = None
+
+    sim = Simulator(dut)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    assert seen["valid"] > 100 and seen["sat"] > 5 and seen["killed"] > 3
+    if plan.integral:
+        assert seen["windup"] > 5
+
+
+@pytest.mark.parametrize("kind", ["pi", "pi_pipelined", "pi_serial"])
 def test_loops_taken_in_turn_match_the_model(kind):
-    """Four loops strobed together: loop k answers k cycles after loop 0, each with the
-    model's output, and the integrators stay apart."""
+    """Four loops strobed together: loop k answers k of the datapath's intervals (a cycle,
+    or a serial datapath's evaluation) after loop 0, each with the model's output, and the
+    integrators stay apart."""
     plan, n = PLANS[kind], 4
     dut = SharedLoops(plan=plan, n=n)
     models = [PIModel.like(plan) for _ in range(n)]
@@ -116,7 +199,7 @@ def test_loops_taken_in_turn_match_the_model(kind):
             for ch in dut.ch:
                 ctx.set(ch.strobe, 0)
             valid_at = {}
-            for cycle in range(1, plan.latency + n + 2):
+            for cycle in range(1, plan.latency + (n - 1) * plan.interval + 3):
                 for k, ch in enumerate(dut.ch):
                     if ctx.get(ch.valid):
                         valid_at[k] = cycle
@@ -124,7 +207,7 @@ def test_loops_taken_in_turn_match_the_model(kind):
                         assert ctx.get(ch.sat) == wanted[k].sat
                         assert ctx.get(ch.windup) == wanted[k].windup
                 await ctx.tick()
-            assert valid_at == {k: plan.latency + k for k in range(n)}, valid_at
+            assert valid_at == {k: plan.latency + k * plan.interval for k in range(n)}, valid_at
             outs.extend(w.out for w in wanted)
 
     sim = Simulator(dut)
@@ -171,9 +254,10 @@ def _run_group(group, programs):
                 await ctx.tick()
                 for axis in axes:
                     ctx.set(getattr(axis, signal), 0)
-                latency = (first.pos_loop.latency if signal == "pos_tick"
-                           else 1 + first.plan.spd_out_latency)
-                await ctx.tick().repeat(latency + n)
+                latency = (first.pos_loop.latency + n * first.pos_loop.interval
+                           if signal == "pos_tick" else
+                           1 + first.plan.spd_out_latency + n * first.spd_loop.interval)
+                await ctx.tick().repeat(latency)
             for k, axis in enumerate(axes):
                 got[k].append((ctx.get(axis.speed), ctx.get(axis.speed_ref),
                                ctx.get(axis.duty)))
@@ -185,11 +269,17 @@ def _run_group(group, programs):
     return got
 
 
-@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
-def test_shared_servo_cascade_bit_exact_on_every_axis(clk_freq):
-    plan = AxisPlan(clk_freq, qep_filter=1)
+#: (clock, serial_loops): the IC's builds (serial at 50 MHz, pipelined at 100 MHz) and the
+#: shared datapaths of one cycle per take at 50 MHz.
+GROUP_BUILDS = [(50e6, True), (50e6, False), (100e6, True)]
+
+
+@pytest.mark.parametrize("clk_freq,serial", GROUP_BUILDS)
+def test_shared_servo_cascade_bit_exact_on_every_axis(clk_freq, serial):
+    plan = AxisPlan(clk_freq, qep_filter=1, serial_loops=serial)
     # The 100 MHz build cuts the loops into shorter stages; the arithmetic stays the model's.
     assert plan.spd_loop.pipelined == plan.pos_loop.pipelined == (clk_freq > 50e6)
+    assert plan.spd_loop.serial == plan.pos_loop.serial == (serial and clk_freq == 50e6)
     group = AxisGroup(plan, 3)
     programs = [random_program(seed, 60, gain_format=GAIN_FORMAT, duty_max=plan.pwm.duty_max,
                                max_step=25) for seed in (3, 11, 17)]
@@ -202,11 +292,11 @@ def test_shared_servo_cascade_bit_exact_on_every_axis(clk_freq):
         assert len({w.duty for w in want}) > 5
 
 
-@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
-def test_shared_servo_feedforward_bit_exact_on_every_axis(clk_freq):
+@pytest.mark.parametrize("clk_freq,serial", GROUP_BUILDS)
+def test_shared_servo_feedforward_bit_exact_on_every_axis(clk_freq, serial):
     """The speed feedforward of every source, on axes taking the shared position datapath
     in turn: the speed reference (loop output + feedforward, clipped) as the model's."""
-    plan = AxisPlan(clk_freq, qep_filter=1)
+    plan = AxisPlan(clk_freq, qep_filter=1, serial_loops=serial)
     group = AxisGroup(plan, 3)
     programs = [random_program(seed, 60, gain_format=GAIN_FORMAT, duty_max=plan.pwm.duty_max,
                                max_step=25, feedforward=True) for seed in (5, 23, 42)]
@@ -224,13 +314,19 @@ def test_shared_servo_feedforward_bit_exact_on_every_axis(clk_freq):
     assert moved > 10 and ff_sat
 
 
-@pytest.mark.parametrize("clk_freq", [50e6, 100e6])
-def test_shared_current_loops_bit_exact_on_every_axis(clk_freq):
+@pytest.mark.parametrize("clk_freq,serial", GROUP_BUILDS)
+def test_shared_current_loops_bit_exact_on_every_axis(clk_freq, serial):
     """Speed PI -> current reference -> current PI at every PWM period -> duty, on two axes
     sharing all three datapaths; each axis's current differs, the encoders stand still."""
     # A duty count is half the time at 100 MHz: the gain scaling takes one more bit.
-    plan = AxisPlan(clk_freq, qep_filter=1, pwm_freq=1e6, dead_time=4, current_loop=True,
-                    current_limit=1500, cur_scale_log2=-5 + ClockPlan(clk_freq).ratio_log2)
+    # The serial datapaths take the axes a whole evaluation apart: a PWM period twice as
+    # long keeps the speed tick's wait and the current loops' inside one period (and, as
+    # at 100 MHz, the gain scaling takes one more bit for the duty's finer count).
+    pwm_freq = 5e5 if serial and clk_freq == 50e6 else 1e6
+    plan = AxisPlan(clk_freq, qep_filter=1, pwm_freq=pwm_freq, dead_time=4, current_loop=True,
+                    current_limit=1500,
+                    cur_scale_log2=-5 + ClockPlan(clk_freq).ratio_log2 + int(pwm_freq < 1e6),
+                    serial_loops=serial)
     assert plan.cur_loop.pipelined == (clk_freq > 50e6)
     group = AxisGroup(plan, 2)
     axes = group.axes
@@ -262,7 +358,8 @@ def test_shared_current_loops_bit_exact_on_every_axis(clk_freq):
                 await ctx.tick()
                 for axis in axes:
                     ctx.set(axis.speed_tick, 0)
-                await ctx.tick().repeat(1 + plan.spd_out_latency + len(axes))
+                await ctx.tick().repeat(1 + plan.spd_out_latency
+                                        + len(axes) * plan.spd_loop.interval)
                 for k, axis in enumerate(axes):
                     assert ctx.get(axis.cur_ref) == cur_ref[k], f"axis {k} period {period}"
             currents = [max(-2048, min(2047, cur_ref[k] + rng.randint(-600, 600)))
@@ -275,7 +372,8 @@ def test_shared_current_loops_bit_exact_on_every_axis(clk_freq):
                 await ctx.tick()
             else:
                 raise AssertionError(f"PWM sync not seen in one carrier period, period {period}")
-            await ctx.tick().repeat(1 + 1 + plan.cur_loop.latency + len(axes))
+            await ctx.tick().repeat(1 + 1 + plan.cur_loop.latency
+                                    + len(axes) * plan.cur_loop.interval)
             for k, axis in enumerate(axes):
                 _, _, kp_c, ki_c = gains[k]
                 want = cur[k].step(cur_ref[k], currents[k], kp_c, ki_c)
@@ -291,12 +389,13 @@ def test_shared_current_loops_bit_exact_on_every_axis(clk_freq):
     assert len({s.out for s in seen}) > 20
 
 
-def test_integrators_are_zero_after_the_ics_reset():
+@pytest.mark.parametrize("kind", ["pi", "pi_serial"])
+def test_integrators_are_zero_after_the_ics_reset(kind):
     """The integrators live in a memory, which a reset does not clear: a loop must still
     start from a zero integrator after the IC's reset, and after its own loop reset."""
     from amaranth.hdl import ClockDomain
 
-    plan, n = PLANS["pi"], 3
+    plan, n = PLANS[kind], 3
     dut = SharedLoops(plan=plan, n=n)
     sync = ClockDomain("sync")
 
@@ -307,7 +406,7 @@ def test_integrators_are_zero_after_the_ics_reset():
             m.submodules.dut = dut
             return m
 
-    wait = plan.latency + n + 1
+    wait = plan.latency + n * plan.interval + 1
 
     async def strobe_all(ctx, error):
         for ch in dut.ch:

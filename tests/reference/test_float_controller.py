@@ -182,22 +182,28 @@ def test_one_cascade_per_axis_from_scenario_gains():
 
 
 def test_shared_servo_offsets_reach_the_latencies():
-    """With the shared servo, axis k answers k cycles later; the per-axis servo has none."""
+    """With the shared servo, axis k answers k of its loop's datapath intervals later (a
+    serial datapath's whole evaluation); the per-axis servo has no such lag."""
     from types import SimpleNamespace
     from description.plan import ICPlan
 
     gains = [SimpleNamespace(kp_pos=2.4, kp_spd=3.17, ki_spd=0.05, kp_cur=None, ki_cur=None)] * 3
-    for servo, step in (("shared", 1), ("per_axis", 0)):
+    for servo in ("shared", "per_axis"):
         plan = ICPlan.build(3, servo=servo)
+        shared = servo == "shared"
+        spd_step = plan.axis.spd_loop.latency if shared else 0
+        pos_step = plan.axis.pos_loop.latency if shared else 0
+        assert plan.axis.spd_loop.serial == plan.axis.pos_loop.serial == shared
+        assert [plan.loop_offset(k, "spd") for k in range(3)] == [spd_step * k for k in range(3)]
         cascades = float_cascades(plan, gains)
         # (The torque feedforward's sum registered: one cycle after the loop's output.)
         base = plan.axis.speed_estimator.latency + plan.axis.spd_loop.latency + 1
-        assert [c.speed_latency for c in cascades] == [base + step * k for k in range(3)]
+        assert [c.speed_latency for c in cascades] == [base + spd_step * k for k in range(3)]
         # The speed reference (loop output plus feedforward) is registered once more.
         assert [c.position_latency for c in cascades] == \
-            [plan.axis.pos_loop.latency + 1 + step * k for k in range(3)]
-    with pytest.raises(ValueError, match=r"offset must be an integer >= 0 cycles, not -1"):
-        FloatCascade(AxisPlan(), *SEED_GAINS, offset=-1)
+            [plan.axis.pos_loop.latency + 1 + pos_step * k for k in range(3)]
+    with pytest.raises(ValueError, match=r"turn must be an integer >= 0, not -1"):
+        FloatCascade(AxisPlan(), *SEED_GAINS, turn=-1)
 
 
 def test_torque_feedforward_equals_the_models_sum_for_whole_offsets():
