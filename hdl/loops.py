@@ -365,7 +365,10 @@ class SerialPI(Planned, wiring.Component):
     A new evaluation may start in the cycle ``busy`` is low. The state lives outside, as
     for a :class:`PI` with ``external_state``: the ``next_*`` outputs are the result in the
     cycle before its register (``next_valid`` high), ``acc_in`` is read from cycle 2 on and
-    must hold until then.
+    must hold until then (with ``acc_zero`` it counts as 0: a cleared integrator, without a
+    multiplexer on the word). A held integration (the anti-windup's hold) leaves the
+    integrator as it was: ``next_keep`` says so, and ``next_acc`` is then not the integrator
+    (the owner keeps its word as it is).
 
     Members
     -------
@@ -373,12 +376,14 @@ class SerialPI(Planned, wiring.Component):
         Sampled at ``strobe`` (while ``busy`` is low).
     kp, ki : In
         Read in the cycle after ``strobe``.
-    acc_in : In
-        The loop's integrator (PI only).
+    acc_in, acc_zero : In
+        The loop's integrator, and whether it is 0 whatever ``acc_in`` (PI only).
     busy : Out(1)
         An evaluation is under way and ends after this cycle or later.
     next_valid, next_out, next_sat, next_windup, next_acc : Out
         As for :class:`PI`.
+    next_keep : Out(1)
+        With ``next_valid``: the integrator is the one the evaluation started from.
     """
 
     def __init__(self, *, plan):
@@ -395,8 +400,9 @@ class SerialPI(Planned, wiring.Component):
         }
         if plan.integral:
             ports.update({"ki": In(plan.gain_format.shape),
-                          "acc_in": In(signed(self.accumulator_width)),
-                          "next_acc": Out(signed(self.accumulator_width))})
+                          "acc_in": In(signed(self.accumulator_width)), "acc_zero": In(1),
+                          "next_acc": Out(signed(self.accumulator_width)),
+                          "next_keep": Out(1)})
         super().__init__(ports)
 
     @property
@@ -468,14 +474,21 @@ class SerialPI(Planned, wiring.Component):
         inc = Signal(signed(pw), name="inc")
         with m.If(at[1]):
             m.d.sync += inc.eq(err * self.ki)
-        trial = Signal(signed(aw), name="trial")      # t: the trial, the candidate, kept
+        trial = Signal(signed(aw), name="trial")      # t: the trial, then the candidate
         acc_sum = Signal(signed(w), name="sum")       # v, then u
-        clamp_hi, clamped, ge_over, windup = (Signal(name=n) for n in
-                                              ("clamp_high", "clamped", "ge_over", "windup"))
-        up, down = inc > 0, inc < 0
+        clamp_hi, clamped, ge_over, windup, keep = (
+            Signal(name=n) for n in ("clamp_high", "clamped", "ge_over", "windup", "keep"))
+        # The signs of the increment, as bits (no comparator).
+        down = inc[-1]
+        up = ~down & inc.any()
+        # The integrator as an operand, 0 when cleared (a select, not a word's multiplexer).
+        def integrator(m):
+            with m.If(~self.acc_zero):
+                m.d.comb += a.eq(self.acc_in)
         with m.Switch(step):
             with m.Case(2):
-                m.d.comb += [a.eq(self.acc_in), b.eq(inc)]
+                integrator(m)
+                m.d.comb += b.eq(inc)
                 m.d.sync += trial.eq(total)
             with m.Case(3):
                 m.d.comb += [a.eq(trial), b.eq(-(ilim + 1))]
@@ -484,8 +497,16 @@ class SerialPI(Planned, wiring.Component):
                 m.d.comb += [a.eq(trial), b.eq(ilim)]
                 m.d.sync += [trial.eq(Mux(clamp_hi, ilim, Mux(negative, -ilim, trial))),
                              clamped.eq(clamp_hi | negative)]
-            with m.Case(5, 8):
+            with m.Case(5):
                 m.d.comb += [a.eq(trial), b.eq(prop)]
+                m.d.sync += acc_sum.eq(total)
+            with m.Case(8):
+                # The integrator kept: the candidate, or (held) the one the loop had.
+                with m.If(keep):
+                    integrator(m)
+                with m.Else():
+                    m.d.comb += a.eq(trial)
+                m.d.comb += b.eq(prop)
                 m.d.sync += acc_sum.eq(total)
             with m.Case(6):
                 m.d.comb += [a.eq(acc_sum), b.eq(-over)]
@@ -493,9 +514,7 @@ class SerialPI(Planned, wiring.Component):
             with m.Case(7):
                 m.d.comb += [a.eq(acc_sum), b.eq(-under)]
                 hold = (ge_over & up) | (negative & down)
-                m.d.sync += [windup.eq(hold | clamped)]
-                with m.If(hold):
-                    m.d.sync += trial.eq(self.acc_in)
+                m.d.sync += [windup.eq(hold | clamped), keep.eq(hold)]
             with m.Case(9):
                 m.d.comb += [a.eq(acc_sum), b.eq(-over)]
                 m.d.sync += hi_out.eq(~negative)
@@ -507,7 +526,7 @@ class SerialPI(Planned, wiring.Component):
         m.d.comb += [self.next_valid.eq(at[last]),
                      self.next_out.eq(clip(rounded, hi_out, lo_out)),
                      self.next_sat.eq(hi_out | lo_out), self.next_windup.eq(windup),
-                     self.next_acc.eq(trial)]
+                     self.next_acc.eq(trial), self.next_keep.eq(keep)]
         return m
 
 
@@ -741,7 +760,7 @@ class SharedLoops(Planned, wiring.Component):
             m.d.sync += read_cleared.eq(cleared.bit_select(current, 1))
             m.d.comb += [
                 core.ki.eq(pick([c.ki for c in ch], current)),
-                core.acc_in.eq(Mux(read_cleared, 0, read.data)),
+                core.acc_in.eq(read.data), core.acc_zero.eq(read_cleared),
                 write.addr.eq(current), write.data.eq(core.next_acc),
             ]
         m.d.sync += [self.result.eq(core.next_out), self.result_index.eq(current)]
@@ -758,8 +777,10 @@ class SharedLoops(Planned, wiring.Component):
             with m.If(result):
                 m.d.sync += outs[k].eq(core.next_out)
                 if plan.integral:
-                    m.d.comb += write.en.eq(1)
-                    m.d.sync += cleared[k].eq(0)
+                    # A held integration keeps the word (and a cleared one stays cleared).
+                    with m.If(~core.next_keep):
+                        m.d.comb += write.en.eq(1)
+                        m.d.sync += cleared[k].eq(0)
             with m.If(c.reset):
                 m.d.sync += [outs[k].eq(0), pending[k].eq(0)]
                 if plan.integral:
