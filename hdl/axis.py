@@ -13,7 +13,7 @@ ADC counts (Q11.0). Loop gains are UQ4.12 registers with a fixed per-loop power-
 (``*_scale_log2``; see :class:`hdl.loops.PI`).
 """
 
-from amaranth.hdl import Cat, Const, Elaboratable, Module, Mux, Signal, Value, signed
+from amaranth.hdl import Array, Cat, Const, Elaboratable, Module, Mux, Signal, Value, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -32,7 +32,8 @@ from .registers import layout
 from .speed import SpeedEstimator
 
 
-__all__ = ["Axis", "AxisGroup", "StickyFaults", "FAULT_BIT"]
+__all__ = ["Axis", "AxisGroup", "StickyFaults", "FollowingErrors", "FAULT_BIT",
+           "following_signature"]
 
 
 #: Bit index of each axis fault, by name.
@@ -177,6 +178,8 @@ cur_scale_log2, current_loop, current_limit
             ports["spd_link"] = In(loop_signature(plan.spd_loop))
             ports["ff_link"] = In(feedforward_signature(plan))
             ports["trq_link"] = In(torque_signature(plan))
+            if plan.pos_loop.serial:
+                ports["ferr_link"] = In(following_signature())
             if current_loop:
                 ports["cur_link"] = In(loop_signature(plan.cur_loop))
         super().__init__(ports)
@@ -458,7 +461,11 @@ cur_scale_log2, current_loop, current_limit
 
         Following error: in position mode with the loops closed, ``|POS_CMD - POSITION|``
         (as it was two cycles before the tick: registered twice) over ``ferr_limit`` on
-        ``max(ferr_time, 1)`` ticks in a row raises ``following``. Stall: with the loops
+        ``max(ferr_time, 1)`` ticks in a row raises ``following``. On the shared servo's
+        serial datapaths (the 50 MHz build) the difference is the one the position loop
+        forms when the datapath takes the axis, ``5 k`` cycles after the tick on axis ``k``
+        (:meth:`description.plan.ICPlan.loop_offset`), and it is judged two cycles after
+        that take (:class:`FollowingErrors`), the event a cycle later. Stall: with the loops
         closed (running, no brake), a duty at ``+/-duty_max`` while the speed estimate is at
         most one count per speed period, on ``stall_time`` ticks in a row, raises ``stall``
         (a locked rotor; or an encoder that lost a channel or its signal while the loop
@@ -468,22 +475,32 @@ cur_scale_log2, current_loop, current_limit
         """
         tick = self.pos_tick
         width = TRIP_TIME_FORMAT.shape.width
-        # Following error, the difference and its comparison each registered so that
-        # neither lengthens a path: the tick judges the difference of two cycles before.
-        error = Signal(signed(POSITION_FORMAT.shape.width + 1), name="following_error")
-        error_over = Signal(name="following_error_over")
-        m.d.sync += [error.eq(self.pos_cmd - qep.position),
-                     error_over.eq((self.ferr_limit != 0) & _over(error, self.ferr_limit))]
+        if self._shared and self._plan.pos_loop.serial:
+            # The shared servo at 50 MHz: the error is the one the position loops' serial
+            # datapath forms when it takes the axis (every tick, in reset or not), compared
+            # once for all axes (FollowingErrors); judged in the cycle its answer is out.
+            link = self.ferr_link
+            m.d.comb += link.limit.eq(self.ferr_limit)
+            judge, error_over = link.judge, link.over
+        else:
+            # Following error, the difference and its comparison each registered so that
+            # neither lengthens a path: the tick judges the difference of two cycles before.
+            judge = tick
+            error = Signal(signed(POSITION_FORMAT.shape.width + 1), name="following_error")
+            error_over = Signal(name="following_error_over")
+            m.d.sync += [error.eq(self.pos_cmd - qep.position),
+                         error_over.eq((self.ferr_limit != 0)
+                                       & _over(error, self.ferr_limit))]
         ferr_run = Signal(width, name="ferr_run")
         ferr_over = closed & in_position & error_over
         ferr_next = Mux(ferr_run.all(), ferr_run, ferr_run + 1)
-        with m.If(tick):
+        with m.If(judge):
             m.d.sync += ferr_run.eq(Mux(ferr_over, ferr_next, 0))
-        # The decision is registered: the fault follows one cycle after the tick, and
+        # The decision is registered: the fault follows one cycle after the judgement, and
         # neither the count's comparison nor the trip's OR lengthens the other's path.
         following = Signal(name="following_event")
-        m.d.sync += following.eq(tick & ferr_over & self._reached(m, ferr_next, self.ferr_time,
-                                                                  "ferr"))
+        m.d.sync += following.eq(judge & ferr_over
+                                 & self._reached(m, ferr_next, self.ferr_time, "ferr"))
         m.d.comb += events.following.eq(following)
 
         # Stall: the duty at a limit and the measured speed at most one count per speed
@@ -535,6 +552,52 @@ def _over(value, limit):
     if len(magnitude) <= width:
         return low
     return magnitude[width:].any() | low
+
+
+def following_signature():
+    """The ports of one axis's following-error check, as :class:`FollowingErrors` offers
+    them (the axis of the shared servo's serial build drives it flipped): the axis's
+    ``limit`` (``FERR_LIMIT``) in; out, ``judge``, a pulse two cycles after the position
+    loops' datapath took the axis, and with it ``over``: ``limit != 0`` and the error the
+    datapath formed over the limit."""
+    return wiring.Signature({"limit": In(FERR_LIMIT_FORMAT.shape), "judge": Out(1),
+                             "over": Out(1)})
+
+
+class FollowingErrors(wiring.Component):
+    """The following-error comparison of ``n`` axes, one for all: ``|error| > limit`` of
+    the axis the position loops' serial datapath takes (:class:`hdl.loops.SharedLoops`
+    ``error``, ``error_valid`` and ``index``), registered, and shown to that axis as its
+    ``judge`` pulse with ``over``.
+
+    Members
+    -------
+    ch : array of ``n`` :func:`following_signature` ports
+    error, error_valid, index : In
+        From the position loops' :class:`hdl.loops.SharedLoops` (serial plan).
+    """
+
+    def __init__(self, n, error_width):
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
+            raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
+        self._n = n
+        super().__init__({"ch": Out(following_signature()).array(n),
+                          "error": In(signed(error_width)), "error_valid": In(1),
+                          "index": In(range(n))})
+
+    def elaborate(self, platform):
+        m = Module()
+        n = self._n
+        limits = [c.limit for c in self.ch]
+        limit = Array(limits)[self.index] if n > 1 else limits[0]
+        over = Signal(name="ferr_over")
+        judged = Signal(range(n), name="ferr_index")
+        judge = Signal(name="ferr_judge")
+        m.d.sync += [over.eq((limit != 0) & _over(self.error, limit)),
+                     judged.eq(self.index), judge.eq(self.error_valid)]
+        for k, c in enumerate(self.ch):
+            m.d.comb += [c.judge.eq(judge & (judged == k)), c.over.eq(over)]
+        return m
 
 
 class StickyFaults(wiring.Component):
@@ -611,6 +674,10 @@ class AxisGroup(Elaboratable):
         #: servo (None: per axis).
         self.feedforward = FeedforwardTerms(plan=plan, n=n) if self.shared else None
         self.torque = TorqueSums(plan=plan, n=n) if self.shared else None
+        #: The following-error comparison of the serial build's shared servo (else None:
+        #: every axis compares its own).
+        self.following = (FollowingErrors(n, plan.pos_loop.error_width)
+                          if self.shared and plan.pos_loop.serial else None)
 
     def elaborate(self, platform):
         m = Module()
@@ -633,6 +700,13 @@ class AxisGroup(Elaboratable):
             m.d.comb += [trq.index.eq(spd.result_index), trq.loop_out.eq(spd.result)]
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, axis.trq_link, trq.ch[k])
+        if self.following is not None:
+            m.submodules.following = ferr = self.following
+            pos = self.engines["pos"]
+            m.d.comb += [ferr.error.eq(pos.error), ferr.error_valid.eq(pos.error_valid),
+                         ferr.index.eq(pos.index)]
+            for k, axis in enumerate(self.axes):
+                wiring.connect(m, axis.ferr_link, ferr.ch[k])
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
         return m

@@ -380,6 +380,9 @@ class SerialPI(Planned, wiring.Component):
         The loop's integrator, and whether it is 0 whatever ``acc_in`` (PI only).
     busy : Out(1)
         An evaluation is under way and ends after this cycle or later.
+    error : Out(signed(error_width))
+        ``setpoint - feedback`` of the evaluation, from the cycle after ``strobe`` until the
+        next ``strobe``'s (what the shared servo's following-error check reads).
     next_valid, next_out, next_sat, next_windup, next_acc : Out
         As for :class:`PI`.
     next_keep : Out(1)
@@ -395,7 +398,7 @@ class SerialPI(Planned, wiring.Component):
         ports = {
             "setpoint": In(plan.in_format.shape), "feedback": In(plan.in_format.shape),
             "strobe": In(1), "kp": In(plan.gain_format.shape), "busy": Out(1),
-            "next_valid": Out(1), "next_out": Out(signed(plan.out_width)),
+            "error": Out(signed(plan.error_width)), "next_valid": Out(1), "next_out": Out(signed(plan.out_width)),
             "next_sat": Out(1), "next_windup": Out(1),
         }
         if plan.integral:
@@ -439,6 +442,7 @@ class SerialPI(Planned, wiring.Component):
         err = Signal(signed(ew), name="error")
         with m.If(self.strobe & (step == 0)):
             m.d.sync += err.eq(self.setpoint - self.feedback)
+        m.d.comb += self.error.eq(err)
         prop = Signal(signed(pw), name="prop")
         with m.If(at[1]):
             m.d.sync += prop.eq(err * self.kp)
@@ -590,6 +594,15 @@ class SharedLoops(Planned, wiring.Component):
         it is that loop's new ``out`` (in the other cycles, whatever the datapath holds).
     result_index : Out(range(n))
         The loop ``result`` belongs to, in that cycle.
+    error, error_valid : Out
+        Serial plan only: ``setpoint - feedback`` of the loop ``index`` names, in the cycle
+        ``error_valid`` is high (the cycle after its take, for every loop taken).
+
+    With a serial plan (:attr:`description.plan.LoopPlan.serial`, the 50 MHz build) one
+    loop is evaluated at a time, and every loop strobed is taken, in reset or not (its
+    evaluation is then killed): loop ``k`` of a common strobe is taken exactly
+    ``k * interval`` cycles after it, and its ``error`` is formed whatever its reset (the
+    shared servo's following-error check reads it).
     """
 
     def __init__(self, *, plan, n):
@@ -599,10 +612,13 @@ class SharedLoops(Planned, wiring.Component):
             raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
         self._plan = plan
         self._n = n
-        super().__init__({"ch": Out(loop_signature(plan)).array(n),
-                          "index": Out(range(n)),
-                          "result": Out(signed(plan.out_width)),
-                          "result_index": Out(range(n))})
+        ports = {"ch": Out(loop_signature(plan)).array(n),
+                 "index": Out(range(n)),
+                 "result": Out(signed(plan.out_width)),
+                 "result_index": Out(range(n))}
+        if plan.serial:
+            ports.update({"error": Out(signed(plan.error_width)), "error_valid": Out(1)})
+        super().__init__(ports)
 
     @property
     def n(self):
@@ -721,9 +737,10 @@ class SharedLoops(Planned, wiring.Component):
         ch = self.ch
         outs = [Signal(signed(plan.out_width), name=f"out{k}") for k in range(n)]
         pending = Signal(n)
+        # Every loop strobed is taken, in index order, in reset or not (a reset kills the
+        # evaluation), so that loop k of a common strobe is taken k evaluations after it.
         want = Signal(n)
-        m.d.comb += want.eq(Cat(*[(c.strobe | pending[k]) & ~c.reset
-                                  for k, c in enumerate(ch)]))
+        m.d.comb += want.eq(Cat(*[c.strobe | pending[k] for k, c in enumerate(ch)]))
         issue = Signal()
         index = Signal(range(n))
         current = Signal(range(n), name="current")
@@ -735,9 +752,11 @@ class SharedLoops(Planned, wiring.Component):
         resets = Cat(*[c.reset for c in ch])
         current_reset = resets.bit_select(current, 1)
         with m.If(issue):
-            m.d.sync += [current.eq(index), live.eq(1)]
+            m.d.sync += [current.eq(index), live.eq(~resets.bit_select(index, 1))]
         with m.Elif(current_reset):
             m.d.sync += live.eq(0)
+        m.d.sync += self.error_valid.eq(issue)
+        m.d.comb += self.error.eq(core.error)
         # The loop taken, from its take to its result (what FeedforwardTerms follows).
         m.d.comb += self.index.eq(Mux(issue, index, current))
 
@@ -782,7 +801,7 @@ class SharedLoops(Planned, wiring.Component):
                         m.d.comb += write.en.eq(1)
                         m.d.sync += cleared[k].eq(0)
             with m.If(c.reset):
-                m.d.sync += [outs[k].eq(0), pending[k].eq(0)]
+                m.d.sync += outs[k].eq(0)
                 if plan.integral:
                     m.d.sync += cleared[k].eq(1)
             m.d.comb += c.out.eq(outs[k])

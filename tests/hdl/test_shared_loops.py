@@ -136,6 +136,8 @@ def test_serial_loop_is_the_model_cycle_for_cycle(kind):
                 start, sp, fb = flight
                 step = model.step(sp, fb, values["kp"], values["ki"] if plan.integral else 0)
                 due[start + latency] = step
+            if values["strobe"]:
+                last_strobe = cycle     # (taken, and killed if in reset: the datapath is busy)
             if values["reset"]:
                 if flight is not None and cycle < flight[0] + latency:
                     seen["killed"] += 1
@@ -143,7 +145,6 @@ def test_serial_loop_is_the_model_cycle_for_cycle(kind):
                 flight = None
                 model.reset()
             elif values["strobe"]:
-                last_strobe = cycle
                 flight = (cycle, values["setpoint"], values["feedback"])
             await ctx.tick()
             now = cycle + 1

@@ -236,3 +236,69 @@ def test_over_is_the_magnitude_above_the_limit_for_every_width(value_bits, limit
     sim.add_testbench(bench)
     sim.run()
     assert wrong == []
+
+
+def test_shared_serial_servo_judges_the_error_its_position_datapath_forms():
+    """The 50 MHz shared servo compares the error the position loops' serial datapath forms
+    when it takes an axis (``5 k`` cycles after the tick on axis ``k``), once for all axes
+    (:class:`hdl.axis.FollowingErrors`): the fault shows exactly 4 cycles after that take,
+    on the axis over its limit alone, after ``ferr_time`` ticks in a row, also with the loop
+    held (its evaluation killed, its error still formed); limit 0 and speed mode are off."""
+    from description.plan import AxisPlan
+    from hdl.axis import AxisGroup
+
+    plan = AxisPlan(qep_filter=1, serial_loops=True)
+    assert plan.pos_loop.serial and plan.pos_loop.interval == 5
+    group = AxisGroup(plan, 3)
+    axes = group.axes
+    limit, ferr_time = 100, 2
+    seen = {}
+
+    async def tick(ctx):
+        """One position tick; the axes' FOLLOWING bits in each of the 20 cycles after it."""
+        for axis in axes:
+            ctx.set(axis.pos_tick, 1)
+        await ctx.tick()
+        for axis in axes:
+            ctx.set(axis.pos_tick, 0)
+        trace = []
+        for _ in range(20):
+            trace.append([bool(ctx.get(axis.fault) & FOLLOWING) for axis in axes])
+            await ctx.tick()
+        return trace
+
+    async def bench(ctx):
+        for axis in axes:
+            ctx.set(axis.enable, 1)
+            ctx.set(axis.mode, AXIS_MODES["position"])
+            ctx.set(axis.ferr_limit, limit)
+            ctx.set(axis.ferr_time, ferr_time)
+            ctx.set(axis.pos_cmd, limit)          # at the limit: not over it
+        ctx.set(axes[1].pos_cmd, -limit - 1)      # one count over, on axis 1 only
+        ctx.set(axes[1].hold, 1)                  # its loop held: the error is formed still
+        await ctx.tick().repeat(2)
+        first = await tick(ctx)
+        assert not any(any(row) for row in first), "one tick over is not ferr_time"
+        second = await tick(ctx)
+        # Axis 1 is taken 5 cycles after the tick: the trace starts a cycle after the tick.
+        shown = [row[1] for row in second]
+        seen["first_cycle"] = shown.index(True) + 1
+        seen["others"] = any(row[0] or row[2] for row in second)
+        for axis in axes:
+            ctx.set(axis.fault_clear, FOLLOWING)
+        await ctx.tick()
+        for axis in axes:
+            ctx.set(axis.fault_clear, 0)
+        # Limit 0, then speed mode: no trip on any number of ticks.
+        ctx.set(axes[1].ferr_limit, 0)
+        off = [await tick(ctx) for _ in range(3)]
+        ctx.set(axes[1].ferr_limit, limit)
+        ctx.set(axes[1].mode, AXIS_MODES["speed"])
+        off += [await tick(ctx) for _ in range(3)]
+        seen["off"] = any(any(row) for trace in off for row in trace)
+
+    sim = Simulator(group)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    assert seen == {"first_cycle": 5 * 1 + 4, "others": False, "off": False}
