@@ -35,7 +35,11 @@ def test_servo_comparison_twin_differs_only_in_the_servo():
     ic = MotionIC(plan=ICPlan.build(robot="rvm1", clk_freq=100e6))
     twin = _per_axis_twin(ic)
     assert twin.servo == "per_axis" and ic.plan.servo == "shared"
-    assert twin.axis == ic.plan.axis and twin.timer == ic.plan.timer
+    # The axis plan says which servo its loops are built for (serial_loops), and nothing else
+    # differs.
+    from dataclasses import replace
+    assert ic.plan.axis.serial_loops and not twin.axis.serial_loops
+    assert replace(twin.axis, serial_loops=True) == ic.plan.axis and twin.timer == ic.plan.timer
     assert dict(twin.ik_options) == dict(ic.plan.ik_options)
     with pytest.raises(ValueError, match="shared servo"):
         _per_axis_twin(MotionIC(plan=twin))
