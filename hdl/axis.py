@@ -59,7 +59,10 @@ cur_scale_log2, current_loop, current_limit
         speed feedforward (``ff_link``, :func:`hdl.feedforward.feedforward_signature`
         flipped) to the :class:`hdl.feedforward.FeedforwardTerms` of all its axes and one
         for its torque feedforward (``trq_link``, :func:`hdl.feedforward.torque_signature`
-        flipped) to their :class:`hdl.feedforward.TorqueSums`; it takes its carrier on the
+        flipped) to their :class:`hdl.feedforward.TorqueSums`; with serial loops
+        (:attr:`description.plan.LoopPlan.serial`) one for its following-error check
+        (``ferr_link``, :func:`following_signature` flipped) to the axes'
+        :class:`FollowingErrors`; it takes its carrier on the
         port ``carrier`` (:class:`hdl.pwm.CarrierSignature` flipped) from the one
         :class:`hdl.pwm.Carrier`; its PWM is a :class:`hdl.pwm.PWMChannel`. False (the
         default) gives the axis a :class:`hdl.loops.PI` per loop, a
@@ -638,8 +641,10 @@ class AxisGroup(Elaboratable):
     """``n`` axes of one plan and, for the shared servo, the loop datapaths they take in turn
     (:class:`hdl.loops.SharedLoops`, one per loop type) and the one PWM carrier
     (:class:`hdl.pwm.Carrier`) they all compare with: the servo part of the IC, whose
-    ports are the axes' own. Axis ``k``'s loops sample and answer ``k`` cycles after a tick
-    common to all axes (:meth:`description.plan.ICPlan.loop_offset`). The shared servo's
+    ports are the axes' own. Axis ``k``'s loops sample and answer ``k`` of their datapath's
+    :attr:`~description.plan.LoopPlan.interval` after a tick common to all axes (one cycle
+    pipelined, a whole evaluation serial: :meth:`description.plan.ICPlan.loop_offset`); with
+    serial loops one :class:`FollowingErrors` compares every axis's following error. The shared servo's
     speed feedforward comes from one :class:`hdl.feedforward.FeedforwardTerms`, which takes
     the axes in the order the position loops' datapath does, and its torque feedforward from
     one :class:`hdl.feedforward.TorqueSums` on the speed loops' datapath's result.
