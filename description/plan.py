@@ -480,18 +480,26 @@ class SpeedPlan:
         Register the exact difference before it is saturated (the 100 MHz build: the
         subtraction's carry and the saturation are then one clock period each). The speed
         appears one cycle later; what it holds is the same.
+    shared : bool
+        One subtractor estimates every axis's speed in turn, one axis a cycle
+        (:class:`hdl.speed.SpeedEstimates`, the shared servo at seed 003's clock): axis
+        ``k`` samples its position ``k`` cycles after the strobe, and its speed is out
+        :attr:`latency` cycles after that sample. Not with ``pipelined``.
     """
 
     pos_width: int = POSITION_FORMAT.width
     width: int = 16
     pipelined: bool = False
+    shared: bool = False
 
     def __post_init__(self):
         _check_width("pos_width", self.pos_width)
         if not isinstance(self.width, int) or not 2 <= self.width <= self.pos_width + 1:
             raise ValueError(f"width must be an integer number of bits in "
                              f"[2, {self.pos_width + 1}] (pos_width + 1), not {self.width!r}")
-        _frozen_set(self, pipelined=bool(self.pipelined))
+        if self.shared and self.pipelined:
+            raise ValueError("a speed estimate is shared or pipelined, not both")
+        _frozen_set(self, pipelined=bool(self.pipelined), shared=bool(self.shared))
 
     @property
     def speed_format(self):
@@ -501,13 +509,16 @@ class SpeedPlan:
     @property
     def latency(self):
         """Cycles from the strobe to ``valid``: the speed register, and with
-        :attr:`pipelined` the difference register before it."""
-        return 2 if self.pipelined else 1
+        :attr:`pipelined` the difference register before it; :attr:`shared`: from axis
+        ``k``'s sample (``k`` cycles after the strobe), the sample's register and the speed
+        register."""
+        return 2 if self.pipelined or self.shared else 1
 
     @property
     def parameters(self):
         return {"pos_width": self.pos_width, "width": self.width,
-                **({"pipelined": True} if self.pipelined else {})}
+                **({"pipelined": True} if self.pipelined else {}),
+                **({"shared": True} if self.shared else {})}
 
 
 # --- loop timer -----------------------------------------------------------------------------
@@ -653,7 +664,8 @@ class AxisPlan:
         qep = QEPPlan(filter_len=self.qep_filter, width=POSITION_FORMAT.width,
                       pipelined=self.pipelined)
         speed = SpeedPlan(pos_width=POSITION_FORMAT.width, width=self.speed_width,
-                          pipelined=self.pipelined)
+                          pipelined=self.pipelined,
+                          shared=bool(self.serial_loops) and not self.pipelined)
         if not 1 <= self.speed_width <= SPEED_REF_FORMAT.int_bits + 1:
             raise ValueError(f"speed_width must be in [1, {SPEED_REF_FORMAT.int_bits + 1}], "
                              f"not {self.speed_width!r}")

@@ -29,7 +29,7 @@ from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURR
                                 FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT)
 from .plans import AxisPlan, Planned, plan_of
 from .registers import layout
-from .speed import SpeedEstimator
+from .speed import SpeedEstimates, SpeedEstimator, speed_signature
 
 
 __all__ = ["Axis", "AxisGroup", "StickyFaults", "FollowingErrors", "FAULT_BIT",
@@ -129,8 +129,14 @@ cur_scale_log2, current_loop, current_limit
                              "datapaths' (hdl.loops.SharedLoops)")
         self._pwm = PWMChannel(plan=plan.pwm) if shared else PWM(plan=plan.pwm)
         self._qep = QEP(plan=plan.qep)
-        self._speed = SpeedEstimator(plan=plan.speed_estimator)
         self._shared = shared = bool(shared)
+        # The speed estimate: the axis's own, or (the shared servo's serial build) one
+        # subtractor for all axes outside (SpeedEstimates).
+        self._speed_shared = shared and plan.speed_estimator.shared
+        if plan.speed_estimator.shared and not shared:
+            raise ValueError("an AxisPlan with a shared speed estimate is for an axis of the "
+                             "shared servo (shared=True)")
+        self._speed = None if self._speed_shared else SpeedEstimator(plan=plan.speed_estimator)
         # The feedforward's datapaths: the axis's own, or (shared) outside.
         self._ff = None if shared else FeedforwardTerms(plan=plan, n=1)
         self._trq = None if shared else TorqueSums(plan=plan, n=1)
@@ -183,6 +189,8 @@ cur_scale_log2, current_loop, current_limit
             ports["trq_link"] = In(torque_signature(plan))
             if plan.pos_loop.serial:
                 ports["ferr_link"] = In(following_signature())
+            if plan.speed_estimator.shared:
+                ports["speed_link"] = In(speed_signature(plan.speed_estimator))
             if current_loop:
                 ports["cur_link"] = In(loop_signature(plan.cur_loop))
         super().__init__(ports)
@@ -204,7 +212,10 @@ cur_scale_log2, current_loop, current_limit
 
     @property
     def speed_estimator(self):
-        return self._speed
+        """The axis's :class:`hdl.speed.SpeedEstimator`, or (the speed estimated outside,
+        :class:`hdl.speed.SpeedEstimates`) its plan, which reads the same
+        (``speed_format``, ``latency``)."""
+        return self._speed if self._speed is not None else self._plan.speed_estimator
 
 
     @property
@@ -222,7 +233,11 @@ cur_scale_log2, current_loop, current_limit
     def elaborate(self, platform):
         m = Module()
         m.submodules.qep = qep = self._qep
-        m.submodules.speed = speed = self._speed
+        if self._speed is None:
+            speed = self.speed_link
+        else:
+            m.submodules.speed = speed = self._speed
+        self._speed_value = speed.speed
         if self._shared:
             pos_loop, spd_loop = self.pos_link, self.spd_link
         else:
@@ -249,7 +264,8 @@ cur_scale_log2, current_loop, current_limit
             qep.a.eq(self.a), qep.b.eq(self.b), qep.z.eq(self.z),
             qep.load.eq(self.load), qep.load_value.eq(self.load_value),
             qep.index_clear.eq(self.index_clear),
-            speed.position.eq(qep.position), speed.strobe.eq(self.speed_tick),
+            speed.position.eq(qep.position),
+            *([] if self._speed is None else [speed.strobe.eq(self.speed_tick)]),
             self.position.eq(qep.position), self.index_pos.eq(qep.index_pos),
             self.index_seen.eq(qep.index_seen), self.illegal_count.eq(qep.illegal_count),
             self.dir.eq(qep.dir), self.speed.eq(speed.speed),
@@ -513,7 +529,7 @@ cur_scale_log2, current_loop, current_limit
         # gates (`hdl.pwm._above`): |d| >= duty_max is |d| > duty_max - 1, and |v| <= 1 is
         # not |v| > 1.
         flat_out = _above(_ones_magnitude(duty), 2 * (self._plan.pwm.duty_max - 1))
-        still = ~_above(_ones_magnitude(self._speed.speed), 2)
+        still = ~_above(_ones_magnitude(self._speed_value), 2)
         stall_run = Signal(width, name="stall_run")
         stalled = closed & (self.stall_time != 0) & flat_out & still
         stall_next = Mux(stall_run.all(), stall_run, stall_run + 1)
@@ -683,6 +699,10 @@ class AxisGroup(Elaboratable):
         #: every axis compares its own).
         self.following = (FollowingErrors(n, plan.pos_loop.error_width)
                           if self.shared and plan.pos_loop.serial else None)
+        #: The speed estimates of the serial build's shared servo, one subtractor for all
+        #: axes (else None: every axis has its own estimator).
+        self.speeds = (SpeedEstimates(plan=plan.speed_estimator, n=n)
+                       if self.shared and plan.speed_estimator.shared else None)
 
     def elaborate(self, platform):
         m = Module()
@@ -712,6 +732,13 @@ class AxisGroup(Elaboratable):
                          ferr.index.eq(pos.index)]
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, axis.ferr_link, ferr.ch[k])
+        if self.speeds is not None:
+            # Strobed by the axes' common speed tick (axis 0's port: the IC drives every
+            # axis's from its one loop timer).
+            m.submodules.speeds = speeds = self.speeds
+            m.d.comb += speeds.strobe.eq(self.axes[0].speed_tick)
+            for k, axis in enumerate(self.axes):
+                wiring.connect(m, axis.speed_link, speeds.ch[k])
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
         return m

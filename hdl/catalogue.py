@@ -19,7 +19,7 @@ from .ik_folded import ik_unit
 from .loops import PI, SharedLoops
 from .pwm import PWM, Carrier, PWMChannel
 from .qep import QEP
-from .speed import SpeedEstimator
+from .speed import SpeedEstimates, SpeedEstimator
 from .timers import LoopTimer
 from .top import MotionIC
 
@@ -159,6 +159,14 @@ def _shared(pick):
     return make
 
 
+def _speed_estimator(build):
+    plan = build.plan
+    part = plan.axis.speed_estimator
+    if part.shared:
+        return SpeedEstimates(plan=part, n=plan.n_axes), {**part.parameters, "n": plan.n_axes}
+    return SpeedEstimator(plan=part), part.parameters
+
+
 def _ik_plan(build):
     plan = build.plan
     return IKPlan(plan.robot, **plan.ik_options) if plan.has_ik else None
@@ -230,9 +238,8 @@ CATALOGUE = {block.name: block for block in (
           _from_plan(Carrier, lambda plan: plan.axis.pwm), synth=True),
     Block("pwm_channel", "H-bridge PWM of axis 0 without its carrier",
           _from_plan(PWMChannel, lambda plan: plan.axis.pwm), synth=True),
-    Block("speed_estimator", "speed estimator of axis 0",
-          _from_plan(SpeedEstimator, lambda plan: plan.axis.speed_estimator),
-          verilog=True),
+    Block("speed_estimator", "speed estimator of axis 0 (of every axis, one subtractor, "
+          "with the shared servo at 50 MHz)", _speed_estimator, verilog=True),
     Block("loop_timer", "the loop timer",
           _from_plan(LoopTimer, lambda plan: plan.timer), verilog=True),
     Block("pi_position", "position loop of axis 0 (per-axis servo)",

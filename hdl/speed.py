@@ -12,15 +12,16 @@ difference would turn such a jump into a plausible-looking small speed; the satu
 is flagged.
 """
 
-from amaranth.hdl import Module, Signal, signed
+from amaranth.hdl import Array, Module, Mux, Signal, signed
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from .fixed import hdl_saturate
 from .plans import SpeedPlan, Planned, plan_of
 
 
-__all__ = ["SpeedEstimator"]
+__all__ = ["SpeedEstimator", "SpeedEstimates", "speed_signature"]
 
 
 
@@ -63,6 +64,10 @@ class SpeedEstimator(Planned, wiring.Component):
     def __init__(self, *, pos_width=32, width=16, pipelined=False, plan=None):
         self._plan = plan = plan_of(SpeedPlan, plan, pos_width=pos_width, width=width,
                                     pipelined=pipelined)
+        if plan.shared:
+            raise ValueError("a shared SpeedPlan is SpeedEstimates' (every axis's speed on "
+                             "one subtractor), not SpeedEstimator's: its latency is the "
+                             "shared one")
         super().__init__({
             "position": In(signed(plan.pos_width)),
             "strobe": In(1),
@@ -98,4 +103,98 @@ class SpeedEstimator(Planned, wiring.Component):
                 self.valid.eq(1),
                 self.overflow.eq(overflow),
             ]
+        return m
+
+
+def speed_signature(plan):
+    """The ports of one axis's speed estimate, as :class:`SpeedEstimates` offers them (the
+    axis of the shared servo's serial build drives it flipped): the axis's ``position`` in;
+    ``speed``, ``valid`` and ``overflow`` out, as a :class:`SpeedEstimator`'s."""
+    return wiring.Signature({
+        "position": In(signed(plan.pos_width)),
+        "speed": Out(signed(plan.width)),
+        "valid": Out(1),
+        "overflow": Out(1),
+    })
+
+
+class SpeedEstimates(Planned, wiring.Component):
+    """The speed estimates of ``n`` axes on one subtractor: at a ``strobe`` common to all,
+    axis ``k``'s position is sampled ``k`` cycles later, the position it had at the sample
+    of the strobe before (kept in a memory, 0 after reset) is subtracted from it and the
+    difference saturated as a :class:`SpeedEstimator` does; ``speed`` takes it, with a
+    ``valid`` pulse (and ``overflow`` if saturated), :attr:`~description.plan.SpeedPlan.latency`
+    (2) cycles after that sample. Each axis's samples are one strobe period apart, as a
+    lone estimator's are, so the estimate is the same count difference, taken ``k``
+    cycles later.
+
+    Parameters
+    ----------
+    plan : SpeedPlan
+        A :attr:`~description.plan.SpeedPlan.shared` plan.
+    n : int
+        Number of axes, in [1, 64].
+
+    Members
+    -------
+    strobe : In(1)
+        The speed-loop tick of every axis.
+    ch : array of ``n`` :func:`speed_signature` ports
+    """
+
+    def __init__(self, *, plan, n):
+        if not isinstance(plan, SpeedPlan) or not plan.shared:
+            raise ValueError(f"plan must be a shared SpeedPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
+            raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
+        self._plan = plan
+        self._n = n
+        super().__init__({"strobe": In(1), "ch": Out(speed_signature(plan)).array(n)})
+
+    @property
+    def n(self):
+        return self._n
+
+    def elaborate(self, platform):
+        m = Module()
+        plan, n = self._plan, self._n
+        ch = self.ch
+        # The axis sampled in this cycle (``turn``, while ``sampling``), and the one whose
+        # difference is formed (a cycle behind).
+        sampling = Signal(name="sampling")
+        turn = Signal(range(n), name="turn")
+        with m.If(self.strobe):
+            # Axis 0 is sampled at the strobe, the others in the cycles after it.
+            m.d.sync += [sampling.eq(n > 1), turn.eq(1 % n)]
+        with m.Elif(sampling):
+            m.d.sync += turn.eq(turn + 1)
+            with m.If(turn == n - 1):
+                m.d.sync += sampling.eq(0)
+        now = Signal(name="sampled")
+        now_turn = Signal(range(n), name="sampled_turn")
+        sample = Signal(signed(plan.pos_width), name="sample")
+        taking = self.strobe | sampling
+        first = Mux(self.strobe, 0, turn)
+        positions = [c.position for c in ch]
+        m.d.sync += [now.eq(taking), now_turn.eq(first),
+                     sample.eq(Array(positions)[first] if n > 1 else positions[0])]
+        # The previous samples in a memory, read a cycle ahead; a word not written since
+        # reset is 0 (the QEP's reset position), as a lone estimator's first reference.
+        m.submodules.previous = memory = Memory(shape=signed(plan.pos_width), depth=n, init=[])
+        read, write = memory.read_port(), memory.write_port()
+        written = Signal(n, name="written")
+        was_written = Signal()
+        m.d.comb += [read.addr.eq(first), read.en.eq(1)]
+        m.d.sync += was_written.eq(written.bit_select(first, 1))
+        previous = Signal(signed(plan.pos_width), name="previous")
+        m.d.comb += previous.eq(Mux(was_written, read.data, 0))
+        difference = Signal(signed(plan.pos_width + 1))
+        m.d.comb += difference.eq(sample - previous)
+        speed, overflow = hdl_saturate(difference, plan.speed_format)
+        m.d.comb += [write.addr.eq(now_turn), write.data.eq(sample), write.en.eq(now)]
+        for k, c in enumerate(ch):
+            done = now & (now_turn == k)
+            m.d.sync += [c.valid.eq(done), c.overflow.eq(done & overflow)]
+            with m.If(done):
+                m.d.sync += [c.speed.eq(speed), written[k].eq(1)]
         return m

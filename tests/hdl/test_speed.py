@@ -129,3 +129,57 @@ def test_bad_parameters(rejects, kwargs, match):
 def test_converts_to_verilog():
     text = verilog.convert(SpeedEstimator(), name="speed")
     assert "module speed" in text
+
+
+@pytest.mark.parametrize("pos_width, width", [(32, 16), (8, 4)])
+def test_shared_estimates_are_each_axis_model_sampled_in_turn(pos_width, width):
+    """One subtractor for ``n`` axes (the shared servo at 50 MHz): axis ``k`` samples its
+    position ``k`` cycles after the strobe and shows the lone estimator's count difference
+    (0 as the first reference after reset, saturated with ``overflow``) ``latency`` cycles
+    after that sample, bit for bit, each axis on its own position sequence."""
+    from description.plan import SpeedPlan
+    from hdl.speed import SpeedEstimates
+
+    n = 4
+    plan = SpeedPlan(pos_width=pos_width, width=width, shared=True)
+    assert plan.latency == 2
+    dut = SpeedEstimates(plan=plan, n=n)
+    rng = np.random.default_rng(7 + width)
+    cycles = 3000
+    positions = [position_sequence(rng, cycles, pos_width, width) for _ in range(n)]
+    # Strobes at random intervals, at least the n cycles of sampling apart.
+    strobes, last = np.zeros(cycles, dtype=int), -n
+    for t in range(cycles - n - 2):
+        if t - last >= n and rng.random() < 0.2:
+            strobes[t], last = 1, t
+    got = np.zeros((n, 3, cycles), dtype=np.int64)
+
+    async def bench(ctx):
+        for t in range(cycles):
+            for k in range(n):
+                ctx.set(dut.ch[k].position, int(positions[k][t]))
+            ctx.set(dut.strobe, int(strobes[t]))
+            await ctx.tick()
+            for k in range(n):
+                c = dut.ch[k]
+                got[k, :, t] = [ctx.get(c.speed), ctx.get(c.valid), ctx.get(c.overflow)]
+
+    sim = Simulator(dut)
+    sim.add_clock(1 / CLK_FREQ)
+    sim.add_testbench(bench)
+    sim.run()
+    seen_overflow = 0
+    for k in range(n):
+        # Axis k's samples are the strobes moved k cycles on; the model's outputs of a
+        # lone estimator strobed then, one cycle later (latency 2 against 1).
+        sampled = np.roll(strobes, k)
+        want = speed_model(positions[k], sampled, pos_width=pos_width, width=width)
+        want = np.concatenate([np.zeros((3, 1), dtype=np.int64), want[:, :-1]], axis=1)
+        for row, name in enumerate(("speed", "valid", "overflow")):
+            bad = np.flatnonzero(got[k, row] != want[row])
+            assert bad.size == 0, (f"axis {k} {name} differs at cycle {bad[0]}: "
+                                   f"{got[k, row][bad[0]]} != {want[row][bad[0]]}")
+        assert np.array_equal(np.flatnonzero(got[k, 1]),
+                              np.flatnonzero(strobes) + k + plan.latency - 1)
+        seen_overflow += got[k, 2].sum()
+    assert strobes.sum() > 100 and seen_overflow > 10
