@@ -686,11 +686,7 @@ class SharedLoops(Planned, wiring.Component):
             core.kp.eq(pick([c.kp for c in ch], stage_index[1])),
         ]
         if plan.integral:
-            m.submodules.integrators = memory = Memory(
-                shape=signed(core.accumulator_width), depth=n, init=[])
-            read, write = memory.read_port(), memory.write_port()
-            cleared = Signal(n, init=(1 << n) - 1)
-            read_cleared = Signal()
+            read, write, cleared, read_cleared = _integrators(m, core, n)
             # Addressed one cycle before the core adds the integral increment to the word
             # (the cycle after the take, when the gains are read, unless pipelined).
             before = stage_index[core.acc_stage - 1]
@@ -705,26 +701,10 @@ class SharedLoops(Planned, wiring.Component):
         m.d.sync += [self.result.eq(core.next_out), self.result_index.eq(done)]
         if plan.integral:
             m.d.comb += [write.addr.eq(done), write.data.eq(core.next_acc)]
-        for k in range(n):
-            c = ch[k]
-            taken = issue & (index == k)
-            result = stage_live[-1] & (done == k) & ~c.reset
-            with m.If(taken):
-                m.d.sync += pending[k].eq(0)
-            with m.Elif(c.strobe):
-                m.d.sync += pending[k].eq(1)
-            m.d.sync += [c.valid.eq(result), c.sat.eq(result & core.next_sat),
-                         c.windup.eq(result & core.next_windup)]
-            with m.If(result):
-                m.d.sync += outs[k].eq(core.next_out)
-                if plan.integral:
-                    m.d.comb += write.en.eq(1)
-                    m.d.sync += cleared[k].eq(0)
-            with m.If(c.reset):
-                m.d.sync += [outs[k].eq(0), pending[k].eq(0)]
-                if plan.integral:
-                    m.d.sync += cleared[k].eq(1)
-            m.d.comb += c.out.eq(outs[k])
+        _loop_states(m, plan, ch, core, outs, pending, cleared if plan.integral else None,
+                     write if plan.integral else None,
+                     taken=lambda k: issue & (index == k),
+                     result=lambda k: stage_live[-1] & (done == k) & ~ch[k].reset)
         return m
 
     def _elaborate_serial(self):
@@ -770,11 +750,7 @@ class SharedLoops(Planned, wiring.Component):
             core.kp.eq(pick([c.kp for c in ch], current)),
         ]
         if plan.integral:
-            m.submodules.integrators = memory = Memory(
-                shape=signed(core.accumulator_width), depth=n, init=[])
-            read, write = memory.read_port(), memory.write_port()
-            cleared = Signal(n, init=(1 << n) - 1)
-            read_cleared = Signal()
+            read, write, cleared, read_cleared = _integrators(m, core, n)
             m.d.comb += [read.addr.eq(current), read.en.eq(1)]
             m.d.sync += read_cleared.eq(cleared.bit_select(current, 1))
             m.d.comb += [
@@ -784,25 +760,58 @@ class SharedLoops(Planned, wiring.Component):
             ]
         m.d.sync += [self.result.eq(core.next_out), self.result_index.eq(current)]
         done = core.next_valid & live & ~current_reset
-        for k in range(n):
-            c = ch[k]
-            result = done & (current == k)
-            with m.If(issue & (index == k)):
-                m.d.sync += pending[k].eq(0)
-            with m.Elif(c.strobe):
-                m.d.sync += pending[k].eq(1)
-            m.d.sync += [c.valid.eq(result), c.sat.eq(result & core.next_sat),
-                         c.windup.eq(result & core.next_windup)]
-            with m.If(result):
-                m.d.sync += outs[k].eq(core.next_out)
-                if plan.integral:
-                    # A held integration keeps the word (and a cleared one stays cleared).
-                    with m.If(~core.next_keep):
-                        m.d.comb += write.en.eq(1)
-                        m.d.sync += cleared[k].eq(0)
-            with m.If(c.reset):
-                m.d.sync += outs[k].eq(0)
-                if plan.integral:
-                    m.d.sync += cleared[k].eq(1)
-            m.d.comb += c.out.eq(outs[k])
+        # A held integration keeps the word (and a cleared one stays cleared); a reset does
+        # not drop a loop waiting to be taken (it is taken, and its evaluation killed).
+        _loop_states(m, plan, ch, core, outs, pending, cleared if plan.integral else None,
+                     write if plan.integral else None,
+                     taken=lambda k: issue & (index == k),
+                     result=lambda k: done & (current == k),
+                     keep=core.next_keep if plan.integral else None, reset_drops=False)
         return m
+
+
+def _integrators(m, core, n):
+    """The integrators of ``n`` loops in a memory beside ``core`` (block RAM: no
+    multiplexer), and a ``cleared`` bit per loop: a reset cannot clear a memory word, so the
+    bit stands for a zero integrator until the loop's next result is written (all set by the
+    IC's reset). Returns the read and write ports, ``cleared`` and the register that holds
+    the ``cleared`` bit of the word read."""
+    m.submodules.integrators = memory = Memory(
+        shape=signed(core.accumulator_width), depth=n, init=[])
+    read, write = memory.read_port(), memory.write_port()
+    cleared = Signal(n, init=(1 << n) - 1)
+    read_cleared = Signal()
+    return read, write, cleared, read_cleared
+
+
+def _loop_states(m, plan, ch, core, outs, pending, cleared, write, *, taken, result,
+                 keep=None, reset_drops=True):
+    """Each loop's own state beside a shared datapath: its waiting bit (cleared by its take
+    ``taken(k)``, set by its strobe), its shown output and flags (taken from the datapath's
+    ``next_*`` in its result cycle ``result(k)``), its integrator's word and ``cleared``
+    bit (written with the result unless ``keep``), and what a reset clears (the waiting
+    bit too with ``reset_drops``)."""
+    for k, c in enumerate(ch):
+        done = result(k)
+        with m.If(taken(k)):
+            m.d.sync += pending[k].eq(0)
+        with m.Elif(c.strobe):
+            m.d.sync += pending[k].eq(1)
+        m.d.sync += [c.valid.eq(done), c.sat.eq(done & core.next_sat),
+                     c.windup.eq(done & core.next_windup)]
+        with m.If(done):
+            m.d.sync += outs[k].eq(core.next_out)
+            if plan.integral:
+                written = [write.en.eq(1)], [cleared[k].eq(0)]
+                if keep is None:
+                    m.d.comb += written[0]
+                    m.d.sync += written[1]
+                else:
+                    with m.If(~keep):
+                        m.d.comb += written[0]
+                        m.d.sync += written[1]
+        with m.If(c.reset):
+            m.d.sync += [outs[k].eq(0)] + ([pending[k].eq(0)] if reset_drops else [])
+            if plan.integral:
+                m.d.sync += cleared[k].eq(1)
+        m.d.comb += c.out.eq(outs[k])
