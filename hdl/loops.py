@@ -555,11 +555,13 @@ def loop_signature(plan):
 
 
 class SharedLoops(Planned, wiring.Component):
-    """One :class:`PI` datapath evaluating ``n`` loops of the same plan (the same loop of
-    ``n`` axes), with the per-loop state (integrator, output, flags) in registers beside it.
+    """One :class:`PI` datapath (a :class:`SerialPI` with a serial plan) evaluating ``n``
+    loops of the same plan (the same loop of ``n`` axes), with the per-loop state
+    (integrator, output, flags) beside it.
 
-    Each port ``ch[k]`` behaves as a :class:`PI` of its own, with one difference of timing:
-    loops strobed in the same cycle are taken one per cycle in index order, so loop ``k``
+    Each port ``ch[k]`` behaves as a :class:`PI` of its own, with one difference of timing
+    (for the serial datapath see the end): loops strobed in the same cycle are taken one
+    per cycle in index order, so loop ``k``
     samples its ``setpoint`` and ``feedback`` ``k`` cycles after a common strobe (in general:
     in the first cycle no lower-numbered loop is waiting) and shows its result that many
     cycles later than a :class:`PI` would. With ``n = 1`` it is a :class:`PI` cycle for cycle
