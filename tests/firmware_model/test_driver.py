@@ -346,7 +346,10 @@ def test_closed_position_loop_matches_the_bit_true_model(ic):
         drv.configure_axis(0, KP_POS, KP_SPD, KI_SPD)
         drv.set_position(0, error)
         drv.enable(0)
-        bus.run(ic.timer.pos_period)
+        # A position period, and the speed loop's answer to the speed tick that follows
+        # the position tick (the speed estimate's and the speed loop's latencies).
+        bus.run(ic.timer.pos_period + ic.plan.timer.pos_lead
+                + axis.speed_estimator.latency + axis.plan.spd_out_latency)
         state = drv.read_axis(0)
     want = PIModel.like(axis.pos_loop).step(error, 0, GAIN_FORMAT.quantize("kp", KP_POS)).out
     assert state.speed_ref == want * 2.0 ** -axis.pos_loop.out_frac_bits
