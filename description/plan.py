@@ -660,12 +660,15 @@ class AxisPlan:
     cur_loop: LoopPlan | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        # The loops are cut into shorter stages above seed 003's clock; at seed 003's clock
+        # what the axes share (the loops, the speed estimate) runs on one adder each.
+        piped = self.pipelined
+        serial = bool(self.serial_loops) and not piped
         pwm = PWMPlan(self.clk_freq, freq=self.pwm_freq, dead_time=self.dead_time)
         qep = QEPPlan(filter_len=self.qep_filter, width=POSITION_FORMAT.width,
-                      pipelined=self.pipelined)
+                      pipelined=piped)
         speed = SpeedPlan(pos_width=POSITION_FORMAT.width, width=self.speed_width,
-                          pipelined=self.pipelined,
-                          shared=bool(self.serial_loops) and not self.pipelined)
+                          pipelined=piped, shared=serial)
         if not 1 <= self.speed_width <= SPEED_REF_FORMAT.int_bits + 1:
             raise ValueError(f"speed_width must be in [1, {SPEED_REF_FORMAT.int_bits + 1}], "
                              f"not {self.speed_width!r}")
@@ -681,10 +684,6 @@ class AxisPlan:
             raise ValueError(f"current_limit must be an integer in [1, {CURRENT_FORMAT.max_raw}] "
                              f"ADC counts, not {self.current_limit!r}")
         duty_max = pwm.duty_max
-        # The loops are cut into shorter stages above seed 003's clock.
-        # At seed 003's clock the loops the axes share run on one adder each.
-        piped = self.pipelined
-        serial = bool(self.serial_loops) and not piped
         pos_loop = LoopPlan(in_format=POSITION_FORMAT, out_limit=SPEED_REF_FORMAT.max_raw,
                             out_frac_bits=SPEED_REF_FORMAT.frac_bits,
                             scale_log2=self.pos_scale_log2, integral=False, pipelined=piped,

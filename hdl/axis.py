@@ -132,11 +132,11 @@ cur_scale_log2, current_loop, current_limit
         self._shared = shared = bool(shared)
         # The speed estimate: the axis's own, or (the shared servo's serial build) one
         # subtractor for all axes outside (SpeedEstimates).
-        self._speed_shared = shared and plan.speed_estimator.shared
         if plan.speed_estimator.shared and not shared:
             raise ValueError("an AxisPlan with a shared speed estimate is for an axis of the "
                              "shared servo (shared=True)")
-        self._speed = None if self._speed_shared else SpeedEstimator(plan=plan.speed_estimator)
+        self._speed = None if shared and plan.speed_estimator.shared else \
+            SpeedEstimator(plan=plan.speed_estimator)
         # The feedforward's datapaths: the axis's own, or (shared) outside.
         self._ff = None if shared else FeedforwardTerms(plan=plan, n=1)
         self._trq = None if shared else TorqueSums(plan=plan, n=1)
@@ -237,7 +237,6 @@ cur_scale_log2, current_loop, current_limit
             speed = self.speed_link
         else:
             m.submodules.speed = speed = self._speed
-        self._speed_value = speed.speed
         if self._shared:
             pos_loop, spd_loop = self.pos_link, self.spd_link
         else:
@@ -360,7 +359,8 @@ cur_scale_log2, current_loop, current_limit
             events.cfg.eq(self.cfg_error),
             events.ff_sat.eq(ff_event | trq_event),
         ]
-        self._trips(m, events, closed=closed, in_position=in_position, qep=qep, duty=duty)
+        self._trips(m, events, closed=closed, in_position=in_position, qep=qep, duty=duty,
+                    speed=speed.speed)
 
         m.submodules.faults = faults = StickyFaults()
         m.d.comb += [
@@ -474,7 +474,7 @@ cur_scale_log2, current_loop, current_limit
             m.d.sync += [ref.eq(0), event.eq(0)]
         return ref, event
 
-    def _trips(self, m, events, *, closed, in_position, qep, duty):
+    def _trips(self, m, events, *, closed, in_position, qep, duty, speed):
         """Following-error and stall trips, judged on the position-loop tick (the event one
         cycle after it).
 
@@ -529,7 +529,7 @@ cur_scale_log2, current_loop, current_limit
         # gates (`hdl.pwm._above`): |d| >= duty_max is |d| > duty_max - 1, and |v| <= 1 is
         # not |v| > 1.
         flat_out = _above(_ones_magnitude(duty), 2 * (self._plan.pwm.duty_max - 1))
-        still = ~_above(_ones_magnitude(self._speed_value), 2)
+        still = ~_above(_ones_magnitude(speed), 2)
         stall_run = Signal(width, name="stall_run")
         stalled = closed & (self.stall_time != 0) & flat_out & still
         stall_next = Mux(stall_run.all(), stall_run, stall_run + 1)
