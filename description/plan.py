@@ -937,6 +937,16 @@ class ICPlan:
         return self.clk_freq > DEFAULT_CLOCK_HZ
 
     @property
+    def bus_shared_saturator(self):
+        """Whether the bus saturates every storage register's write with one saturator
+        whose format the write's address selects (at :data:`DEFAULT_CLOCK_HZ`), rather than
+        with one saturator per format (above it, where the format's decode from the
+        registered address, the saturation and the register's enable are no longer one
+        cycle's path): :class:`hdl.bus.RegisterBank` ``shared_saturator``. The values
+        written and the ``cfg`` errors are the same."""
+        return self.clk_freq <= DEFAULT_CLOCK_HZ
+
+    @property
     def ik_launch_cycles(self):
         """Cycles the IC adds to the IK unit's latency between the starting write and
         ``valid``: 1 with :attr:`ik_start_register`, else 0."""

@@ -16,6 +16,10 @@ at the pins, and the compiled simulation model evaluates them once per cycle).
 
 Out-of-format writes saturate and report a ``cfg`` error to the register's block; writes to
 read-only registers and any access outside the map are reported as faults, never dropped.
+With ``shared_saturator`` one saturator serves every storage register with a format: the
+write's address selects the format it saturates to (the bits that must equal the sign, or
+be 0), where otherwise each format has a saturator of its own; the values and the errors
+are the same (:func:`saturate_by_format`).
 
 Storage registers that only the bus writes are *mirrored*: every write also goes, as the
 32-bit word a read returns, into a memory (block RAM) addressed by the word address, and a
@@ -44,7 +48,7 @@ from .fixed import hdl_saturate
 from description.regmap import Access
 
 
-__all__ = ["avalon_signature", "RegisterBank", "PLAIN_READ"]
+__all__ = ["avalon_signature", "RegisterBank", "PLAIN_READ", "saturate_by_format"]
 
 
 DATA_WIDTH = 32
@@ -73,6 +77,43 @@ def _extend(value, fmt):
     return value.as_unsigned()
 
 
+def _any(terms):
+    return Cat(*terms).any() if terms else Const(0, 1)
+
+
+def saturate_by_format(data, select, formats):
+    """``data`` (a bus word, as written) saturated to the format ``select`` names, as
+    ``(word, overflow)``: one saturator for several formats, where :func:`hdl.fixed.
+    hdl_saturate` is one per format.
+
+    ``formats`` is a sequence of ``(width, signed)``; ``select`` is 1 + the index of the
+    format, or 0 for none (``data`` as it is, no overflow). A signed format reads ``data``
+    as signed, an unsigned one as unsigned, as the bus's stores do. ``word`` is the
+    saturated value extended to ``data``'s width as its format says (the word a read
+    returns); its low ``width`` bits are the register's value. Every bit of the word is one
+    function of its data bit, the two overflow flags and whether the bit is at or above the
+    format's first bit that must equal the sign (signed) or be 0 (unsigned): too high, the
+    bits below are 1 and the rest 0; too low, the reverse; else the data.
+    """
+    data = Value.cast(data)
+    width = len(data)
+    chosen = [select == k + 1 for k in range(len(formats))]
+    keeps = [w - 1 if signed else w for w, signed in formats]
+    signed_ones = [chosen[k] for k, (_, signed) in enumerate(formats) if signed]
+    sign = _any(signed_ones) & data[-1]
+    above_any = _any([chosen[k] & data[keep:].any()
+                      for k, keep in enumerate(keeps) if keep < width])
+    above_all = _any([chosen[k] & data[keeps[k]:].all()
+                      for k, (_, signed) in enumerate(formats) if signed])
+    high = ~sign & above_any
+    low = sign & ~above_all
+    word = []
+    for b in range(width):
+        upper = _any([chosen[k] for k, keep in enumerate(keeps) if keep <= b])
+        word.append(Mux(high, ~upper, Mux(low, upper, data[b])))
+    return Cat(*word), high | low
+
+
 class RegisterBank:
     """Collects, per register, what a read returns and what a write does.
 
@@ -81,8 +122,9 @@ class RegisterBank:
     that nothing in the map was left without hardware.
     """
 
-    def __init__(self, regmap):
+    def __init__(self, regmap, *, shared_saturator=False):
         self.regmap = regmap
+        self.shared_saturator = bool(shared_saturator)
         self._reads = {}
         self._unit_reads = set()
         self._writes = {}
@@ -268,6 +310,15 @@ class RegisterBank:
         data_signed = writedata.as_signed()
         hit_write = Signal()
         ro_write = Signal()
+        formats = []
+        if self.shared_saturator:
+            formats = sorted({(reg.fmt.width, reg.fmt.signed)
+                              for name, (kind, _, _) in self._writes.items()
+                              if kind == "store"
+                              and (reg := self.regmap.register(name)).fmt is not None})
+            write_format = Signal(range(len(formats) + 1), name="write_format")
+            saturated = Signal(DATA_WIDTH, name="write_saturated")
+            saturated_over = Signal(name="write_saturated_over")
         # The decode sits under the strobe, so a simulator walks it only on a write.
         with m.If(write), m.Switch(address):
             for address_value, mapped in self.regmap.entries.items():
@@ -281,6 +332,12 @@ class RegisterBank:
                     kind, target, cfg_error = self._writes[mapped.name]
                     if kind == "action":
                         target(m, writedata)
+                    elif reg.fmt is not None and formats:
+                        m.d.comb += write_format.eq(
+                            formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
+                        clamped = saturated[:reg.fmt.width]
+                        m.d.sync += target.eq(clamped)
+                        m.d.comb += cfg_error.eq(saturated_over)
                     elif reg.fmt is not None:
                         data = data_signed if reg.fmt.signed else writedata
                         clamped, overflow = hdl_saturate(data, reg.fmt)
@@ -291,9 +348,15 @@ class RegisterBank:
                         m.d.sync += target.eq(clamped)
                         m.d.comb += cfg_error.eq(writedata[reg.width:].any())
                     if kind == "store" and mapped.name in mirrored:
-                        m.d.comb += [mirror_write.data.eq(_extend(clamped, reg.fmt)),
-                                     mirror_write.en.eq(1)]
+                        # The shared saturator's word is the value extended already.
+                        word = (saturated if formats and reg.fmt is not None
+                                else _extend(clamped, reg.fmt))
+                        m.d.comb += [mirror_write.data.eq(word), mirror_write.en.eq(1)]
                         m.d.sync += written[mirrored[mapped.name]].eq(1)
+        if formats:
+            with m.If(write):
+                word, overflow = saturate_by_format(writedata, write_format, formats)
+                m.d.comb += [saturated.eq(word), saturated_over.eq(overflow)]
         bad_read = first_read & ~hit_read
         bad_write = write & ~hit_write & ~ro_write
         m.d.comb += [unmapped.eq(bad_read | bad_write), readonly.eq(ro_write)]

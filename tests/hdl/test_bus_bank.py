@@ -9,6 +9,7 @@ import pytest
 from amaranth.hdl import Module, Signal, unsigned
 from amaranth.sim import Simulator
 
+from description.fixed import saturate_int
 from description.plan import ICPlan
 from description.regmap import Access
 from hdl.avalon import AvalonMaster
@@ -126,3 +127,81 @@ def test_the_pins_do_not_reach_readdata_in_the_second_cycle(name):
     sim.add_testbench(testbench)
     sim.run()
     assert seen == [77] * 4
+
+
+def _store_bank(regmap, shared_saturator):
+    """A bank of ``regmap`` whose every RW register is a store (every other one mirrored),
+    with a count of the ``cfg`` errors of each."""
+    m = Module()
+    bus = avalon_signature(regmap.address_width).flip().create()
+    bank = RegisterBank(regmap, shared_saturator=shared_saturator)
+    stores, errors = {}, {}
+    for k, mapped in enumerate(regmap.entries.values()):
+        reg, name = mapped.register, mapped.name
+        label = name.replace(".", "_")
+        if reg.access is Access.RW:
+            shape = reg.fmt.shape if reg.fmt is not None else unsigned(reg.width)
+            stores[name] = Signal(shape, name=label)
+            cfg = Signal(name=f"{label}_cfg")
+            errors[name] = Signal(8, name=f"{label}_errors")
+            m.d.sync += errors[name].eq(errors[name] + cfg)
+            bank.store(name, stores[name], cfg, mirror=k % 2 == 0)
+            continue
+        if reg.access is not Access.WO:
+            shape = reg.fmt.shape if reg.fmt is not None else unsigned(reg.width)
+            bank.read(name, Signal(shape, name=label))
+        if reg.access is not Access.RO:
+            bank.action(name, lambda m, data: None)
+    flags = Signal(), Signal(), Signal(32)
+    bank.elaborate(m, bus, unmapped=flags[0], readonly=flags[1], bad_addr=flags[2])
+    return m, bus, stores, errors
+
+
+def _written(reg, word):
+    """What a store of ``word`` holds and whether it is a cfg error: saturated to its
+    format (read as signed for a signed one), or cut to its width."""
+    if reg.fmt is None:
+        return word & ((1 << reg.width) - 1), word >> reg.width != 0
+    value = word - (1 << 32) if reg.fmt.signed and word >> 31 else word
+    return saturate_int(value, reg.fmt)
+
+
+@pytest.mark.parametrize("shared_saturator", [False, True])
+def test_every_store_saturates_and_flags_as_the_model_says(shared_saturator):
+    """Every storage register of the largest map (current loop, IK) takes a write of every
+    kind of word at and around its format's limits: it holds the saturated value, its
+    ``cfg`` error counts once if the word was out of range, and a read returns the value
+    extended, from the bus's memory or through the multiplexer. With one saturator for
+    every format as with one per format."""
+    regmap = ICPlan.build(robot="rvm1", current_loop=True).regmap
+    m, bus, stores, errors = _store_bank(regmap, shared_saturator)
+    formats = {(r.fmt.width, r.fmt.signed) for r in map(regmap.register, stores) if r.fmt}
+    assert len(formats) >= 4         # the shared saturator does select among formats
+    master = AvalonMaster(bus)
+    rng = random.Random(11)
+    checked = []
+
+    async def testbench(ctx):
+        for name, target in stores.items():
+            reg = regmap.register(name)
+            width = reg.fmt.width if reg.fmt is not None else reg.width
+            words = {0, 0xFFFF_FFFF, 0x7FFF_FFFF, 0x8000_0000, rng.getrandbits(32)}
+            for edge in (width - 1, width):
+                for value in ((1 << edge) - 1, 1 << edge, -(1 << edge), -(1 << edge) - 1):
+                    words.add(value & 0xFFFF_FFFF)
+            for word in sorted(words):
+                before = ctx.get(errors[name])
+                await master.write(ctx, regmap.address(name), word)
+                await ctx.tick()                  # the posted write lands
+                value, over = _written(reg, word)
+                assert ctx.get(target) == value, (name, hex(word))
+                assert ctx.get(errors[name]) - before == int(over), (name, hex(word))
+                got = await master.read(ctx, regmap.address(name))
+                assert got == value & 0xFFFF_FFFF, (name, hex(word))
+                checked.append((name, over))
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert len({name for name, _ in checked}) == len(stores)
+    assert any(over for _, over in checked) and not all(over for _, over in checked)
