@@ -418,8 +418,11 @@ def cmd_synth(args):
     print(f"target {result['target']}" + (f", device {result['device']}"
                                            if result.get("device") else ""))
     for name, block in result["blocks"].items():
-        figures = {k: v for k, v in block.items() if k not in ("cells", "ecp5", "critical_path")}
+        figures = {k: v for k, v in block.items()
+                   if k not in ("cells", "ecp5", "critical_path", "abc_failures")}
         print(f"{name:<12} " + ", ".join(f"{k} {v}" for k, v in figures.items()))
+        for failure in block.get("abc_failures", ()):
+            print(f"{'':<12} ABC failed at {failure}: mapped without the steps from there on")
     print(result["workdir"])
 
 

@@ -41,7 +41,7 @@ from hdl.verilog import to_verilog
 
 
 __all__ = ["SynthError", "SynthToolMissing", "DEFAULT_BLOCKS", "TARGETS", "ECP5_DEVICE",
-           "blocks_of", "synth", "default_blocks"]
+           "blocks_of", "synth", "default_blocks", "abc_failures"]
 
 #: yosys synthesis command per target.
 TARGETS = {
@@ -130,6 +130,28 @@ def _cells(log_text):
     return cells
 
 
+#: What yosys logs when an ABC run it started failed (it then keeps the netlist ABC wrote
+#: last, before the failing step).
+_ABC_FAILED = re.compile(r"^Warning: ABC: execution of command .* failed", re.M)
+_ABC_STEP = re.compile(r"^ABC: \+ (&?\w+)", re.M)
+
+
+def abc_failures(log_text):
+    """The ABC runs of a yosys log that failed, one line each: the step ABC was at (the
+    last one it echoed) and ABC's last message before yosys's warning (an assertion, say).
+    A block whose synthesis lists any was mapped without the steps from there on, so its
+    size is not what the whole ABC script would give."""
+    failures = []
+    for match in _ABC_FAILED.finditer(log_text):
+        tail = log_text[:match.start()].splitlines()[-40:]
+        steps = [m.group(1) for m in map(_ABC_STEP.match, tail) if m]
+        said = [line[5:].strip() for line in tail
+                if line.startswith("ABC: ") and not _ABC_STEP.match(line)
+                and line.strip() != "ABC: Aborted"]
+        failures.append(f"{steps[-1] if steps else 'abc'}: {said[-1] if said else 'failed'}")
+    return failures
+
+
 def _summary(target, cells):
     if target == "intel":
         return {
@@ -186,9 +208,11 @@ def synth(target="intel", pnr=False, blocks=None, *, workdir=None, target_mhz=TA
     Returns
     -------
     dict
-        ``{"target", "device", "blocks": {name: {"cells": {...}, <summary>, "seconds",
-        ["fmax_mhz", "pnr_target_mhz", "meets_target", "placed", "critical_path",
-        "ecp5": {...}]}}, "workdir"}``.
+        ``{"target", "device", "blocks": {name: {"cells": {...}, <summary>,
+        "abc_failures", "seconds", ["fmax_mhz", "pnr_target_mhz", "meets_target", "placed",
+        "critical_path", "ecp5": {...}]}}, "workdir"}``. ``abc_failures`` lists the ABC
+        runs that aborted (:func:`abc_failures`; yosys then keeps ABC's netlist from
+        before the failing step): empty when the whole mapping script ran.
 
     Raises
     ------
@@ -235,8 +259,10 @@ def synth(target="intel", pnr=False, blocks=None, *, workdir=None, target_mhz=TA
                       + TARGETS[flow].format(top=top, json=netlist.name) + "; stat")
             log = work / f"{top}.{flow}.yosys.log"
             _run([yosys, "-q", "-l", str(log), "-p", script], work / f"{top}.{flow}.out", work)
-            cells = _cells(log.read_text())
-            result = {"cells": cells, **_summary(flow, cells)}
+            log_text = log.read_text()
+            cells = _cells(log_text)
+            result = {"cells": cells, **_summary(flow, cells),
+                      "abc_failures": abc_failures(log_text)}
             if flow == target:
                 entry.update(result)
             else:

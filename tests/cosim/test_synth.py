@@ -66,3 +66,40 @@ def test_failing_yosys_is_a_synth_error_not_a_missing_tool(tmp_path, monkeypatch
     assert not isinstance(info.value, SynthToolMissing)
     assert re.match(r"yosys failed \(exit 1\), log .*pwm\.intel\.out:\n", str(info.value))
     assert "ERROR: No such command: no_such_pass" in str(info.value)
+
+
+_LOG_WITH_A_FAILED_ABC = """\
+ABC: + &st
+ABC: + &if -W 300 -v
+ABC: Total time =     0.43 sec
+ABC: + &write -n <abc-temp-dir>/output.aig
+ABC: + &mfs
+ABC: berkeley-abc: src/aig/gia/giaMfs.c:388: Gia_ManInsertMfs: Assertion `iLitNew >= 0' failed.
+ABC: Aborted
+Warning: ABC: execution of command ""berkeley-abc" -s -f /tmp/abc.script 2>&1" failed: return code 134.
+
+   Number of cells:                 12
+     MISTRAL_ALUT6                   7
+     MISTRAL_ALUT_ARITH              3
+     MISTRAL_FF                      2
+
+"""
+
+
+def test_an_abc_step_that_failed_is_reported_with_the_block(tmp_path, monkeypatch):
+    """yosys goes on when an ABC run aborts (it keeps the netlist written before the step):
+    the block's figures say so, naming the step and ABC's message."""
+    log_text = tmp_path / "canned.log"
+    log_text.write_text(_LOG_WITH_A_FAILED_ABC)
+    yosys = tmp_path / "yosys"
+    yosys.write_text("#!/bin/sh\nwhile [ $# -gt 0 ]; do [ \"$1\" = -l ] && log=$2; shift; done\n"
+                     f"cp {log_text} \"$log\"\n")
+    yosys.chmod(0o755)
+    monkeypatch.setattr(synth_module, "_yosys", lambda: str(yosys))
+    block = synth("intel", blocks=BLOCKS, workdir=tmp_path / "work")["blocks"]["pwm"]
+    assert block["aluts"] == 10 and block["ffs"] == 2
+    assert block["abc_failures"] == [
+        "&mfs: berkeley-abc: src/aig/gia/giaMfs.c:388: Gia_ManInsertMfs: Assertion "
+        "`iLitNew >= 0' failed."]
+    clean = _LOG_WITH_A_FAILED_ABC.replace("Warning: ABC: execution", "ABC: execution")
+    assert synth_module.abc_failures(clean) == []
