@@ -32,8 +32,8 @@ from .registers import layout
 from .speed import SpeedEstimates, SpeedEstimator, speed_signature
 
 
-__all__ = ["Axis", "AxisGroup", "StickyFaults", "FollowingErrors", "FAULT_BIT",
-           "following_signature"]
+__all__ = ["Axis", "AxisGroup", "StickyFaults", "SharedTrips", "FAULT_BIT",
+           "trip_signature"]
 
 
 #: Bit index of each axis fault, by name.
@@ -60,9 +60,9 @@ cur_scale_log2, current_loop, current_limit
         flipped) to the :class:`hdl.feedforward.FeedforwardTerms` of all its axes and one
         for its torque feedforward (``trq_link``, :func:`hdl.feedforward.torque_signature`
         flipped) to their :class:`hdl.feedforward.TorqueSums`; with serial loops
-        (:attr:`description.plan.LoopPlan.serial`) one for its following-error check
-        (``ferr_link``, :func:`following_signature` flipped) to the axes'
-        :class:`FollowingErrors`; it takes its carrier on the
+        (:attr:`description.plan.LoopPlan.serial`) one for its trips (``trip_link``,
+        :func:`trip_signature` flipped) to the axes' :class:`SharedTrips`; it takes its
+        carrier on the
         port ``carrier`` (:class:`hdl.pwm.CarrierSignature` flipped) from the one
         :class:`hdl.pwm.Carrier`; its PWM is a :class:`hdl.pwm.PWMChannel`. False (the
         default) gives the axis a :class:`hdl.loops.PI` per loop, a
@@ -188,7 +188,7 @@ cur_scale_log2, current_loop, current_limit
             ports["ff_link"] = In(feedforward_signature(plan))
             ports["trq_link"] = In(torque_signature(plan))
             if plan.pos_loop.serial:
-                ports["ferr_link"] = In(following_signature())
+                ports["trip_link"] = In(trip_signature())
             if plan.speed_estimator.shared:
                 ports["speed_link"] = In(speed_signature(plan.speed_estimator))
             if current_loop:
@@ -480,48 +480,24 @@ cur_scale_log2, current_loop, current_limit
 
         Following error: in position mode with the loops closed, ``|POS_CMD - POSITION|``
         (as it was two cycles before the tick: registered twice) over ``ferr_limit`` on
-        ``max(ferr_time, 1)`` ticks in a row raises ``following``. On the shared servo's
-        serial datapaths (the 50 MHz build) the difference is the one the position loop
-        forms when the datapath takes the axis, ``5 k`` cycles after the tick on axis ``k``
-        (:meth:`description.plan.ICPlan.loop_offset`), and it is judged two cycles after
-        that take (:class:`FollowingErrors`), the event a cycle later. Stall: with the loops
+        ``max(ferr_time, 1)`` ticks in a row raises ``following``. Stall: with the loops
         closed (running, no brake), a duty at ``+/-duty_max`` while the speed estimate is at
         most one count per speed period, on ``stall_time`` ticks in a row, raises ``stall``
         (a locked rotor; or an encoder that lost a channel or its signal while the loop
         drives the motor flat out: the edges of one channel alone count up and down in
         turn). A limit or time of 0 turns its trip off. The counts hold at 255 and restart
         at 0 whenever the condition is gone at a tick.
+
+        On the shared servo's serial datapaths (the 50 MHz build) both are judged once for
+        all axes (:class:`SharedTrips`), in the cycle two after the position loops' datapath
+        takes the axis, ``5 k`` cycles after the tick on axis ``k``
+        (:meth:`description.plan.ICPlan.loop_offset`): the following error on the difference
+        that datapath forms at the take, the stall on the condition as it was at the tick
+        (registered here); the times are those of the judging cycle. The events follow a
+        cycle later.
         """
         tick = self.pos_tick
         width = TRIP_TIME_FORMAT.shape.width
-        if self._shared and self._plan.pos_loop.serial:
-            # The shared servo at 50 MHz: the error is the one the position loops' serial
-            # datapath forms when it takes the axis (every tick, in reset or not), compared
-            # once for all axes (FollowingErrors); judged in the cycle its answer is out.
-            link = self.ferr_link
-            m.d.comb += link.limit.eq(self.ferr_limit)
-            judge, error_over = link.judge, link.over
-        else:
-            # Following error, the difference and its comparison each registered so that
-            # neither lengthens a path: the tick judges the difference of two cycles before.
-            judge = tick
-            error = Signal(signed(POSITION_FORMAT.shape.width + 1), name="following_error")
-            error_over = Signal(name="following_error_over")
-            m.d.sync += [error.eq(self.pos_cmd - qep.position),
-                         error_over.eq((self.ferr_limit != 0)
-                                       & _over(error, self.ferr_limit))]
-        ferr_run = Signal(width, name="ferr_run")
-        ferr_over = closed & in_position & error_over
-        ferr_next = Mux(ferr_run.all(), ferr_run, ferr_run + 1)
-        with m.If(judge):
-            m.d.sync += ferr_run.eq(Mux(ferr_over, ferr_next, 0))
-        # The decision is registered: the fault follows one cycle after the judgement, and
-        # neither the count's comparison nor the trip's OR lengthens the other's path.
-        following = Signal(name="following_event")
-        m.d.sync += following.eq(judge & ferr_over
-                                 & self._reached(m, ferr_next, self.ferr_time, "ferr"))
-        m.d.comb += events.following.eq(following)
-
         # Stall: the duty at a limit and the measured speed at most one count per speed
         # period, which a locked rotor gives and so does an encoder with one channel lost
         # (the other's edges alone count up and down in turn).
@@ -530,8 +506,38 @@ cur_scale_log2, current_loop, current_limit
         # not |v| > 1.
         flat_out = _above(_ones_magnitude(duty), 2 * (self._plan.pwm.duty_max - 1))
         still = ~_above(_ones_magnitude(speed), 2)
-        stall_run = Signal(width, name="stall_run")
         stalled = closed & (self.stall_time != 0) & flat_out & still
+        if self._shared and self._plan.pos_loop.serial:
+            # The shared servo at 50 MHz: one unit judges both trips of every axis, in turn
+            # (SharedTrips); the stall's condition is the tick's.
+            link = self.trip_link
+            stalled_at_tick = Signal(name="stalled_at_tick")
+            with m.If(tick):
+                m.d.sync += stalled_at_tick.eq(stalled)
+            m.d.comb += [link.limit.eq(self.ferr_limit), link.ferr_time.eq(self.ferr_time),
+                         link.armed.eq(closed & in_position),
+                         link.stall_time.eq(self.stall_time), link.stalled.eq(stalled_at_tick),
+                         events.following.eq(link.following), events.stall.eq(link.stall)]
+            return
+        # Following error, the difference and its comparison each registered so that
+        # neither lengthens a path: the tick judges the difference of two cycles before.
+        error = Signal(signed(POSITION_FORMAT.shape.width + 1), name="following_error")
+        error_over = Signal(name="following_error_over")
+        m.d.sync += [error.eq(self.pos_cmd - qep.position),
+                     error_over.eq((self.ferr_limit != 0) & _over(error, self.ferr_limit))]
+        ferr_run = Signal(width, name="ferr_run")
+        ferr_over = closed & in_position & error_over
+        ferr_next = Mux(ferr_run.all(), ferr_run, ferr_run + 1)
+        with m.If(tick):
+            m.d.sync += ferr_run.eq(Mux(ferr_over, ferr_next, 0))
+        # The decision is registered: the fault follows one cycle after the judgement, and
+        # neither the count's comparison nor the trip's OR lengthens the other's path.
+        following = Signal(name="following_event")
+        m.d.sync += following.eq(tick & ferr_over
+                                 & self._reached(m, ferr_next, self.ferr_time, "ferr"))
+        m.d.comb += events.following.eq(following)
+
+        stall_run = Signal(width, name="stall_run")
         stall_next = Mux(stall_run.all(), stall_run, stall_run + 1)
         with m.If(tick):
             m.d.sync += stall_run.eq(Mux(stalled, stall_next, 0))
@@ -573,25 +579,30 @@ def _over(value, limit):
     return magnitude[width:].any() | low
 
 
-def following_signature():
-    """The ports of one axis's following-error check, as :class:`FollowingErrors` offers
-    them (the axis of the shared servo's serial build drives it flipped): the axis's
-    ``limit`` (``FERR_LIMIT``) in; out, ``judge``, a pulse two cycles after the position
-    loops' datapath took the axis, and with it ``over``: ``limit != 0`` and the error the
-    datapath formed over the limit."""
-    return wiring.Signature({"limit": In(FERR_LIMIT_FORMAT.shape), "judge": Out(1),
-                             "over": Out(1)})
+def trip_signature():
+    """The ports of one axis's trips, as :class:`SharedTrips` offers them (the axis of the
+    shared servo's serial build drives it flipped). In: the axis's ``limit``
+    (``FERR_LIMIT``), ``ferr_time`` and ``stall_time``; ``armed``, its loops closed in
+    position mode (read when the axis is judged); ``stalled``, the stall's condition as it
+    was at the last position tick. Out: the ``following`` and ``stall`` events, a pulse
+    each, three cycles after the position loops' datapath took the axis."""
+    return wiring.Signature({
+        "limit": In(FERR_LIMIT_FORMAT.shape), "ferr_time": In(TRIP_TIME_FORMAT.shape),
+        "armed": In(1), "stall_time": In(TRIP_TIME_FORMAT.shape), "stalled": In(1),
+        "following": Out(1), "stall": Out(1)})
 
 
-class FollowingErrors(wiring.Component):
-    """The following-error comparison of ``n`` axes, one for all: ``|error| > limit`` of
-    the axis the position loops' serial datapath takes (:class:`hdl.loops.SharedLoops`
-    ``error``, ``error_valid`` and ``index``), registered, and shown to that axis as its
-    ``judge`` pulse with ``over``.
+class SharedTrips(wiring.Component):
+    """The following-error and stall trips of ``n`` axes, judged by one unit: the
+    comparison ``|error| > limit`` of the axis the position loops' serial datapath takes
+    (:class:`hdl.loops.SharedLoops` ``error``, ``error_valid`` and ``index``), registered;
+    then, in the next cycle (the axis's judgement, once per position tick), both trips'
+    counts of that axis, each with one incrementer and one comparison with its time for
+    all axes, and the events, registered. The rules are :meth:`Axis._trips`'s.
 
     Members
     -------
-    ch : array of ``n`` :func:`following_signature` ports
+    ch : array of ``n`` :func:`trip_signature` ports
     error, error_valid, index : In
         From the position loops' :class:`hdl.loops.SharedLoops` (serial plan).
     """
@@ -600,22 +611,48 @@ class FollowingErrors(wiring.Component):
         if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
             raise ValueError(f"n must be an integer in [1, 64], not {n!r}")
         self._n = n
-        super().__init__({"ch": Out(following_signature()).array(n),
+        super().__init__({"ch": Out(trip_signature()).array(n),
                           "error": In(signed(error_width)), "error_valid": In(1),
                           "index": In(range(n))})
 
     def elaborate(self, platform):
         m = Module()
         n = self._n
-        limits = [c.limit for c in self.ch]
-        limit = Array(limits)[self.index] if n > 1 else limits[0]
+        ch = self.ch
+
+        def pick(values, sel):
+            return Array(values)[sel] if n > 1 else values[0]
+
+        limit = pick([c.limit for c in ch], self.index)
         over = Signal(name="ferr_over")
-        judged = Signal(range(n), name="ferr_index")
-        judge = Signal(name="ferr_judge")
+        judged = Signal(range(n), name="trip_index")
+        judge = Signal(name="trip_judge")
         m.d.sync += [over.eq((limit != 0) & _over(self.error, limit)),
                      judged.eq(self.index), judge.eq(self.error_valid)]
-        for k, c in enumerate(self.ch):
-            m.d.comb += [c.judge.eq(judge & (judged == k)), c.over.eq(over)]
+
+        # The judgement of axis `judged`: each trip's count, held at its maximum, counts on
+        # while its condition holds and restarts at 0 when it is gone.
+        width = TRIP_TIME_FORMAT.shape.width
+        event_index = Signal(range(n), name="trip_event_index")
+        m.d.sync += event_index.eq(judged)
+        events = {}
+        for name, condition, time in (
+                ("following", pick([c.armed for c in ch], judged) & over,
+                 pick([c.ferr_time for c in ch], judged)),
+                ("stall", pick([c.stalled for c in ch], judged),
+                 pick([c.stall_time for c in ch], judged))):
+            runs = [Signal(width, name=f"{name}_run{k}") for k in range(n)]
+            run = pick(runs, judged)
+            run_next = Mux(run.all(), run, run + 1)
+            for k, r in enumerate(runs):
+                with m.If(judge & (judged == k)):
+                    m.d.sync += r.eq(Mux(condition, run_next, 0))
+            events[name] = Signal(name=f"{name}_event")
+            m.d.sync += events[name].eq(judge & condition & (run_next >= time))
+        for k, c in enumerate(ch):
+            mine = event_index == k
+            m.d.comb += [c.following.eq(events["following"] & mine),
+                         c.stall.eq(events["stall"] & mine)]
         return m
 
 
@@ -660,7 +697,8 @@ class AxisGroup(Elaboratable):
     ports are the axes' own. Axis ``k``'s loops sample and answer ``k`` of their datapath's
     :attr:`~description.plan.LoopPlan.interval` after a tick common to all axes (one cycle
     pipelined, a whole evaluation serial: :meth:`description.plan.ICPlan.loop_offset`); with
-    serial loops one :class:`FollowingErrors` compares every axis's following error. The shared servo's
+    serial loops one :class:`SharedTrips` judges every axis's following-error and stall
+    trips. The shared servo's
     speed feedforward comes from one :class:`hdl.feedforward.FeedforwardTerms`, which takes
     the axes in the order the position loops' datapath does, and its torque feedforward from
     one :class:`hdl.feedforward.TorqueSums` on the speed loops' datapath's result.
@@ -695,10 +733,10 @@ class AxisGroup(Elaboratable):
         #: servo (None: per axis).
         self.feedforward = FeedforwardTerms(plan=plan, n=n) if self.shared else None
         self.torque = TorqueSums(plan=plan, n=n) if self.shared else None
-        #: The following-error comparison of the serial build's shared servo (else None:
-        #: every axis compares its own).
-        self.following = (FollowingErrors(n, plan.pos_loop.error_width)
-                          if self.shared and plan.pos_loop.serial else None)
+        #: The trips of the serial build's shared servo, judged by one unit (else None:
+        #: every axis judges its own).
+        self.trips = (SharedTrips(n, plan.pos_loop.error_width)
+                      if self.shared and plan.pos_loop.serial else None)
         #: The speed estimates of the serial build's shared servo, one subtractor for all
         #: axes (else None: every axis has its own estimator).
         self.speeds = (SpeedEstimates(plan=plan.speed_estimator, n=n)
@@ -725,13 +763,13 @@ class AxisGroup(Elaboratable):
             m.d.comb += [trq.index.eq(spd.result_index), trq.loop_out.eq(spd.result)]
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, axis.trq_link, trq.ch[k])
-        if self.following is not None:
-            m.submodules.following = ferr = self.following
+        if self.trips is not None:
+            m.submodules.trips = trips = self.trips
             pos = self.engines["pos"]
-            m.d.comb += [ferr.error.eq(pos.error), ferr.error_valid.eq(pos.error_valid),
-                         ferr.index.eq(pos.index)]
+            m.d.comb += [trips.error.eq(pos.error), trips.error_valid.eq(pos.error_valid),
+                         trips.index.eq(pos.index)]
             for k, axis in enumerate(self.axes):
-                wiring.connect(m, axis.ferr_link, ferr.ch[k])
+                wiring.connect(m, axis.trip_link, trips.ch[k])
         if self.speeds is not None:
             # Strobed by the axes' common speed tick (axis 0's port: the IC drives every
             # axis's from its one loop timer).

@@ -241,7 +241,7 @@ def test_over_is_the_magnitude_above_the_limit_for_every_width(value_bits, limit
 def test_shared_serial_servo_judges_the_error_its_position_datapath_forms():
     """The 50 MHz shared servo compares the error the position loops' serial datapath forms
     when it takes an axis (``5 k`` cycles after the tick on axis ``k``), once for all axes
-    (:class:`hdl.axis.FollowingErrors`): the fault shows exactly 4 cycles after that take,
+    (:class:`hdl.axis.SharedTrips`): the fault shows exactly 4 cycles after that take,
     on the axis over its limit alone, after ``ferr_time`` ticks in a row, also with the loop
     held (its evaluation killed, its error still formed); limit 0 and speed mode are off."""
     from description.plan import AxisPlan
@@ -302,3 +302,86 @@ def test_shared_serial_servo_judges_the_error_its_position_datapath_forms():
     sim.add_testbench(bench)
     sim.run()
     assert seen == {"first_cycle": 5 * 1 + 4, "others": False, "off": False}
+
+
+def test_shared_serial_servo_judges_each_axis_stall_on_its_tick_condition():
+    """The 50 MHz shared servo counts every axis's stall in the one unit that judges its
+    following error (:class:`hdl.axis.SharedTrips`), on the condition as it was at the
+    tick: the fault shows exactly 4 cycles after the position loops' datapath takes the
+    axis (``5 k`` cycles after the tick), after ``stall_time`` ticks in a row, on the
+    stalled axis alone, also when the duty leaves its limit right after the tick; a time
+    of 0 and the brake are off, and a tick without the condition restarts the count."""
+    from description.plan import AxisPlan
+    from hdl.axis import AxisGroup
+
+    plan = AxisPlan(qep_filter=1, serial_loops=True)
+    group = AxisGroup(plan, 3)
+    axes = group.axes
+    duty_max = axes[0].pwm.duty_max
+    seen = {}
+
+    async def tick(ctx, after=None):
+        """One position tick (``after(ctx)`` right after it); the axes' STALL bits in each
+        of the 20 cycles after it."""
+        for axis in axes:
+            ctx.set(axis.pos_tick, 1)
+        await ctx.tick()
+        for axis in axes:
+            ctx.set(axis.pos_tick, 0)
+        if after is not None:
+            after(ctx)
+        trace = []
+        for _ in range(20):
+            trace.append([bool(ctx.get(axis.fault) & STALL) for axis in axes])
+            await ctx.tick()
+        return trace
+
+    def clear(ctx):
+        for axis in axes:
+            ctx.set(axis.fault_clear, STALL)
+
+    def unclear(ctx):
+        for axis in axes:
+            ctx.set(axis.fault_clear, 0)
+
+    async def bench(ctx):
+        for axis in axes:
+            ctx.set(axis.enable, 1)
+            ctx.set(axis.mode, AXIS_MODES["duty"])
+            ctx.set(axis.stall_time, 2)
+            ctx.set(axis.duty_cmd, duty_max - 1)      # one short of the limit: no stall
+        ctx.set(axes[1].duty_cmd, -duty_max)          # flat out, the encoder still
+        await ctx.tick().repeat(2)
+        first = await tick(ctx)
+        assert not any(any(row) for row in first), "one tick is not stall_time"
+        # The duty leaves its limit right after the tick: the tick's condition counts.
+        second = await tick(ctx, lambda ctx: ctx.set(axes[1].duty_cmd, duty_max - 1))
+        shown = [row[1] for row in second]
+        seen["first_cycle"] = shown.index(True) + 1
+        seen["others"] = any(row[0] or row[2] for row in second)
+        clear(ctx)
+        await ctx.tick()
+        unclear(ctx)
+        # The condition gone at a tick restarts the count: two more ticks to trip.
+        gone = await tick(ctx)
+        ctx.set(axes[1].duty_cmd, -duty_max)
+        again = [await tick(ctx) for _ in range(2)]
+        seen["restart"] = (any(any(row) for row in gone), any(r[1] for r in again[0]),
+                           any(r[1] for r in again[1]))
+        clear(ctx)
+        await ctx.tick()
+        unclear(ctx)
+        # Time 0, then the brake: no trip on any number of ticks.
+        ctx.set(axes[1].stall_time, 0)
+        off = [await tick(ctx) for _ in range(3)]
+        ctx.set(axes[1].stall_time, 2)
+        ctx.set(axes[1].brake, 1)
+        off += [await tick(ctx) for _ in range(3)]
+        seen["off"] = any(any(row) for trace in off for row in trace)
+
+    sim = Simulator(group)
+    sim.add_clock(20e-9)
+    sim.add_testbench(bench)
+    sim.run()
+    assert seen == {"first_cycle": 5 * 1 + 4, "others": False,
+                    "restart": (False, False, True), "off": False}
