@@ -20,6 +20,23 @@ def _sim(axis, bench):
     sim.run()
 
 
+async def _group_tick(ctx, axes, bit, after=None):
+    """One position tick on every axis of a group (``after(ctx)`` right after it); the
+    axes' ``bit`` of FAULT in each of the 20 cycles after it."""
+    for axis in axes:
+        ctx.set(axis.pos_tick, 1)
+    await ctx.tick()
+    for axis in axes:
+        ctx.set(axis.pos_tick, 0)
+    if after is not None:
+        after(ctx)
+    trace = []
+    for _ in range(20):
+        trace.append([bool(ctx.get(axis.fault) & bit) for axis in axes])
+        await ctx.tick()
+    return trace
+
+
 async def _tick(ctx, axis):
     """One position-loop tick; returns the axis faults one cycle after it."""
     ctx.set(axis.pos_tick, 1)
@@ -254,18 +271,8 @@ def test_shared_serial_servo_judges_the_error_its_position_datapath_forms():
     limit, ferr_time = 100, 2
     seen = {}
 
-    async def tick(ctx):
-        """One position tick; the axes' FOLLOWING bits in each of the 20 cycles after it."""
-        for axis in axes:
-            ctx.set(axis.pos_tick, 1)
-        await ctx.tick()
-        for axis in axes:
-            ctx.set(axis.pos_tick, 0)
-        trace = []
-        for _ in range(20):
-            trace.append([bool(ctx.get(axis.fault) & FOLLOWING) for axis in axes])
-            await ctx.tick()
-        return trace
+    def tick(ctx):
+        return _group_tick(ctx, axes, FOLLOWING)
 
     async def bench(ctx):
         for axis in axes:
@@ -297,10 +304,7 @@ def test_shared_serial_servo_judges_the_error_its_position_datapath_forms():
         off += [await tick(ctx) for _ in range(3)]
         seen["off"] = any(any(row) for trace in off for row in trace)
 
-    sim = Simulator(group)
-    sim.add_clock(20e-9)
-    sim.add_testbench(bench)
-    sim.run()
+    _sim(group, bench)
     assert seen == {"first_cycle": 5 * 1 + 4, "others": False, "off": False}
 
 
@@ -320,21 +324,8 @@ def test_shared_serial_servo_judges_each_axis_stall_on_its_tick_condition():
     duty_max = axes[0].pwm.duty_max
     seen = {}
 
-    async def tick(ctx, after=None):
-        """One position tick (``after(ctx)`` right after it); the axes' STALL bits in each
-        of the 20 cycles after it."""
-        for axis in axes:
-            ctx.set(axis.pos_tick, 1)
-        await ctx.tick()
-        for axis in axes:
-            ctx.set(axis.pos_tick, 0)
-        if after is not None:
-            after(ctx)
-        trace = []
-        for _ in range(20):
-            trace.append([bool(ctx.get(axis.fault) & STALL) for axis in axes])
-            await ctx.tick()
-        return trace
+    def tick(ctx, after=None):
+        return _group_tick(ctx, axes, STALL, after)
 
     def clear(ctx):
         for axis in axes:
@@ -379,9 +370,6 @@ def test_shared_serial_servo_judges_each_axis_stall_on_its_tick_condition():
         off += [await tick(ctx) for _ in range(3)]
         seen["off"] = any(any(row) for trace in off for row in trace)
 
-    sim = Simulator(group)
-    sim.add_clock(20e-9)
-    sim.add_testbench(bench)
-    sim.run()
+    _sim(group, bench)
     assert seen == {"first_cycle": 5 * 1 + 4, "others": False,
                     "restart": (False, False, True), "off": False}
