@@ -293,7 +293,7 @@ def cmd_bench(args):
     from cosim.bench import print_result, run_bench
 
     result = run_bench(seconds=args.seconds, window_s=args.window, clk_freq=_clock_hz(args),
-                       compare_servo=args.compare_servo)
+                       compare_servo=args.compare_servo, instructions=args.instructions)
     print_result(result, as_json=args.json)
 
 
@@ -698,6 +698,9 @@ def build_parser():
     p.add_argument("--compare-servo", action="store_true",
                    help="also free-run the IC with one servo datapath per axis, in the same "
                         "rounds as the shared servo engine's figures")
+    p.add_argument("--instructions", action="store_true",
+                   help="also count the compiled model's instructions per cycle with "
+                        "valgrind (a figure the machine's load does not move)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--clock-mhz", type=int, choices=CLOCKS_MHZ, default=CLOCKS_MHZ[0],
                    help="system clock the IC is built for, MHz (default 50; the loop rates, "

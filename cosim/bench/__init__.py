@@ -13,7 +13,10 @@ Figures (clock cycles per wall-clock second, the RV-M1 IC with its IK unit):
   --engine amaranth``), on the first :data:`AMARANTH_WINDOW_S` of ``ptp``: two position
   ticks of the firmware, ~10^5 cycles; ``amaranth_quantum``: the engine alone on the
   quanta of the ``quantum`` figure, for comparison;
-* ``plant_us_per_step``: one step of the plant (:mod:`cosim.bench.plant`).
+* ``plant_us_per_step``: one step of the plant (:mod:`cosim.bench.plant`);
+* with ``instructions``, ``eval_instructions_per_cycle``: the compiled model's instructions
+  per cycle, counted by valgrind (:mod:`cosim.bench.instructions`): unlike the rates, a
+  figure the machine's load and clock do not move.
 
 Every benchmark lives in this package: :mod:`cosim.bench.engines` (the engines on the
 stepping workload of :mod:`cosim.engines.workload`), :mod:`cosim.bench.plant` (the plant's
@@ -89,12 +92,16 @@ def closed_loop_rate(*, window_s=0.05, engine="verilator", clk_freq=None):
 
 
 def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
-              amaranth_window_s=AMARANTH_WINDOW_S, clk_freq=None, compare_servo=False):
+              amaranth_window_s=AMARANTH_WINDOW_S, clk_freq=None, compare_servo=False,
+              instructions=False):
     """All figures and their ratios (see the module docstring), of the IC built for the
     system clock ``clk_freq`` (Hz; default 50 MHz). A cycle is then shorter, so the
     wall time per simulated second grows with the clock. With ``compare_servo`` the IC with
     one servo datapath per axis free-runs in the same rounds as the compiled figures
-    (``per_axis_servo_free_run_cycles_per_s``, ``free_run_vs_per_axis_servo``)."""
+    (``per_axis_servo_free_run_cycles_per_s``, ``free_run_vs_per_axis_servo``). With
+    ``instructions``, ``eval_instructions_per_cycle``: valgrind's count of the instructions
+    the compiled model executes per cycle on the free-running workload
+    (:mod:`cosim.bench.instructions`), which the machine's load does not move."""
     # cocotb imports cosim.bench.cocotb inside the simulator, which imports this package
     # first: the engines and the plant (Pinocchio, numba) are loaded only here, where the
     # figures are taken.
@@ -106,6 +113,10 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
     from .plant import run_benchmark as plant_benchmark
 
     from description.plan import DEFAULT_CLOCK_HZ, ICPlan
+
+    if instructions:
+        from .instructions import check_tools
+        check_tools()       # before the figures, not after ten minutes of them
 
     # Built from the plan, which derives the loop timer from the clock.
     ic = MotionIC(plan=ICPlan.build(robot="rvm1", clk_freq=clk_freq or DEFAULT_CLOCK_HZ))
@@ -155,4 +166,8 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
             out[key] = engines[key]
     if icarus is None:
         out["cocotb_icarus_unavailable"] = icarus_reason
+    if instructions:
+        from .instructions import eval_instructions_per_cycle
+        out["eval_instructions_per_cycle"] = eval_instructions_per_cycle(
+            robot="rvm1", clk_freq=ic.clk_freq)["eval_instructions_per_cycle"]
     return out

@@ -43,3 +43,36 @@ def test_servo_comparison_twin_differs_only_in_the_servo():
     assert dict(twin.ik_options) == dict(ic.plan.ik_options)
     with pytest.raises(ValueError, match="shared servo"):
         _per_axis_twin(MotionIC(plan=twin))
+
+
+def test_instruction_count_is_repeatable_and_grows_with_the_design():
+    """valgrind's count of the compiled model's instructions per cycle: the same on a second
+    count, larger for three axes than for one, and the run lengths checked."""
+    import shutil
+
+    from cosim.bench.instructions import eval_instructions_per_cycle
+
+    if shutil.which("valgrind") is None or shutil.which("callgrind_annotate") is None:
+        pytest.skip("valgrind is not installed")
+    try:
+        one = eval_instructions_per_cycle(robot=None, n_axes=1, cycles=(1000, 3000))
+    except EngineUnavailable as exc:
+        if "valgrind" in str(exc):
+            raise
+        pytest.skip(str(exc))
+    again = eval_instructions_per_cycle(robot=None, n_axes=1, cycles=(1000, 3000))
+    three = eval_instructions_per_cycle(robot=None, n_axes=3, cycles=(1000, 3000))
+    assert one == again
+    assert set(one["instructions"]) == {1000, 3000}
+    assert 0 < one["eval_instructions_per_cycle"] < three["eval_instructions_per_cycle"]
+    with pytest.raises(ValueError, match="two increasing positive integers"):
+        eval_instructions_per_cycle(robot=None, n_axes=1, cycles=(3000, 1000))
+
+
+def test_a_missing_valgrind_is_named_with_how_to_install_it(monkeypatch):
+    from cosim.bench import instructions
+
+    monkeypatch.setattr(instructions.shutil, "which", lambda name: None)
+    with pytest.raises(EngineUnavailable, match=r"needs valgrind and callgrind_annotate: "
+                                                r"install Debian's valgrind"):
+        instructions.check_tools()
