@@ -13,13 +13,13 @@ ADC counts (Q11.0). Loop gains are UQ4.12 registers with a fixed per-loop power-
 (``*_scale_log2``; see :class:`hdl.loops.PI`).
 """
 
-from amaranth.hdl import Array, Cat, Const, Elaboratable, Module, Mux, Signal, Value, signed
+from amaranth.hdl import Cat, Const, Elaboratable, Module, Mux, Signal, Value, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from description.plan import DEFAULT_CLOCK_HZ
 
-from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature
+from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature, pick
 from .feedforward import (FeedforwardTerms, TorqueSums, feedforward_signature, source_value,
                           torque_signature)
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
@@ -619,9 +619,6 @@ class SharedTrips(wiring.Component):
         m = Module()
         n = self._n
         ch = self.ch
-
-        def pick(values, sel):
-            return Array(values)[sel] if n > 1 else values[0]
 
         limit = pick([c.limit for c in ch], self.index)
         over = Signal(name="ferr_over")

@@ -267,7 +267,7 @@ class RegisterBank:
                              if group_of[word >> split] == k
                              and (len(value) > b or (value.shape().signed and len(value)))]
                     # One reduction, not a chain of ORs as deep as the map is long.
-                    bits.append(Cat(*terms).any() if terms else Const(0, 1))
+                    bits.append(_any(terms))
                 with m.Case(k):
                     m.d.comb += plain.eq(Cat(*bits))
         # A unit's outputs (see read()): the first cycle registers which one is read, the

@@ -17,7 +17,7 @@ the product's bits, multiplies, rounds, clips and adds. The arithmetic is the on
 :mod:`hdl.models.axis` models.
 """
 
-from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, Value, signed
+from amaranth.hdl import Cat, Const, Module, Mux, Signal, Value, signed
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -26,6 +26,7 @@ from description.plan import AxisPlan
 from description.regmap import CURRENT_FORMAT, FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT
 
 from .fixed import Rounding, hdl_shift_round
+from .loops import pick
 from .plans import Planned
 
 
@@ -183,9 +184,6 @@ class FeedforwardTerms(_AxesDatapath):
         # The term's stages fit the loop's latency exactly, or within it (serial).
         assert self.latency == 6 if piped else self.latency >= 3
 
-        def pick(values, sel):
-            return Array(values)[sel] if n > 1 else values[0]
-
         # The cycle after the take: the axis's source and gain.
         taken = Signal(range(n), name="taken")
         m.d.sync += taken.eq(self.index)
@@ -320,7 +318,7 @@ class TorqueSums(_AxesDatapath):
         plan, n = self._plan, self._n
         limit = plan.spd_loop.out_limit
         offsets = [c.offset for c in self.ch]
-        offset = Array(offsets)[self.index] if n > 1 else offsets[0]
+        offset = pick(offsets, self.index)
         total = Signal(signed(max(torque_width(plan), plan.spd_loop.out_width) + 1),
                        name="trq_ff_total")
         if plan.pipelined:

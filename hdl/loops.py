@@ -674,9 +674,6 @@ class SharedLoops(Planned, wiring.Component):
             stage_index.append(nxt)
             stage_live.append(live)
 
-        def pick(values, sel):
-            return Array(values)[sel] if n > 1 else values[0]
-
         if plan.pipelined:
             # Every loop's error is formed beside the selection, and the one taken picked.
             m.d.comb += core.error.eq(pick([c.setpoint - c.feedback for c in ch], index))
@@ -742,9 +739,6 @@ class SharedLoops(Planned, wiring.Component):
         # The loop taken, from its take to its result (what FeedforwardTerms follows).
         m.d.comb += self.index.eq(Mux(issue, index, current))
 
-        def pick(values, sel):
-            return Array(values)[sel] if n > 1 else values[0]
-
         m.d.comb += [
             core.setpoint.eq(pick([c.setpoint for c in ch], index)),
             core.feedback.eq(pick([c.feedback for c in ch], index)),
@@ -770,6 +764,12 @@ class SharedLoops(Planned, wiring.Component):
                      result=lambda k: done & (current == k),
                      keep=core.next_keep if plan.integral else None, reset_drops=False)
         return m
+
+
+def pick(values, index):
+    """``values[index]``, one value per loop or axis that a shared datapath serves: a
+    multiplexer, or the one value when there is one."""
+    return Array(values)[index] if len(values) > 1 else values[0]
 
 
 def _integrators(m, core, n):
