@@ -408,7 +408,9 @@ cur_scale_log2, current_loop, current_limit
     def _feedforward(self, m, pos_loop, pos_reset):
         """The speed reference of position mode: ``clip(out + term)``, registered one cycle
         after the position loop's output, with ``term = clip(round(FF_GAIN * src))`` formed
-        from the source sampled at the position tick (:data:`FF_SOURCES`):
+        from the source sampled at the position tick (:data:`FF_SOURCES`; with the serial
+        loops of the shared servo, at the axis's take, as the loop samples its setpoint:
+        only the kind of source is the tick's):
 
         * ``firmware``: ``src = ff_cmd`` (counts per speed period, Q15.8);
         * ``ic``: ``src = (pos_cmd - previous pos_cmd) << ff_delta_shift``, the command's
@@ -437,8 +439,9 @@ cur_scale_log2, current_loop, current_limit
             m.d.sync += [
                 on.eq(source != FF_SOURCES["off"]),
                 live.eq(~pos_reset),
-                link.gain.eq(self.ff_gain),
             ]
+            if not plan.pos_loop.serial:
+                m.d.sync += link.gain.eq(self.ff_gain)
         if plan.pipelined:
             # The 100 MHz build forms the source here, at the tick, from the command of the
             # tick before (``feedforward_signature``).
@@ -447,6 +450,12 @@ cur_scale_log2, current_loop, current_limit
                 m.d.sync += [previous.eq(self.pos_cmd),
                              link.source.eq(source_value(plan, self.pos_cmd, previous,
                                                          self.ff_cmd, kind))]
+        elif plan.pos_loop.serial:
+            # The serial build: the shared datapath samples the command (the loop's
+            # setpoint), ff_cmd and the gain at the axis's take; only the kind is the tick's.
+            m.d.comb += [link.ff_cmd.eq(self.ff_cmd), link.gain.eq(self.ff_gain)]
+            with m.If(tick):
+                m.d.sync += link.kind.eq(kind)
         else:
             with m.If(tick):
                 m.d.sync += [link.command.eq(self.pos_cmd), link.before.eq(link.command),
@@ -753,6 +762,8 @@ class AxisGroup(Elaboratable):
             m.submodules.ff_terms = ff = self.feedforward
             pos = self.engines["pos"]
             m.d.comb += [ff.index.eq(pos.index), ff.loop_out.eq(pos.result)]
+            if self.plan.pos_loop.serial:
+                m.d.comb += [ff.take.eq(pos.take), ff.command.eq(pos.setpoint)]
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, axis.ff_link, ff.ch[k])
             m.submodules.trq_sums = trq = self.torque

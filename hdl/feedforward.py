@@ -19,6 +19,7 @@ the product's bits, multiplies, rounds, clips and adds. The arithmetic is the on
 
 from amaranth.hdl import Cat, Const, Module, Mux, Signal, Value, signed
 from amaranth.lib import wiring
+from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from description.formats import GAIN_FORMAT
@@ -57,7 +58,10 @@ def feedforward_signature(plan):
     ``kind`` of source (:data:`description.regmap.FF_SOURCES`; ``ic`` only if the loop was
     closed at the tick before, else ``off``) and the ``gain``; in the
     :attr:`~AxisPlan.pipelined` build the ``source`` the axis formed from them instead of the
-    four. Out: the speed reference
+    four. In the build with serial loops (:attr:`description.plan.LoopPlan.serial`) only
+    ``kind`` is taken at the tick; ``ff_cmd`` and ``gain`` are the axis's live values, which
+    the datapath samples at the axis's take, with the command
+    (:attr:`FeedforwardTerms.command`), and the command before is the datapath's. Out: the speed reference
     ``total`` (the loop's output plus the term, clipped), with ``term_over`` (the term was
     clipped, or forced to a limit) and ``total_over`` (the sum was clipped), shown in the
     cycle :attr:`FeedforwardTerms.out_latency` after the axis's take. Every axis's outputs
@@ -66,6 +70,10 @@ def feedforward_signature(plan):
         # The 100 MHz build: the axis forms the source itself (a subtraction after the
         # axes' selection does not fit the datapath's first stage at 100 MHz).
         inputs = {"source": In(signed(source_width(plan)))}
+    elif plan.pos_loop.serial:
+        # The serial build: the command is the position loops' (FeedforwardTerms.command),
+        # the command before it the datapath's own; ff_cmd and the gain live.
+        inputs = {"ff_cmd": In(SPEED_REF_FORMAT.shape), "kind": In(2)}
     else:
         inputs = {"command": In(POSITION_FORMAT.shape), "before": In(POSITION_FORMAT.shape),
                   "ff_cmd": In(SPEED_REF_FORMAT.shape), "kind": In(2)}
@@ -126,7 +134,13 @@ class _AxesDatapath(Planned, wiring.Component):
             "ch": Out(self._signature(plan)).array(n),
             "index": In(range(n)),
             "loop_out": In(signed(getattr(plan, self._loop).out_width)),
+            **self._ports(plan),
         })
+
+    @staticmethod
+    def _ports(plan):
+        """Ports of the datapath besides the channels, ``index`` and ``loop_out``."""
+        return {}
 
     @property
     def n(self):
@@ -140,7 +154,9 @@ class FeedforwardTerms(_AxesDatapath):
     datapath's take, :attr:`hdl.loops.SharedLoops.index`; a lone axis: 0). The datapath
     evaluates whatever axis ``index`` names in every cycle; an axis uses the result of the
     cycles its loop is taken in. The axis's inputs are read the cycle after the take and
-    must hold until the sum is out (the axis samples them at its tick); ``loop_out``, the
+    must hold until the sum is out (the axis samples them at its tick; with serial loops
+    the datapath samples ``command``, ``ff_cmd`` and ``gain`` at the take, high on
+    ``take``, and the axis holds only ``kind``); ``loop_out``, the
     position loop's output, is read :attr:`latency` cycles after the take, in the cycle the
     loop's ``valid`` is high (:attr:`hdl.loops.SharedLoops.result`; a lone axis: its loop's
     ``out``). The sum is out on every channel :attr:`out_latency` cycles after the take.
@@ -158,6 +174,14 @@ class FeedforwardTerms(_AxesDatapath):
     """
 
     _signature, _loop = staticmethod(feedforward_signature), "pos_loop"
+
+    @staticmethod
+    def _ports(plan):
+        # The serial build's position command: the position loops' (SharedLoops ``take``
+        # and ``setpoint``), sampled at the take.
+        if plan.pos_loop.serial and not plan.pipelined:
+            return {"take": In(1), "command": In(POSITION_FORMAT.shape)}
+        return {}
 
     @property
     def latency(self):
@@ -190,6 +214,34 @@ class FeedforwardTerms(_AxesDatapath):
         gain_now = pick([c.gain for c in ch], taken)
         if piped:
             wanted_now = pick([c.source for c in ch], taken)
+        elif plan.pos_loop.serial:
+            # The serial build samples the command (the position loops' setpoint), the
+            # firmware's feedforward and the gain at the take, as the loop samples its
+            # setpoint; the command before is the one of the axis's last take, in a memory
+            # of its own (LUT RAM, read asynchronously at the take), rewritten with the new
+            # command in the cycle after (an axis is taken again an evaluation later at the
+            # earliest). All five are held until the next take. After the IC's reset the
+            # memory holds the commands from before it; the axis's first tick then makes
+            # the source `off` (the loop was not closed at the tick before), and its take
+            # writes the word.
+            command = Signal(POSITION_FORMAT.shape, name="ff_command")
+            before = Signal(POSITION_FORMAT.shape, name="ff_before")
+            ff_cmd = Signal(SPEED_REF_FORMAT.shape, name="ff_cmd_taken")
+            gain_now = Signal(GAIN_FORMAT.shape, name="ff_gain_taken")
+            m.submodules.commands = commands = Memory(shape=POSITION_FORMAT.shape, depth=n,
+                                                      init=[])
+            last = commands.read_port(domain="comb")
+            update = commands.write_port()
+            wrote = Signal(name="ff_taken")
+            m.d.sync += wrote.eq(self.take)
+            m.d.comb += [last.addr.eq(self.index), update.addr.eq(taken),
+                         update.data.eq(command), update.en.eq(wrote)]
+            with m.If(self.take):
+                m.d.sync += [command.eq(self.command), before.eq(last.data),
+                             ff_cmd.eq(pick([c.ff_cmd for c in ch], self.index)),
+                             gain_now.eq(pick([c.gain for c in ch], self.index))]
+            kind = pick([c.kind for c in ch], taken)
+            wanted_now = source_value(plan, command, before, ff_cmd, kind)
         else:
             command = pick([c.command for c in ch], taken)
             before = pick([c.before for c in ch], taken)

@@ -599,6 +599,11 @@ class SharedLoops(Planned, wiring.Component):
     error, error_valid : Out
         Serial plan only: ``setpoint - feedback`` of the loop ``index`` names, in the cycle
         ``error_valid`` is high (the cycle after its take, for every loop taken).
+    take, setpoint : Out
+        Serial plan only: ``take`` is high in the cycle a loop is taken (the one ``index``
+        names), and ``setpoint`` is then the setpoint it samples (what the speed
+        feedforward's datapath, :class:`hdl.feedforward.FeedforwardTerms`, takes as the
+        position command, so that it needs no multiplexer of its own).
 
     With a serial plan (:attr:`description.plan.LoopPlan.serial`, the 50 MHz build) one
     loop is evaluated at a time, and every loop strobed is taken, in reset or not (its
@@ -619,7 +624,8 @@ class SharedLoops(Planned, wiring.Component):
                  "result": Out(signed(plan.out_width)),
                  "result_index": Out(range(n))}
         if plan.serial:
-            ports.update({"error": Out(signed(plan.error_width)), "error_valid": Out(1)})
+            ports.update({"error": Out(signed(plan.error_width)), "error_valid": Out(1),
+                          "take": Out(1), "setpoint": Out(plan.in_format.shape)})
         super().__init__(ports)
 
     @property
@@ -744,6 +750,7 @@ class SharedLoops(Planned, wiring.Component):
             core.feedback.eq(pick([c.feedback for c in ch], index)),
             core.strobe.eq(issue),
             core.kp.eq(pick([c.kp for c in ch], current)),
+            self.take.eq(issue), self.setpoint.eq(core.setpoint),
         ]
         if plan.integral:
             read, write, cleared, read_cleared = _integrators(m, core, n)

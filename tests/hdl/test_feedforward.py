@@ -107,6 +107,88 @@ def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
     assert counts["term_over"] > 10 and counts["total_over"] > 5 and counts["forced"] > 3, counts
 
 
+def test_serial_terms_sample_at_the_take_and_difference_the_axis_last_command():
+    """The serial build's datapath (the shared servo at 50 MHz): axes taken one evaluation at
+    a time in a random order, ``index`` held from the take to the result as the position
+    loops' datapath holds it. The command (``command``), ``ff_cmd`` and the gain count as
+    they are in the take's cycle (every axis's change in every other cycle, and the command
+    port's, must not matter), and ``ic``'s difference is from the command of the axis's last
+    take (0 before its first: the memory's words start at 0); in the cycle ``out_latency``
+    after each take the channels show the model's sum."""
+    plan = AxisPlan(50e6, serial_loops=True)
+    assert plan.pos_loop.serial
+    n = 3
+    dut = FeedforwardTerms(plan=plan, n=n)
+    latency = dut.out_latency
+    assert latency == dut.latency == plan.pos_loop.latency
+    out_limit = plan.pos_loop.out_limit
+    shift = plan.ff_delta_shift
+    position_max = (1 << 31) - 1
+    rng = random.Random(9)
+    counts = dict(checked=0, ic=0, term_over=0, total_over=0, forced=0)
+    last = [0] * n               # the command of each axis's last take
+
+    def any_gain():
+        return rng.choice([0, 1, rng.randint(0, GAIN_FORMAT.max_raw), GAIN_FORMAT.max_raw])
+
+    def any_ff():
+        return rng.randint(SPEED_REF_FORMAT.min_raw, SPEED_REF_FORMAT.max_raw)
+
+    async def bench(ctx):
+        await ctx.tick().repeat(2)
+        index = 0
+        for _ in range(250):
+            k = rng.randrange(n)
+            kind = rng.choice([FF_SOURCES["ic"], FF_SOURCES["ic"], FF_SOURCES["firmware"],
+                               FF_SOURCES["off"], 3])
+            bits = rng.choice([rng.randint(1, 32), 36 - shift, 37 - shift, 38 - shift, 32])
+            delta = rng.choice([-1, 1]) * rng.randint(0, (1 << bits) - 1)
+            command = max(-position_max - 1, min(position_max, last[k] + delta))
+            ff_cmd, gain = any_ff(), any_gain()
+            out = rng.choice([rng.randint(-out_limit, out_limit), out_limit, -out_limit, 0])
+            src = {FF_SOURCES["ic"]: (command - last[k]) << shift,
+                   FF_SOURCES["firmware"]: ff_cmd}.get(kind, 0)
+            want = model(src, gain, out)
+            # The take.
+            index = k
+            ctx.set(dut.take, 1)
+            ctx.set(dut.index, k)
+            ctx.set(dut.command, command)
+            ctx.set(dut.ch[k].kind, kind)
+            for j, c in enumerate(dut.ch):
+                ctx.set(c.ff_cmd, ff_cmd if j == k else any_ff())
+                ctx.set(c.gain, gain if j == k else any_gain())
+            last[k] = command
+            for cycle in range(1, latency + 1 + rng.randrange(3)):
+                await ctx.tick()
+                ctx.set(dut.take, 0)
+                ctx.set(dut.command, rng.randint(-position_max - 1, position_max))
+                for c in dut.ch:
+                    ctx.set(c.ff_cmd, any_ff())
+                    ctx.set(c.gain, any_gain())
+                ctx.set(dut.loop_out, out if cycle == dut.latency
+                        else rng.randint(-out_limit, out_limit))
+                if cycle == latency:
+                    for c in dut.ch:
+                        got = (ctx.get(c.total), ctx.get(c.term_over), ctx.get(c.total_over))
+                        assert got == want, f"axis {k}: {kind} {command} {src} {gain} {out}"
+                    counts["checked"] += 1
+                    counts["ic"] += kind == FF_SOURCES["ic"] and src != 0
+                    counts["term_over"] += want[1]
+                    counts["total_over"] += want[2] and not want[1]
+                    counts["forced"] += abs(src) >= 1 << 36 and gain != 0
+            ctx.set(dut.index, rng.randrange(n) if rng.random() < 0.3 else index)
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1 / 50e6)
+    sim.add_testbench(bench)
+    sim.run()
+    assert counts["checked"] == 250, counts
+    assert counts["ic"] > 50 and counts["term_over"] > 10 and counts["total_over"] > 5, counts
+    assert counts["forced"] > 3, counts
+
+
 def test_feedforward_terms_checked(rejects):
     plan = AxisPlan()
     rejects(lambda: FeedforwardTerms(plan=plan, n=0), r"n must be an integer in \[1, 64\]")

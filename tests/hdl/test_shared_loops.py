@@ -296,13 +296,17 @@ def test_shared_servo_cascade_bit_exact_on_every_axis(clk_freq, serial):
 @pytest.mark.parametrize("clk_freq,serial", GROUP_BUILDS)
 def test_shared_servo_feedforward_bit_exact_on_every_axis(clk_freq, serial):
     """The speed feedforward of every source, on axes taking the shared position datapath
-    in turn: the speed reference (loop output + feedforward, clipped) as the model's."""
+    in turn: the speed reference (loop output + feedforward, clipped) as the model's. The
+    programs (their seeds) are ones where the IC's own difference (``ic``) moves the speed
+    reference on every axis: a closed position loop over two ticks in a row with that
+    source."""
     plan = AxisPlan(clk_freq, qep_filter=1, serial_loops=serial)
     group = AxisGroup(plan, 3)
     programs = [random_program(seed, 60, gain_format=GAIN_FORMAT, duty_max=plan.pwm.duty_max,
-                               max_step=25, feedforward=True) for seed in (5, 23, 42)]
+                               max_step=25, feedforward=True) for seed in (131, 43, 28)]
     got = _run_group(group, programs)
     ff_sat, moved = False, 0
+    ic = FF_SOURCES["ic"]
     for k, axis in enumerate(group.axes):
         want = expected(axis, programs[k])
         for period, (g, w) in enumerate(zip(got[k], want)):
@@ -311,6 +315,9 @@ def test_shared_servo_feedforward_bit_exact_on_every_axis(clk_freq, serial):
         ff_sat |= any(w.ff_sat for w in want)
         bare = expected(axis, [{**p, "ff_source": FF_SOURCES["off"]} for p in programs[k]])
         moved += sum(a.speed_ref != b.speed_ref for a, b in zip(want, bare))
+        no_ic = expected(axis, [{**p, "ff_source": FF_SOURCES["off"]}
+                                if p["ff_source"] == ic else p for p in programs[k]])
+        assert sum(a.speed_ref != b.speed_ref for a, b in zip(want, no_ic)) >= 5, k
     # The feedforward moved the speed reference off the bare loop's, and clipped.
     assert moved > 10 and ff_sat
 
