@@ -947,6 +947,15 @@ class ICPlan:
         return self.clk_freq <= DEFAULT_CLOCK_HZ
 
     @property
+    def bus_read_tree(self):
+        """Whether the bus reads its live registers through trees of 2:1 multiplexers on the
+        registered address (at :data:`DEFAULT_CLOCK_HZ`, sized for 6-input LUTs) rather than
+        an AND-OR on a one-hot select (above it: on ECP5 the trees took more LUTs and the
+        100 MHz IC below 100 MHz): :class:`hdl.bus.RegisterBank` ``read_tree``. The data read
+        is the same in every cycle."""
+        return self.clk_freq <= DEFAULT_CLOCK_HZ
+
+    @property
     def ik_launch_cycles(self):
         """Cycles the IC adds to the IK unit's latency between the starting write and
         ``valid``: 1 with :attr:`ik_start_register`, else 0."""

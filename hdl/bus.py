@@ -29,14 +29,22 @@ transparent for the write port, so the timing above holds. A memory is not clear
 reset: one bit per mirrored register says whether it was written since reset, and a read
 of one that was not returns its reset value (0).
 
-The other registers are read through an AND-OR multiplexer whose one-hot select the
-read's first cycle registers from the pins' address: the second cycle's data is still the
-register's value in that cycle, but no address decoder sits between the pins and
-``readdata``. The first cycle registers which mirrored register is read too, and which
-of two halves of the map the address is in, so ``readdata`` follows flip-flops alone
-(besides the outputs of a unit read with ``read(..., unit=True)``, picked by a registered
-index) and is 0 outside a read's second cycle: a compiled model evaluates the addressed
-half of the multiplexer in that cycle only, not at every cycle or change of the pins.
+The other registers are read through a multiplexer whose select the read's first cycle
+registers from the pins: the second cycle's data is still the register's value in that
+cycle, but no address decoder sits between the pins and ``readdata``. It is an AND-OR on a
+one-hot select, or (``read_tree``) a tree of 2:1 multiplexers per bit on the registered word
+address over the registers that have that bit, split at the lowest address bit that tells
+them apart (the other addresses are don't-cares: the first cycle also registers the class,
+width and sign, of the register read, 0 for none, which fills the bits above its width
+with 0 or its sign). On a 6-input LUT the tree is smaller (Cyclone V: the servo part 4,498
+-> 4,393 ALUTs, flattened, without ABC's ``&mfs``); on ECP5's 4-input LUTs larger (the
+100 MHz build's whole IC 14,763 -> 15,504 LUTs, 97.69 MHz), so the 100 MHz build keeps the
+AND-OR (:attr:`description.plan.ICPlan.bus_read_tree`). The first cycle registers which
+mirrored register is read too, so ``readdata`` follows flip-flops alone (besides the
+outputs of a unit read with ``read(..., unit=True)``, picked by a registered index) and is
+0 outside a read's second cycle; each multiplexer is split in two halves by a registered
+group, so that a compiled model walks the addressed half in that cycle only, not at every
+cycle or change of the pins.
 """
 
 from amaranth.hdl import Array, Cat, Const, Mux, Signal, Value
@@ -122,9 +130,10 @@ class RegisterBank:
     that nothing in the map was left without hardware.
     """
 
-    def __init__(self, regmap, *, shared_saturator=False):
+    def __init__(self, regmap, *, shared_saturator=False, read_tree=False):
         self.regmap = regmap
         self.shared_saturator = bool(shared_saturator)
+        self.read_tree = bool(read_tree)
         self._reads = {}
         self._unit_reads = set()
         self._writes = {}
@@ -178,47 +187,10 @@ class RegisterBank:
             raise ValueError(f"{name} is read-only")
         self._strobes.setdefault(name, []).append(strobe)
 
-    def elaborate(self, m, bus, *, unmapped, readonly, bad_addr):
-        """Build the decoder into module ``m``.
-
-        ``unmapped`` and ``readonly`` are 1-bit Signals pulsed (comb) on a bad access;
-        ``bad_addr`` is a Signal that takes the byte address of the last bad access.
-        """
-        missing = [mapped.name for mapped in self.regmap.entries.values()
-                   if mapped.name not in self._reads and mapped.register.access is not Access.WO]
-        missing += [mapped.name for mapped in self.regmap.entries.values()
-                    if mapped.register.access is not Access.RO and mapped.name not in self._writes]
-        if missing:
-            raise ValueError(f"registers without hardware: {', '.join(sorted(set(missing)))}")
-
-        # Read: comb data in the second cycle, from what the first registered.
-        pending = Signal()
-        first_read = bus.read & ~pending
-        m.d.comb += bus.waitrequest.eq(first_read)
-        m.d.sync += pending.eq(first_read)
-        hit_read = Signal()
-        mirrored = {name: k for k, name in enumerate(self._mirrored)}
-        if mirrored:
-            m.submodules.mirror = memory = Memory(shape=DATA_WIDTH,
-                                                  depth=1 << len(bus.address), init=[])
-            mirror_write = memory.write_port()
-            mirror_read = memory.read_port(transparent_for=(mirror_write,))
-            written = Signal(len(mirrored))
-            # The read's first cycle registers which mirrored register it addresses, as it
-            # registers the select below, so that nothing from the pins reaches `readdata`.
-            mirror_hit = Signal()
-            mirror_index = Signal(range(len(mirrored)))
-            from_mirror = Signal()
-            m.d.comb += [mirror_read.addr.eq(bus.address), mirror_read.en.eq(1)]
-            m.d.sync += mirror_hit.eq(0)
-            with m.If(first_read), m.Switch(bus.address):
-                for address, mapped in self.regmap.entries.items():
-                    if mapped.name in mirrored:
-                        with m.Case(address >> 2):
-                            m.d.sync += [mirror_hit.eq(1),
-                                         mirror_index.eq(mirrored[mapped.name])]
-            m.d.comb += from_mirror.eq(mirror_hit & written.bit_select(mirror_index, 1))
-        # The other registers: the read's first cycle registers a one-hot select of the
+    def _plain_one_hot(self, m, bus, first_read, mirrored):
+        """The live registers' AND-OR multiplexer on a one-hot select (the module
+        docstring); returns the Signal it drives in a read's second cycle."""
+        # The read's first cycle registers a one-hot select of the
         # addressed one (the master holds the address through the wait state; anything
         # else, mirrored, write-only, unmapped or no read at all, selects none), and the
         # second cycle ORs the selected live value onto the bus, bit by bit, over the
@@ -270,6 +242,125 @@ class RegisterBank:
                     bits.append(_any(terms))
                 with m.Case(k):
                     m.d.comb += plain.eq(Cat(*bits))
+        return plain
+
+    def _plain_tree(self, m, bus, first_read, mirrored):
+        """The live registers' multiplexer as trees on the registered address (the module
+        docstring, ``read_tree``); returns the Signal it drives in a read's second cycle."""
+        # The read's first cycle registers the word address
+        # and the class (width, sign) of the register it names, 0 for none (mirrored,
+        # write-only, unmapped, a unit's, or no read at all). The second cycle takes each bit
+        # from a tree of 2:1 multiplexers on the registered address over the registers that
+        # have that bit, split at the lowest address bit that tells the rest apart: any
+        # other address is a don't-care, since the class says whether a register is read
+        # and how many of the tree's bits are its own; above them the class fills with 0
+        # or the register's sign.
+        leaves = [(address >> 2, self._reads[mapped.name]) for address, mapped
+                  in self.regmap.entries.items()
+                  if mapped.name in self._reads and mapped.name not in mirrored
+                  and mapped.name not in self._unit_reads]
+        shapes = sorted({(len(value), value.shape().signed) for _, value in leaves})
+        class_of = {shape: k + 1 for k, shape in enumerate(shapes)}
+        # The trees' first split, at the lowest bit that tells the registers apart, is a
+        # branch on a group that the first cycle registers too (0 for none): see below.
+        split = next((c for c in range(len(bus.address))
+                      if len({word >> c & 1 for word, _ in leaves}) == 2), 0)
+        read_word = Signal.like(bus.address, name="read_word")
+        read_class = Signal(range(len(shapes) + 1), name="read_class")
+        read_group = Signal(range(3), name="read_group")
+        m.d.sync += [read_class.eq(0), read_group.eq(0)]
+        with m.If(first_read):
+            m.d.sync += read_word.eq(bus.address)
+            with m.Switch(bus.address):
+                for word, value in leaves:
+                    with m.Case(word):
+                        m.d.sync += [
+                            read_class.eq(class_of[(len(value), value.shape().signed)]),
+                            read_group.eq(1 + (word >> split & 1))]
+
+        def tree(entries):
+            """The bit of the entry ``(word, bit)`` that ``read_word`` names, for any
+            ``read_word`` that is one of the words."""
+            if not entries:
+                return Const(0, 1)
+            if len(entries) == 1:
+                return entries[0][1]
+            b = next(c for c in range(len(read_word))
+                     if len({word >> c & 1 for word, _ in entries}) == 2)
+            return Mux(read_word[b], tree([e for e in entries if e[0] >> b & 1]),
+                       tree([e for e in entries if not e[0] >> b & 1]))
+
+        # The trees are assigned in a read's second cycle only, so that a compiled model walks
+        # them then and in no other cycle: their first split is a branch on the group, two
+        # alternatives, which Verilator keeps as a branch (one alternative against 0 it
+        # evaluates at every cycle, ANDed with its condition).
+        raw = Signal(DATA_WIDTH, name="read_raw")
+        with m.Switch(read_group):
+            for group in (1, 2):
+                mine = [(word, value) for word, value in leaves
+                        if word >> split & 1 == group - 1]
+                with m.Case(group):
+                    m.d.comb += raw.eq(Cat(*(tree([(word, value[b]) for word, value in mine
+                                                   if len(value) > b])
+                                             for b in range(DATA_WIDTH))))
+        plain = Signal(DATA_WIDTH, name=PLAIN_READ)
+        # Outside a read's second cycle the group is 0, and so is `raw`: only the classes
+        # narrower than the bus fill (the others, and class 0, pass `raw` on, so that no
+        # bit below every register's width depends on the class).
+        with m.Switch(read_class):
+            for (width, signed), k in class_of.items():
+                if width < DATA_WIDTH:
+                    with m.Case(k):
+                        fill = raw[width - 1] if signed else Const(0, 1)
+                        m.d.comb += plain.eq(Cat(raw[:width],
+                                                 *([fill] * (DATA_WIDTH - width))))
+            with m.Default():
+                m.d.comb += plain.eq(raw)
+        return plain
+
+    def elaborate(self, m, bus, *, unmapped, readonly, bad_addr):
+        """Build the decoder into module ``m``.
+
+        ``unmapped`` and ``readonly`` are 1-bit Signals pulsed (comb) on a bad access;
+        ``bad_addr`` is a Signal that takes the byte address of the last bad access.
+        """
+        missing = [mapped.name for mapped in self.regmap.entries.values()
+                   if mapped.name not in self._reads and mapped.register.access is not Access.WO]
+        missing += [mapped.name for mapped in self.regmap.entries.values()
+                    if mapped.register.access is not Access.RO and mapped.name not in self._writes]
+        if missing:
+            raise ValueError(f"registers without hardware: {', '.join(sorted(set(missing)))}")
+
+        # Read: comb data in the second cycle, from what the first registered.
+        pending = Signal()
+        first_read = bus.read & ~pending
+        m.d.comb += bus.waitrequest.eq(first_read)
+        m.d.sync += pending.eq(first_read)
+        hit_read = Signal()
+        mirrored = {name: k for k, name in enumerate(self._mirrored)}
+        if mirrored:
+            m.submodules.mirror = memory = Memory(shape=DATA_WIDTH,
+                                                  depth=1 << len(bus.address), init=[])
+            mirror_write = memory.write_port()
+            mirror_read = memory.read_port(transparent_for=(mirror_write,))
+            written = Signal(len(mirrored))
+            # The read's first cycle registers which mirrored register it addresses, as it
+            # registers the select below, so that nothing from the pins reaches `readdata`.
+            mirror_hit = Signal()
+            mirror_index = Signal(range(len(mirrored)))
+            from_mirror = Signal()
+            m.d.comb += [mirror_read.addr.eq(bus.address), mirror_read.en.eq(1)]
+            m.d.sync += mirror_hit.eq(0)
+            with m.If(first_read), m.Switch(bus.address):
+                for address, mapped in self.regmap.entries.items():
+                    if mapped.name in mirrored:
+                        with m.Case(address >> 2):
+                            m.d.sync += [mirror_hit.eq(1),
+                                         mirror_index.eq(mirrored[mapped.name])]
+            m.d.comb += from_mirror.eq(mirror_hit & written.bit_select(mirror_index, 1))
+        # The other registers ("plain", neither mirrored nor a unit's).
+        plain = (self._plain_tree if self.read_tree else self._plain_one_hot)(
+            m, bus, first_read, mirrored)
         # A unit's outputs (see read()): the first cycle registers which one is read, the
         # second picks it by that index, so a simulator reads one of them, not all.
         if self._unit_reads:

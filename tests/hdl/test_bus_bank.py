@@ -16,12 +16,13 @@ from hdl.avalon import AvalonMaster
 from hdl.bus import RegisterBank, avalon_signature
 
 
-def _bank(regmap, unit=lambda name: False, mirror=()):
+def _bank(regmap, unit=lambda name: False, mirror=(), read_tree=False):
     """The bank of ``regmap`` with a Signal per readable register; the registers named in
-    ``mirror`` are storage registers read from the bus's memory."""
+    ``mirror`` are storage registers read from the bus's memory; ``read_tree`` selects the
+    live registers' multiplexer (AND-OR on a one-hot select, or trees on the address)."""
     m = Module()
     bus = avalon_signature(regmap.address_width).flip().create()
-    bank = RegisterBank(regmap)
+    bank = RegisterBank(regmap, read_tree=read_tree)
     values = {}
     for mapped in regmap.entries.values():
         reg = mapped.register
@@ -47,10 +48,15 @@ _UNITS = {"none": lambda name: False,
           "every_third": lambda name: sum(map(ord, name)) % 3 == 0}
 
 
+#: The live registers' two multiplexers (RegisterBank ``read_tree``).
+_MUXES = [False, True]
+
+
+@pytest.mark.parametrize("read_tree", _MUXES)
 @pytest.mark.parametrize("units", sorted(_UNITS))
-def test_every_register_reads_its_live_value_extended(units):
+def test_every_register_reads_its_live_value_extended(units, read_tree):
     regmap = ICPlan.build(robot="rvm1", current_loop=True).regmap
-    m, bus, values = _bank(regmap, _UNITS[units])
+    m, bus, values = _bank(regmap, _UNITS[units], read_tree=read_tree)
     master = AvalonMaster(bus)
     rng = random.Random(7)
     seen = []
@@ -75,9 +81,10 @@ def test_every_register_reads_its_live_value_extended(units):
     assert len(seen) == 3 * len(values) and all(ok for _, ok in seen)
 
 
-def test_a_value_that_changes_during_the_wait_state_reads_its_new_value():
+@pytest.mark.parametrize("read_tree", _MUXES)
+def test_a_value_that_changes_during_the_wait_state_reads_its_new_value(read_tree):
     regmap = ICPlan.build(1).regmap
-    m, bus, values = _bank(regmap)
+    m, bus, values = _bank(regmap, read_tree=read_tree)
     signal = values["axis0.POSITION"]
     result = {}
 
@@ -96,14 +103,15 @@ def test_a_value_that_changes_during_the_wait_state_reads_its_new_value():
     assert result == {"wait": 0, "data": 1234}
 
 
+@pytest.mark.parametrize("read_tree", _MUXES)
 @pytest.mark.parametrize("name", ["axis2.POSITION", "ik.JOINT1", "axis1.KP_POS"])
-def test_the_pins_do_not_reach_readdata_in_the_second_cycle(name):
+def test_the_pins_do_not_reach_readdata_in_the_second_cycle(name, read_tree):
     """The first cycle registers what is read, mirrored or not; the second's data follows
     no pin (a compiled model evaluates the multiplexer once per cycle, not at every pin
     change)."""
     regmap = ICPlan.build(robot="rvm1").regmap
     mirrored = ("axis1.KP_POS", "axis3.KP_POS")
-    m, bus, values = _bank(regmap, _UNITS["ik"], mirror=mirrored)
+    m, bus, values = _bank(regmap, _UNITS["ik"], mirror=mirrored, read_tree=read_tree)
     master = AvalonMaster(bus)
     seen = []
 
