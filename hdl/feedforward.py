@@ -61,11 +61,12 @@ def feedforward_signature(plan):
     four. In the build with serial loops (:attr:`description.plan.LoopPlan.serial`) only
     ``kind`` is taken at the tick; ``ff_cmd`` and ``gain`` are the axis's live values, which
     the datapath samples at the axis's take, with the command
-    (:attr:`FeedforwardTerms.command`), and the command before is the datapath's. Out: the speed reference
-    ``total`` (the loop's output plus the term, clipped), with ``term_over`` (the term was
-    clipped, or forced to a limit) and ``total_over`` (the sum was clipped), shown in the
-    cycle :attr:`FeedforwardTerms.out_latency` after the axis's take. Every axis's outputs
-    are the datapath's one result: they are the axis's own only in that cycle."""
+    (:attr:`FeedforwardTerms.command`), and the command before is the datapath's. Out: the
+    speed reference ``total`` (the loop's output plus the term, clipped), with
+    ``term_over`` (the term was clipped, or forced to a limit) and ``total_over`` (the sum
+    was clipped), shown in the cycle :attr:`FeedforwardTerms.out_latency` after the axis's
+    take. Every axis's outputs are the datapath's one result: they are the axis's own only
+    in that cycle."""
     if plan.pipelined:
         # The 100 MHz build: the axis forms the source itself (a subtraction after the
         # axes' selection does not fit the datapath's first stage at 100 MHz).
@@ -220,7 +221,7 @@ class FeedforwardTerms(_AxesDatapath):
             # setpoint; the command before is the one of the axis's last take, in a memory
             # of its own (LUT RAM, read asynchronously at the take), rewritten with the new
             # command in the cycle after (an axis is taken again an evaluation later at the
-            # earliest). All five are held until the next take. After the IC's reset the
+            # earliest). All four are held until the next take. After the IC's reset the
             # memory holds the commands from before it; the axis's first tick then makes
             # the source `off` (the loop was not closed at the tick before), and its take
             # writes the word.
