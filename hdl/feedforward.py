@@ -188,8 +188,8 @@ class FeedforwardTerms(_AxesDatapath):
     def latency(self):
         """Cycles from a take to the loop's output the term is added to: the position
         loop's latency (3; 6 pipelined; 5 serial). The term is out 3 cycles after the take
-        (6 pipelined) and holds while ``index`` holds (the serial datapath holds it until
-        the loop's result)."""
+        (6 pipelined, 4 serial) and holds while ``index`` holds (the serial datapath holds it
+        until the loop's result)."""
         return self._plan.pos_loop.latency
 
     @property
@@ -242,7 +242,13 @@ class FeedforwardTerms(_AxesDatapath):
                              ff_cmd.eq(pick([c.ff_cmd for c in ch], self.index)),
                              gain_now.eq(pick([c.gain for c in ch], self.index))]
             kind = pick([c.kind for c in ch], taken)
-            wanted_now = source_value(plan, command, before, ff_cmd, kind)
+            # The source registered in the cycle after the take, before the product: the
+            # kind's selection and the difference, then the multiplier, are each a cycle's
+            # path (together they left the 50 MHz build 2 % of slack on ECP5). The term is
+            # then out 4 cycles after the take, within the serial loop's 5.
+            assert self.latency >= 4
+            wanted_now = Signal(signed(source_width(plan)), name="ff_source")
+            m.d.sync += wanted_now.eq(source_value(plan, command, before, ff_cmd, kind))
         else:
             command = pick([c.command for c in ch], taken)
             before = pick([c.before for c in ch], taken)
