@@ -89,6 +89,11 @@ def _any(terms):
     return Cat(*terms).any() if terms else Const(0, 1)
 
 
+def _lowest_split(words, width):
+    """The lowest of ``width`` address bits that tells two of ``words`` apart (0 if none)."""
+    return next((b for b in range(width) if len({word >> b & 1 for word in words}) == 2), 0)
+
+
 def saturate_by_format(data, select, formats):
     """``data`` (a bus word, as written) saturated to the format ``select`` names, as
     ``(word, overflow)``: one saturator for several formats, where :func:`hdl.fixed.
@@ -187,7 +192,7 @@ class RegisterBank:
             raise ValueError(f"{name} is read-only")
         self._strobes.setdefault(name, []).append(strobe)
 
-    def _plain_one_hot(self, m, bus, first_read, mirrored):
+    def _plain_one_hot(self, m, bus, first_read, leaves):
         """The live registers' AND-OR multiplexer on a one-hot select (the module
         docstring); returns the Signal it drives in a read's second cycle."""
         # The read's first cycle registers a one-hot select of the
@@ -195,12 +200,8 @@ class RegisterBank:
         # else, mirrored, write-only, unmapped or no read at all, selects none), and the
         # second cycle ORs the selected live value onto the bus, bit by bit, over the
         # registers that have that bit (a narrow signed one: its sign).
-        leaves = sorted(
-            ((address >> 2, self._reads[mapped.name]) for address, mapped
-             in self.regmap.entries.items()
-             if mapped.name in self._reads and mapped.name not in mirrored
-             and mapped.name not in self._unit_reads),
-            key=lambda leaf: (-len(leaf[1]), leaf[1].shape().signed, leaf[0]))
+        leaves = sorted(leaves, key=lambda leaf: (-len(leaf[1]), leaf[1].shape().signed,
+                                                  leaf[0]))
         # The select is decoded as a product: the word address split into a high and a low
         # part, each decoded once, at the split that needs the fewest decoders.
         words = [word for word, _ in leaves]
@@ -244,7 +245,7 @@ class RegisterBank:
                     m.d.comb += plain.eq(Cat(*bits))
         return plain
 
-    def _plain_tree(self, m, bus, first_read, mirrored):
+    def _plain_tree(self, m, bus, first_read, leaves):
         """The live registers' multiplexer as trees on the registered address (the module
         docstring, ``read_tree``); returns the Signal it drives in a read's second cycle."""
         # The read's first cycle registers the word address
@@ -255,16 +256,11 @@ class RegisterBank:
         # other address is a don't-care, since the class says whether a register is read
         # and how many of the tree's bits are its own; above them the class fills with 0
         # or the register's sign.
-        leaves = [(address >> 2, self._reads[mapped.name]) for address, mapped
-                  in self.regmap.entries.items()
-                  if mapped.name in self._reads and mapped.name not in mirrored
-                  and mapped.name not in self._unit_reads]
         shapes = sorted({(len(value), value.shape().signed) for _, value in leaves})
         class_of = {shape: k + 1 for k, shape in enumerate(shapes)}
         # The trees' first split, at the lowest bit that tells the registers apart, is a
         # branch on a group that the first cycle registers too (0 for none): see below.
-        split = next((c for c in range(len(bus.address))
-                      if len({word >> c & 1 for word, _ in leaves}) == 2), 0)
+        split = _lowest_split([word for word, _ in leaves], len(bus.address))
         read_word = Signal.like(bus.address, name="read_word")
         read_class = Signal(range(len(shapes) + 1), name="read_class")
         read_group = Signal(range(3), name="read_group")
@@ -285,8 +281,7 @@ class RegisterBank:
                 return Const(0, 1)
             if len(entries) == 1:
                 return entries[0][1]
-            b = next(c for c in range(len(read_word))
-                     if len({word >> c & 1 for word, _ in entries}) == 2)
+            b = _lowest_split([word for word, _ in entries], len(read_word))
             return Mux(read_word[b], tree([e for e in entries if e[0] >> b & 1]),
                        tree([e for e in entries if not e[0] >> b & 1]))
 
@@ -358,9 +353,13 @@ class RegisterBank:
                             m.d.sync += [mirror_hit.eq(1),
                                          mirror_index.eq(mirrored[mapped.name])]
             m.d.comb += from_mirror.eq(mirror_hit & written.bit_select(mirror_index, 1))
-        # The other registers ("plain", neither mirrored nor a unit's).
+        # The other registers ("plain", neither mirrored nor a unit's), as (word, value).
+        leaves = [(address >> 2, self._reads[mapped.name]) for address, mapped
+                  in self.regmap.entries.items()
+                  if mapped.name in self._reads and mapped.name not in mirrored
+                  and mapped.name not in self._unit_reads]
         plain = (self._plain_tree if self.read_tree else self._plain_one_hot)(
-            m, bus, first_read, mirrored)
+            m, bus, first_read, leaves)
         # A unit's outputs (see read()): the first cycle registers which one is read, the
         # second picks it by that index, so a simulator reads one of them, not all.
         if self._unit_reads:

@@ -212,8 +212,8 @@ class FeedforwardTerms(_AxesDatapath):
         # The cycle after the take: the axis's source and gain.
         taken = Signal(range(n), name="taken")
         m.d.sync += taken.eq(self.index)
-        gain_now = pick([c.gain for c in ch], taken)
         if piped:
+            gain_now = pick([c.gain for c in ch], taken)
             wanted_now = pick([c.source for c in ch], taken)
         elif plan.pos_loop.serial:
             # The serial build samples the command (the position loops' setpoint), the
@@ -250,6 +250,7 @@ class FeedforwardTerms(_AxesDatapath):
             wanted_now = Signal(signed(source_width(plan)), name="ff_source")
             m.d.sync += wanted_now.eq(source_value(plan, command, before, ff_cmd, kind))
         else:
+            gain_now = pick([c.gain for c in ch], taken)
             command = pick([c.command for c in ch], taken)
             before = pick([c.before for c in ch], taken)
             ff_cmd = pick([c.ff_cmd for c in ch], taken)
