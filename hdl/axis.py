@@ -28,7 +28,7 @@ from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FO
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
                                 FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT)
 from .plans import AxisPlan, Planned, plan_of
-from .registers import layout
+from .registers import StoreFile, layout
 from .speed import SpeedEstimates, SpeedEstimator, speed_signature
 
 
@@ -38,6 +38,21 @@ __all__ = ["Axis", "AxisGroup", "StickyFaults", "SharedTrips", "FAULT_BIT",
 
 #: Bit index of each axis fault, by name.
 FAULT_BIT = {name: bit for bit, (name, _) in enumerate(AXIS_FAULTS)}
+
+
+def filed_ports(plan):
+    """The storage registers an axis of the shared servo's serial build does not hold, as
+    ``{port name: shape}`` (the port the axis would have; the register is its name upper
+    case): only the bus writes them and only a serial datapath reads them, one axis at a
+    time, so :class:`AxisGroup` keeps each in a :class:`hdl.registers.StoreFile` of every
+    axis's beside that datapath. Empty for the other builds."""
+    if not plan.pos_loop.serial:
+        return {}
+    gains = ("kp_pos", "kp_spd", "ki_spd", "ff_gain") + (
+        ("kp_cur", "ki_cur") if plan.current_loop else ())
+    return {**{name: GAIN_FORMAT.shape for name in gains},
+            "ferr_limit": FERR_LIMIT_FORMAT.shape, "ferr_time": TRIP_TIME_FORMAT.shape,
+            "stall_time": TRIP_TIME_FORMAT.shape}
 
 
 class Axis(Planned, wiring.Component):
@@ -96,6 +111,9 @@ cur_scale_log2, current_loop, current_limit
         its units (duty counts; the current reference in ADC counts with the current loop),
         the sum clipped to the loop's output limit (see :meth:`_torque_feedforward`).
     kp_pos, kp_spd, ki_spd, kp_cur, ki_cur : In(UQ4.12)
+        Not in the shared servo's serial build, nor ``ff_gain``, ``ferr_limit``,
+        ``ferr_time`` and ``stall_time`` (:func:`filed_ports`): there they are words of
+        memories beside the datapaths that read them (:class:`AxisGroup` ``files``).
     load, load_value, index_clear : In
         Encoder preset and index-latch clear.
     trip_mask : In(len(AXIS_FAULTS) - 1)
@@ -181,6 +199,10 @@ cur_scale_log2, current_loop, current_limit
                 "oc_limit": In(OC_LIMIT_FORMAT.shape),
                 "cur_sample": Out(CURRENT_FORMAT.shape), "cur_ref": Out(CURRENT_FORMAT.shape),
             })
+        #: Whether the registers of :func:`filed_ports` are kept outside the axis.
+        self._filed = bool(filed_ports(plan))
+        for name in filed_ports(plan):
+            del ports[name]
         if shared:
             ports["carrier"] = In(CarrierSignature(plan.pwm))
             ports["pos_link"] = In(loop_signature(plan.pos_loop))
@@ -282,8 +304,8 @@ cur_scale_log2, current_loop, current_limit
         pos_reset = loops_reset | ~in_position
         m.d.comb += [
             pos_loop.setpoint.eq(self.pos_cmd), pos_loop.feedback.eq(qep.position),
-            pos_loop.kp.eq(self.kp_pos), pos_loop.strobe.eq(self.pos_tick),
-            pos_loop.reset.eq(pos_reset),
+            *([] if self._filed else [pos_loop.kp.eq(self.kp_pos)]),
+            pos_loop.strobe.eq(self.pos_tick), pos_loop.reset.eq(pos_reset),
         ]
         position_ref, ff_event = self._feedforward(m, pos_loop, pos_reset)
         with m.If(in_speed):
@@ -296,7 +318,7 @@ cur_scale_log2, current_loop, current_limit
         m.d.comb += [
             spd_loop.setpoint.eq(speed_ref),
             spd_loop.feedback.eq(speed.speed << SPEED_REF_FORMAT.frac_bits),
-            spd_loop.kp.eq(self.kp_spd), spd_loop.ki.eq(self.ki_spd),
+            *([] if self._filed else [spd_loop.kp.eq(self.kp_spd), spd_loop.ki.eq(self.ki_spd)]),
             spd_loop.strobe.eq(speed.valid),
             spd_loop.reset.eq(loops_reset | in_duty),
         ]
@@ -317,7 +339,8 @@ cur_scale_log2, current_loop, current_limit
                 m.d.sync += cur_sample.eq(self.current)
             m.d.comb += [
                 cur_loop.setpoint.eq(spd_out), cur_loop.feedback.eq(cur_sample),
-                cur_loop.kp.eq(self.kp_cur), cur_loop.ki.eq(self.ki_cur),
+                *([] if self._filed else [cur_loop.kp.eq(self.kp_cur),
+                                          cur_loop.ki.eq(self.ki_cur)]),
                 cur_loop.strobe.eq(take), cur_loop.reset.eq(loops_reset | in_duty),
                 self.cur_sample.eq(cur_sample), self.cur_ref.eq(spd_out),
             ]
@@ -452,8 +475,9 @@ cur_scale_log2, current_loop, current_limit
                                                          self.ff_cmd, kind))]
         elif plan.pos_loop.serial:
             # The serial build: the shared datapath samples the command (the loop's
-            # setpoint), ff_cmd and the gain at the axis's take; only the kind is the tick's.
-            m.d.comb += [link.ff_cmd.eq(self.ff_cmd), link.gain.eq(self.ff_gain)]
+            # setpoint), ff_cmd and the gain (a memory's) at the axis's take; only the kind
+            # is the tick's.
+            m.d.comb += link.ff_cmd.eq(self.ff_cmd)
             with m.If(tick):
                 m.d.sync += link.kind.eq(kind)
         else:
@@ -515,19 +539,18 @@ cur_scale_log2, current_loop, current_limit
         # not |v| > 1.
         flat_out = _above(_ones_magnitude(duty), 2 * (self._plan.pwm.duty_max - 1))
         still = ~_above(_ones_magnitude(speed), 2)
-        stalled = closed & (self.stall_time != 0) & flat_out & still
-        if self._shared and self._plan.pos_loop.serial:
+        if self._filed:
             # The shared servo at 50 MHz: one unit judges both trips of every axis, in turn
-            # (SharedTrips); the stall's condition is the tick's.
+            # (SharedTrips), with the limit and the times from memories of every axis's;
+            # the stall's condition is the tick's.
             link = self.trip_link
             stalled_at_tick = Signal(name="stalled_at_tick")
             with m.If(tick):
-                m.d.sync += stalled_at_tick.eq(stalled)
-            m.d.comb += [link.limit.eq(self.ferr_limit), link.ferr_time.eq(self.ferr_time),
-                         link.armed.eq(closed & in_position),
-                         link.stall_time.eq(self.stall_time), link.stalled.eq(stalled_at_tick),
+                m.d.sync += stalled_at_tick.eq(closed & flat_out & still)
+            m.d.comb += [link.armed.eq(closed & in_position), link.stalled.eq(stalled_at_tick),
                          events.following.eq(link.following), events.stall.eq(link.stall)]
             return
+        stalled = closed & (self.stall_time != 0) & flat_out & still
         # Following error, the difference and its comparison each registered so that
         # neither lengthens a path: the tick judges the difference of two cycles before.
         error = Signal(signed(POSITION_FORMAT.shape.width + 1), name="following_error")
@@ -590,15 +613,13 @@ def _over(value, limit):
 
 def trip_signature():
     """The ports of one axis's trips, as :class:`SharedTrips` offers them (the axis of the
-    shared servo's serial build drives it flipped). In: the axis's ``limit``
-    (``FERR_LIMIT``), ``ferr_time`` and ``stall_time``; ``armed``, its loops closed in
-    position mode (read when the axis is judged); ``stalled``, the stall's condition as it
-    was at the last position tick. Out: the ``following`` and ``stall`` events, a pulse
-    each, three cycles after the position loops' datapath took the axis."""
-    return wiring.Signature({
-        "limit": In(FERR_LIMIT_FORMAT.shape), "ferr_time": In(TRIP_TIME_FORMAT.shape),
-        "armed": In(1), "stall_time": In(TRIP_TIME_FORMAT.shape), "stalled": In(1),
-        "following": Out(1), "stall": Out(1)})
+    shared servo's serial build drives it flipped). In: ``armed``, the axis's loops closed
+    in position mode (read when the axis is judged); ``stalled``, the stall's condition as
+    it was at the last position tick (``STALL_TIME`` aside). Out: the ``following`` and
+    ``stall`` events, a pulse each, three cycles after the position loops' datapath took
+    the axis. The limit and the times are :class:`SharedTrips`'s own inputs."""
+    return wiring.Signature({"armed": In(1), "stalled": In(1),
+                             "following": Out(1), "stall": Out(1)})
 
 
 class SharedTrips(wiring.Component):
@@ -614,6 +635,12 @@ class SharedTrips(wiring.Component):
     ch : array of ``n`` :func:`trip_signature` ports
     error, error_valid, index : In
         From the position loops' :class:`hdl.loops.SharedLoops` (serial plan).
+    limit, ferr_time, stall_time : In
+        ``FERR_LIMIT``, ``FERR_TIME`` and ``STALL_TIME`` of the axis ``index`` named in the
+        cycle before, as they were then (each a :class:`hdl.registers.StoreFile` read at
+        ``index``): the limit is read in the cycle after the take, with the error, as it
+        was in the take's cycle; the times in the judging cycle, as they were in the cycle
+        before it. A ``STALL_TIME`` of 0 turns the axis's stall trip off there.
     """
 
     def __init__(self, n, error_width):
@@ -622,14 +649,16 @@ class SharedTrips(wiring.Component):
         self._n = n
         super().__init__({"ch": Out(trip_signature()).array(n),
                           "error": In(signed(error_width)), "error_valid": In(1),
-                          "index": In(range(n))})
+                          "index": In(range(n)), "limit": In(FERR_LIMIT_FORMAT.shape),
+                          "ferr_time": In(TRIP_TIME_FORMAT.shape),
+                          "stall_time": In(TRIP_TIME_FORMAT.shape)})
 
     def elaborate(self, platform):
         m = Module()
         n = self._n
         ch = self.ch
 
-        limit = pick([c.limit for c in ch], self.index)
+        limit = self.limit
         over = Signal(name="ferr_over")
         judged = Signal(range(n), name="trip_index")
         judge = Signal(name="trip_judge")
@@ -643,10 +672,9 @@ class SharedTrips(wiring.Component):
         m.d.sync += event_index.eq(judged)
         events = {}
         for name, condition, time in (
-                ("following", pick([c.armed for c in ch], judged) & over,
-                 pick([c.ferr_time for c in ch], judged)),
-                ("stall", pick([c.stalled for c in ch], judged),
-                 pick([c.stall_time for c in ch], judged))):
+                ("following", pick([c.armed for c in ch], judged) & over, self.ferr_time),
+                ("stall", pick([c.stalled for c in ch], judged) & (self.stall_time != 0),
+                 self.stall_time)):
             runs = [Signal(width, name=f"{name}_run{k}") for k in range(n)]
             run = pick(runs, judged)
             run_next = Mux(run.all(), run, run + 1)
@@ -747,6 +775,11 @@ class AxisGroup(Elaboratable):
         #: axes (else None: every axis has its own estimator).
         self.speeds = (SpeedEstimates(plan=plan.speed_estimator, n=n)
                        if self.shared and plan.speed_estimator.shared else None)
+        #: The serial build's registers of :func:`filed_ports`, each a
+        #: :class:`hdl.registers.StoreFile` of every axis's, by port name (else empty): the
+        #: bus writes them (:meth:`hdl.bus.RegisterBank.store_in`), the datapaths read
+        #: them at the index the position or the loop's datapath takes.
+        self.files = {name: StoreFile(shape, n) for name, shape in filed_ports(plan).items()}
 
     def elaborate(self, platform):
         m = Module()
@@ -771,6 +804,25 @@ class AxisGroup(Elaboratable):
             m.d.comb += [trq.index.eq(spd.result_index), trq.loop_out.eq(spd.result)]
             for k, axis in enumerate(self.axes):
                 wiring.connect(m, axis.trq_link, trq.ch[k])
+        if self.files:
+            # Each read at the index its datapath takes, in the cycle it takes the axis: the
+            # gains and the trip limit there to be used in the cycle after (with the error),
+            # the trips' times in that cycle, for the judgement in the next (SharedTrips).
+            pos, spd = self.engines["pos"], self.engines["spd"]
+            readers = {"kp_pos": (pos, pos.take, pos.kp), "kp_spd": (spd, spd.take, spd.kp),
+                       "ki_spd": (spd, spd.take, spd.ki),
+                       "ff_gain": (pos, pos.take, self.feedforward.gain),
+                       "ferr_limit": (pos, pos.take, self.trips.limit),
+                       "ferr_time": (pos, pos.error_valid, self.trips.ferr_time),
+                       "stall_time": (pos, pos.error_valid, self.trips.stall_time)}
+            if "cur" in self.engines:
+                cur = self.engines["cur"]
+                readers.update(kp_cur=(cur, cur.take, cur.kp), ki_cur=(cur, cur.take, cur.ki))
+            for name, file in self.files.items():
+                engine, when, port = readers[name]
+                m.submodules[f"{name}_file"] = file
+                m.d.comb += [file.read_index.eq(engine.index), file.read_en.eq(when),
+                             port.eq(file.data)]
         if self.trips is not None:
             m.submodules.trips = trips = self.trips
             pos = self.engines["pos"]

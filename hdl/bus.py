@@ -94,6 +94,32 @@ def _lowest_split(words, width):
     return next((b for b in range(width) if len({word >> b & 1 for word in words}) == 2), 0)
 
 
+def _index_of(address, words, width):
+    """The ``width``-bit index that ``address`` (a word address) names among ``words``
+    (``{index: word}``): its bits ``[s:s + width]`` if they spell every index, for the lowest
+    such ``s``, else a decode of the words (0 for any other address)."""
+    for s in range(len(address) - width + 1):
+        if all((word >> s) & ((1 << width) - 1) == index for index, word in words.items()):
+            return address[s:s + width]
+    index = 0
+    for k, word in sorted(words.items()):
+        index = Mux(address == word, k, index)
+    return index
+
+
+def _write(m, target, value, file_data):
+    """A store's write of ``value``: into its register, or (``(file, index)``, see
+    :meth:`RegisterBank.store_in`) into the word of its :class:`hdl.registers.StoreFile`,
+    whose data ``file_data`` collects (driven outside the decode, so that it is the
+    saturator's output as it is, not that output under the decode's select)."""
+    if isinstance(target, tuple):
+        file, _ = target
+        m.d.comb += file.write_en.eq(1)
+        file_data.setdefault(file, value)
+    else:
+        m.d.sync += target.eq(value)
+
+
 def saturate_by_format(data, select, formats):
     """``data`` (a bus word, as written) saturated to the format ``select`` names, as
     ``(word, overflow)``: one saturator for several formats, where :func:`hdl.fixed.
@@ -144,6 +170,7 @@ class RegisterBank:
         self._writes = {}
         self._mirrored = []
         self._strobes = {}
+        self._files = {}
 
     def read(self, name, value, *, unit=False):
         """What a read of ``name`` returns: ``value``, live.
@@ -175,6 +202,29 @@ class RegisterBank:
         self.read(name, signal)
         if mirror:
             self._mirrored.append(name)
+
+    def store_in(self, name, file, index, cfg_error):
+        """A RW register kept as word ``index`` of ``file`` (an
+        :class:`hdl.registers.StoreFile`) instead of a register of its own: as
+        :meth:`store` with ``mirror``, the write saturated into the word (``file``'s write
+        port, which nothing else drives) and the read from the bus's memory."""
+        reg = self.regmap.register(name)
+        if reg.access is not Access.RW:
+            raise ValueError(f"{name} is {reg.access.value}, not rw")
+        width = reg.fmt.width if reg.fmt is not None else reg.width
+        if len(file.write_data) != width:
+            raise ValueError(f"{name} is {width} bits wide, its file's words "
+                             f"{len(file.write_data)}")
+        if not 0 <= index < file.n:
+            raise ValueError(f"index must be in [0, {file.n - 1}], not {index!r}")
+        words = self._files.setdefault(file, {})
+        if index in words:
+            raise ValueError(f"{name}: word {index} of its file is {words[index]}'s already")
+        words[index] = name
+        self._writes[name] = ("store", (file, index), cfg_error)
+        # Read from the memory alone: no live value.
+        self._reads[name] = None
+        self._mirrored.append(name)
 
     def action(self, name, handler):
         """A writable register whose write does more than store: ``handler(m, data)`` adds
@@ -409,6 +459,7 @@ class RegisterBank:
             write_format = Signal(range(len(formats) + 1), name="write_format")
             saturated = Signal(DATA_WIDTH, name="write_saturated")
             saturated_over = Signal(name="write_saturated_over")
+        file_data = {}
         # The decode sits under the strobe, so a simulator walks it only on a write.
         with m.If(write), m.Switch(address):
             for address_value, mapped in self.regmap.entries.items():
@@ -426,16 +477,16 @@ class RegisterBank:
                         m.d.comb += write_format.eq(
                             formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
                         clamped = saturated[:reg.fmt.width]
-                        m.d.sync += target.eq(clamped)
+                        _write(m, target, clamped, file_data)
                         m.d.comb += cfg_error.eq(saturated_over)
                     elif reg.fmt is not None:
                         data = data_signed if reg.fmt.signed else writedata
                         clamped, overflow = hdl_saturate(data, reg.fmt)
-                        m.d.sync += target.eq(clamped)
+                        _write(m, target, clamped, file_data)
                         m.d.comb += cfg_error.eq(overflow)
                     else:
                         clamped = writedata[:reg.width]
-                        m.d.sync += target.eq(clamped)
+                        _write(m, target, clamped, file_data)
                         m.d.comb += cfg_error.eq(writedata[reg.width:].any())
                     if kind == "store" and mapped.name in mirrored:
                         # The shared saturator's word is the value extended already.
@@ -447,6 +498,20 @@ class RegisterBank:
             with m.If(write):
                 word, overflow = saturate_by_format(writedata, write_format, formats)
                 m.d.comb += [saturated.eq(word), saturated_over.eq(overflow)]
+        # Each file's data, index and written bits, outside the decode: the data is the
+        # saturator's output, the index the address bits that spell it if some do (the
+        # axes' blocks at a power-of-two stride), the written bits the mirror's.
+        for file, words in self._files.items():
+            if sorted(words) != list(range(file.n)):
+                raise ValueError(f"a file of {file.n} words has registers for words "
+                                 f"{sorted(words)} only: {', '.join(words.values())}")
+            addresses = {k: self.regmap.address(name) >> 2 for k, name in words.items()}
+            with m.If(write):
+                m.d.comb += [
+                    file.write_data.eq(file_data[file]),
+                    file.write_index.eq(_index_of(address, addresses, len(file.write_index))),
+                ]
+            m.d.comb += file.written.eq(Cat(written[mirrored[words[k]]] for k in range(file.n)))
         bad_read = first_read & ~hit_read
         bad_write = write & ~hit_write & ~ro_write
         m.d.comb += [unmapped.eq(bad_read | bad_write), readonly.eq(ro_write)]

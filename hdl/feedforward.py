@@ -59,9 +59,10 @@ def feedforward_signature(plan):
     closed at the tick before, else ``off``) and the ``gain``; in the
     :attr:`~AxisPlan.pipelined` build the ``source`` the axis formed from them instead of the
     four. In the build with serial loops (:attr:`description.plan.LoopPlan.serial`) only
-    ``kind`` is taken at the tick; ``ff_cmd`` and ``gain`` are the axis's live values, which
-    the datapath samples at the axis's take, with the command
-    (:attr:`FeedforwardTerms.command`), and the command before is the datapath's. Out: the
+    ``kind`` is taken at the tick; ``ff_cmd`` is the axis's live value, which the datapath
+    samples at the axis's take, with the command (:attr:`FeedforwardTerms.command`) and the
+    gain (:attr:`FeedforwardTerms.gain`, from a memory of every axis's), and the command
+    before is the datapath's. Out: the
     speed reference ``total`` (the loop's output plus the term, clipped), with
     ``term_over`` (the term was clipped, or forced to a limit) and ``total_over`` (the sum
     was clipped), shown in the cycle :attr:`FeedforwardTerms.out_latency` after the axis's
@@ -73,14 +74,16 @@ def feedforward_signature(plan):
         inputs = {"source": In(signed(source_width(plan)))}
     elif plan.pos_loop.serial:
         # The serial build: the command is the position loops' (FeedforwardTerms.command),
-        # the command before it the datapath's own; ff_cmd and the gain live.
+        # the command before it the datapath's own, the gain a memory's
+        # (FeedforwardTerms.gain); ff_cmd live.
         inputs = {"ff_cmd": In(SPEED_REF_FORMAT.shape), "kind": In(2)}
     else:
         inputs = {"command": In(POSITION_FORMAT.shape), "before": In(POSITION_FORMAT.shape),
                   "ff_cmd": In(SPEED_REF_FORMAT.shape), "kind": In(2)}
+    if not plan.pos_loop.serial or plan.pipelined:
+        inputs["gain"] = In(GAIN_FORMAT.shape)
     return wiring.Signature({
         **inputs,
-        "gain": In(GAIN_FORMAT.shape),
         "total": Out(SPEED_REF_FORMAT.shape),
         "term_over": Out(1),
         "total_over": Out(1),
@@ -179,9 +182,11 @@ class FeedforwardTerms(_AxesDatapath):
     @staticmethod
     def _ports(plan):
         # The serial build's position command: the position loops' (SharedLoops ``take``
-        # and ``setpoint``), sampled at the take.
+        # and ``setpoint``), sampled at the take; and the gain of the axis taken, in the
+        # cycle after the take as it was in the take's (a StoreFile read at ``index``).
         if plan.pos_loop.serial and not plan.pipelined:
-            return {"take": In(1), "command": In(POSITION_FORMAT.shape)}
+            return {"take": In(1), "command": In(POSITION_FORMAT.shape),
+                    "gain": In(GAIN_FORMAT.shape)}
         return {}
 
     @property
@@ -239,8 +244,9 @@ class FeedforwardTerms(_AxesDatapath):
                          update.data.eq(command), update.en.eq(wrote)]
             with m.If(self.take):
                 m.d.sync += [command.eq(self.command), before.eq(last.data),
-                             ff_cmd.eq(pick([c.ff_cmd for c in ch], self.index)),
-                             gain_now.eq(pick([c.gain for c in ch], self.index))]
+                             ff_cmd.eq(pick([c.ff_cmd for c in ch], self.index))]
+            with m.If(wrote):
+                m.d.sync += gain_now.eq(self.gain)
             kind = pick([c.kind for c in ch], taken)
             # The source registered in the cycle after the take, before the product: the
             # kind's selection and the difference, then the multiplier, are each a cycle's

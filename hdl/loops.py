@@ -537,20 +537,23 @@ class SerialPI(Planned, wiring.Component):
 def loop_signature(plan):
     """The ports of one loop as its user sees them on :class:`PI` (``setpoint``...
     ``windup``); a :class:`SharedLoops` offers one such port per loop it serves, and an
-    :class:`hdl.axis.Axis` built with shared loops drives one (flipped) per loop."""
+    :class:`hdl.axis.Axis` built with shared loops drives one (flipped) per loop. With a
+    serial plan the gains are not among them: the serial datapath reads them from a memory
+    of every loop's (:class:`SharedLoops`)."""
     members = {
         "setpoint": In(plan.in_format.shape),
         "feedback": In(plan.in_format.shape),
         "strobe": In(1),
-        "kp": In(plan.gain_format.shape),
         "reset": In(1),
         "out": Out(signed(plan.out_width)),
         "valid": Out(1),
         "sat": Out(1),
         "windup": Out(1),
     }
-    if plan.integral:
-        members["ki"] = In(plan.gain_format.shape)
+    if not plan.serial:
+        members["kp"] = In(plan.gain_format.shape)
+        if plan.integral:
+            members["ki"] = In(plan.gain_format.shape)
     return wiring.Signature(members)
 
 
@@ -604,6 +607,11 @@ class SharedLoops(Planned, wiring.Component):
         names), and ``setpoint`` is then the setpoint it samples (what the speed
         feedforward's datapath, :class:`hdl.feedforward.FeedforwardTerms`, takes as the
         position command, so that it needs no multiplexer of its own).
+    kp, ki : In
+        Serial plan only, in place of the ports' gains: in the cycle after a take, the gains
+        of the loop taken (``ki``: a PI plan only), as they were in the take's cycle. They
+        come from a memory of every loop's gains read at ``index``
+        (:class:`hdl.registers.StoreFile`), not through a multiplexer of ``n`` registers.
 
     With a serial plan (:attr:`description.plan.LoopPlan.serial`, the 50 MHz build) one
     loop is evaluated at a time, and every loop strobed is taken, in reset or not (its
@@ -625,7 +633,10 @@ class SharedLoops(Planned, wiring.Component):
                  "result_index": Out(range(n))}
         if plan.serial:
             ports.update({"error": Out(signed(plan.error_width)), "error_valid": Out(1),
-                          "take": Out(1), "setpoint": Out(plan.in_format.shape)})
+                          "take": Out(1), "setpoint": Out(plan.in_format.shape),
+                          "kp": In(plan.gain_format.shape)})
+            if plan.integral:
+                ports["ki"] = In(plan.gain_format.shape)
         super().__init__(ports)
 
     @property
@@ -749,7 +760,7 @@ class SharedLoops(Planned, wiring.Component):
             core.setpoint.eq(pick([c.setpoint for c in ch], index)),
             core.feedback.eq(pick([c.feedback for c in ch], index)),
             core.strobe.eq(issue),
-            core.kp.eq(pick([c.kp for c in ch], current)),
+            core.kp.eq(self.kp),
             self.take.eq(issue), self.setpoint.eq(core.setpoint),
         ]
         if plan.integral:
@@ -757,7 +768,7 @@ class SharedLoops(Planned, wiring.Component):
             m.d.comb += [read.addr.eq(current), read.en.eq(1)]
             m.d.sync += read_cleared.eq(cleared.bit_select(current, 1))
             m.d.comb += [
-                core.ki.eq(pick([c.ki for c in ch], current)),
+                core.ki.eq(self.ki),
                 core.acc_in.eq(read.data), core.acc_zero.eq(read_cleared),
                 write.addr.eq(current), write.data.eq(core.next_acc),
             ]

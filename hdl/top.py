@@ -163,11 +163,14 @@ class _ICLogic(Planned):
                      axis.mode.eq(ctrl.mode), axis.hold.eq(ctrl.hold),
                      axis.ff_source.eq(ctrl.ff)]
 
-        stored = {"POS_CMD": axis.pos_cmd, "SPD_CMD": axis.spd_cmd, "DUTY_CMD": axis.duty_cmd,
-                  "KP_POS": axis.kp_pos, "KP_SPD": axis.kp_spd, "KI_SPD": axis.ki_spd,
-                  "TRIP_MASK": axis.trip_mask}
-        if self._plan.current_loop:
-            stored.update({"KP_CUR": axis.kp_cur, "KI_CUR": axis.ki_cur})
+        # The registers the servo keeps in memories of every axis's (the serial build's
+        # gains and trip limits): only the bus writes them, so they read from its memory.
+        files = self._servo.files
+        for port, file in files.items():
+            bank.store_in(p + port.upper(), file, n, cfg)
+        ports = ("pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd", "ki_spd", "trip_mask") + (
+            ("kp_cur", "ki_cur") if self._plan.current_loop else ())
+        stored = {name.upper(): getattr(axis, name) for name in ports if name not in files}
         storage = {}
         for name, port in stored.items():
             reg = Signal.like(port, name=f"axis{n}_{name.lower()}")
@@ -201,8 +204,9 @@ class _ICLogic(Planned):
 
         # Trip limits and the feedforward gain: only the bus writes them, so they read from
         # its memory.
-        limits = {"FERR_LIMIT": axis.ferr_limit, "FERR_TIME": axis.ferr_time,
-                  "STALL_TIME": axis.stall_time, "FF_GAIN": axis.ff_gain}
+        limits = {name.upper(): getattr(axis, name)
+                  for name in ("ferr_limit", "ferr_time", "stall_time", "ff_gain")
+                  if name not in files}
         if self._plan.current_loop:
             limits["OC_LIMIT"] = axis.oc_limit
         for name, port in limits.items():

@@ -27,6 +27,33 @@ async def move(ctx, axis, count, delta):
     return count
 
 
+async def write_words(ctx, words, k):
+    """Word ``k`` of each :class:`hdl.registers.StoreFile` of ``words`` (``{file: value}``)
+    written as the bus writes it, which takes a cycle, and marked written since the reset
+    (the bus's bit)."""
+    for file, value in words.items():
+        ctx.set(file.write_en, 1)
+        ctx.set(file.write_index, k)
+        ctx.set(file.write_data, value)
+    await ctx.tick()
+    for file in words:
+        ctx.set(file.write_en, 0)
+        ctx.set(file.written, ctx.get(file.written) | 1 << k)
+
+
+async def set_stores(ctx, group, k, values):
+    """Axis ``k`` of ``group`` (an :class:`hdl.axis.AxisGroup`) given the storage registers
+    ``values`` (``{port name: value}``): on the axis's ports, or, those the group keeps in
+    memories of every axis's (:attr:`hdl.axis.AxisGroup.files`, the serial build), written
+    into axis ``k``'s words (:func:`write_words`)."""
+    for name, value in values.items():
+        if name not in group.files:
+            ctx.set(getattr(group.axes[k], name), value)
+    filed = {group.files[name]: value for name, value in values.items() if name in group.files}
+    if filed:
+        await write_words(ctx, filed, k)
+
+
 async def pulse(ctx, signal, wait):
     ctx.set(signal, 1)
     await ctx.tick()

@@ -213,3 +213,132 @@ def test_every_store_saturates_and_flags_as_the_model_says(shared_saturator):
     sim.run()
     assert len({name for name, _ in checked}) == len(stores)
     assert any(over for _, over in checked) and not all(over for _, over in checked)
+
+
+def test_store_in_words_read_as_the_registers_they_replace():
+    """The serial build's registers kept in memories of every axis's
+    (:meth:`RegisterBank.store_in` into :class:`hdl.registers.StoreFile` s) beside the same
+    registers as stores: on the same random writes (in and out of format, to every axis,
+    back to back) and IC resets (asynchronous, as the IC's), a file's ``data`` is, in the
+    cycle after one with ``read_en``, the value the register of the axis at ``read_index``
+    had in that cycle (0 after a reset, until written), and holds in the others,
+    the ``cfg`` errors are the same, and reads return the same words."""
+    from hdl.axis import filed_ports
+    from hdl.registers import StoreFile
+    from hdl.verilog import sync_domain
+
+    plan = ICPlan.build(robot="rvm1")
+    regmap, n = plan.regmap, plan.n_axes
+    ports = filed_ports(plan.axis)
+    assert set(ports) == {"kp_pos", "kp_spd", "ki_spd", "ff_gain", "ferr_limit", "ferr_time",
+                          "stall_time"}
+    m = Module()
+    m.domains.sync = sync = sync_domain()         # the IC's: an asynchronous reset
+    buses, errors = [], []
+    regs = {(port, k): Signal(shape, name=f"{port}{k}") for port, shape in ports.items()
+            for k in range(n)}
+    files = {port: StoreFile(shape, n) for port, shape in ports.items()}
+    for port, file in files.items():
+        m.submodules[f"{port}_file"] = file
+    for filed in (False, True):
+        bus = avalon_signature(regmap.address_width).flip().create()
+        bank = RegisterBank(regmap, shared_saturator=True)
+        cfg = Signal(name=f"cfg_{int(filed)}")
+        for mapped in regmap.entries.values():
+            reg, name = mapped.register, mapped.name
+            port = name.split(".")[1].lower()
+            k = int(name[4]) if name.startswith("axis") else None
+            if port in ports and k is not None:
+                if filed:
+                    bank.store_in(name, files[port], k, cfg)
+                else:
+                    bank.store(name, regs[port, k], cfg, mirror=True)
+                continue
+            if reg.access is not Access.WO:
+                shape = reg.fmt.shape if reg.fmt is not None else unsigned(reg.width)
+                bank.read(name, Signal(shape))
+            if reg.access is not Access.RO:
+                bank.action(name, lambda m, data: None)
+        flags = Signal(), Signal(), Signal(32)
+        m.submodules[f"bank{int(filed)}"] = side = Module()
+        bank.elaborate(side, bus, unmapped=flags[0], readonly=flags[1], bad_addr=flags[2])
+        buses.append(bus)
+        errors.append(cfg)
+    names = [(port, k, f"axis{k}.{port.upper()}") for port in ports for k in range(n)]
+    rng = random.Random(5)
+    seen = {"compared": 0, "nonzero": 0, "cfg": 0, "resets": 0}
+
+    def word():
+        return rng.choice([0, 1, 0xFFFF_FFFF, 0x7FFF, 0x8000, 0xFFFF, 0x1_0000, 0xFF_FFFF,
+                           0x100_0000, 0xFF, 0x100, rng.getrandbits(rng.choice([8, 16, 24, 32]))])
+
+    async def testbench(ctx):
+        for cycle in range(3000):
+            write = rng.random() < 0.6
+            _, _, name = rng.choice(names)
+            data = word()
+            for bus in buses:
+                ctx.set(bus.write, write)
+                ctx.set(bus.address, regmap.address(name) >> 2)
+                ctx.set(bus.writedata, data)
+            reset = rng.random() < 0.005
+            ctx.set(sync.rst, reset)
+            seen["resets"] += reset
+            indices = {port: rng.randrange(n) for port in ports}
+            enables = {port: rng.random() < 0.7 for port in ports}
+            for port, file in files.items():
+                ctx.set(file.read_index, indices[port])
+                ctx.set(file.read_en, enables[port])
+            held = {port: ctx.get(regs[port, indices[port]]) if enables[port]
+                    else ctx.get(files[port].data) for port in ports}
+            assert ctx.get(errors[0]) == ctx.get(errors[1]), cycle
+            seen["cfg"] += ctx.get(errors[0])
+            await ctx.tick()
+            for port, file in files.items():
+                want = 0 if reset and enables[port] else held[port]
+                assert ctx.get(file.data) == want, (cycle, port, indices[port])
+                seen["compared"] += 1
+                seen["nonzero"] += held[port] != 0
+        ctx.set(sync.rst, 0)
+        for bus in buses:
+            ctx.set(bus.write, 0)
+        await ctx.tick().repeat(2)
+        masters = [AvalonMaster(bus) for bus in buses]
+        for _, _, name in names:
+            flop, filed = [await master.read(ctx, regmap.address(name)) for master in masters]
+            assert flop == filed, name
+
+    sim = Simulator(m)
+    sim.add_clock(1e-6)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert seen["resets"] >= 5 and seen["cfg"] > 100, seen
+    assert seen["nonzero"] > seen["compared"] // 2, seen
+
+
+def test_a_file_index_the_address_bits_do_not_spell_is_decoded():
+    """A :class:`hdl.registers.StoreFile` 's write index: the address bits where they spell
+    it (the axes' blocks at a power-of-two stride, :func:`test_store_in_words_read_as_the_
+    registers_they_replace`), else a decode of the words' addresses."""
+    from hdl.bus import _index_of
+
+    address = Signal(9)
+    spelled = _index_of(address, {k: 0x104 + 0x20 * k for k in range(5)}, 3)
+    decoded = _index_of(address, {0: 0x13, 1: 0x2A, 2: 0x07}, 2)
+    m = Module()
+    got = Signal(3), Signal(2)
+    m.d.comb += [got[0].eq(spelled), got[1].eq(decoded)]
+    seen = []
+
+    async def testbench(ctx):
+        for k in range(5):
+            ctx.set(address, 0x104 + 0x20 * k)
+            seen.append(ctx.get(got[0]))
+        for k, word in ((0, 0x13), (1, 0x2A), (2, 0x07)):
+            ctx.set(address, word)
+            seen.append(ctx.get(got[1]))
+    sim = Simulator(m)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert len(spelled) == 3
+    assert seen == [0, 1, 2, 3, 4, 0, 1, 2]

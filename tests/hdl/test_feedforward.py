@@ -110,9 +110,10 @@ def test_sums_of_axes_taken_in_any_order_are_the_models_on_time(clk_freq):
 def test_serial_terms_sample_at_the_take_and_difference_the_axis_last_command():
     """The serial build's datapath (the shared servo at 50 MHz): axes taken one evaluation at
     a time in a random order, ``index`` held from the take to the result as the position
-    loops' datapath holds it. The command (``command``), ``ff_cmd`` and the gain count as
-    they are in the take's cycle (every axis's change in every other cycle, and the command
-    port's, must not matter), and ``ic``'s difference is from the command of the axis's last
+    loops' datapath holds it. The command (``command``) and ``ff_cmd`` count as they are in
+    the take's cycle, the gain (``gain``, read from a memory at the take) as it is in the
+    cycle after (every axis's change in every other cycle, and the command's and the gain's
+    ports', must not matter), and ``ic``'s difference is from the command of the axis's last
     take (0 before its first: the memory's words start at 0); in the cycle ``out_latency``
     after each take the channels show the model's sum."""
     plan = AxisPlan(50e6, serial_loops=True)
@@ -155,17 +156,17 @@ def test_serial_terms_sample_at_the_take_and_difference_the_axis_last_command():
             ctx.set(dut.index, k)
             ctx.set(dut.command, command)
             ctx.set(dut.ch[k].kind, kind)
+            ctx.set(dut.gain, any_gain())
             for j, c in enumerate(dut.ch):
                 ctx.set(c.ff_cmd, ff_cmd if j == k else any_ff())
-                ctx.set(c.gain, gain if j == k else any_gain())
             last[k] = command
             for cycle in range(1, latency + 1 + rng.randrange(3)):
                 await ctx.tick()
                 ctx.set(dut.take, 0)
                 ctx.set(dut.command, rng.randint(-position_max - 1, position_max))
+                ctx.set(dut.gain, gain if cycle == 1 else any_gain())
                 for c in dut.ch:
                     ctx.set(c.ff_cmd, any_ff())
-                    ctx.set(c.gain, any_gain())
                 ctx.set(dut.loop_out, out if cycle == dut.latency
                         else rng.randint(-out_limit, out_limit))
                 if cycle == latency:

@@ -15,10 +15,11 @@ from description.plan import AxisPlan, ClockPlan, LoopPlan
 from description.regmap import AXIS_MODES, FF_SOURCES
 from hdl.axis import AxisGroup
 from hdl.loops import GAIN_FORMAT, PI, SharedLoops
+from hdl.registers import StoreFile
 from hdl.models.axis import expected, random_program
 from hdl.models.loops import PIModel
 
-from test_axis import move, settle_cycles
+from test_axis import move, set_stores, settle_cycles, write_words
 
 
 PLANS = {
@@ -37,6 +38,36 @@ PLANS.update({f"{name}_serial": LoopPlan(**{**PLANS[name].parameters,
                                             "gain_format": PLANS[name].gain_format,
                                             "serial": True})
               for name in ("pi", "p")})
+
+
+class _WithGains(Elaboratable):
+    """A :class:`SharedLoops` with, for a serial plan, its loops' gains in
+    :class:`hdl.registers.StoreFile` s read at its ``index``, as :class:`hdl.axis.AxisGroup`
+    builds it (the other plans take the gains on the loops' ports)."""
+
+    def __init__(self, plan, n):
+        self.dut = SharedLoops(plan=plan, n=n)
+        names = ("kp", "ki") if plan.integral else ("kp",)
+        self.files = ({name: StoreFile(plan.gain_format.shape, n) for name in names}
+                      if plan.serial else {})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.dut = self.dut
+        for name, file in self.files.items():
+            m.submodules[f"{name}_file"] = file
+            m.d.comb += [file.read_index.eq(self.dut.index), file.read_en.eq(self.dut.take),
+                         getattr(self.dut, name).eq(file.data)]
+        return m
+
+    async def set_gains(self, ctx, k, **gains):
+        """Loop ``k``'s gains: on its ports, or (serial) written into the files' words, which
+        takes a cycle."""
+        if not self.files:
+            for name, value in gains.items():
+                ctx.set(getattr(self.dut.ch[k], name), value)
+            return
+        await write_words(ctx, {self.files[name]: value for name, value in gains.items()}, k)
 
 
 class _Pair(Elaboratable):
@@ -100,8 +131,9 @@ def test_one_loop_is_a_pi_cycle_for_cycle(kind):
 def test_serial_loop_is_the_model_cycle_for_cycle(kind):
     """One loop on the serial datapath, every cycle against the model: random strobes (at
     least a latency apart), resets (also in the middle of an evaluation, which they kill),
-    inputs and gains changing every cycle (read in the cycle after the strobe, as a PI
-    reads them). ``valid`` comes exactly ``latency`` cycles after a strobe no reset met,
+    inputs and gains changing every cycle (the gains on the datapath's ``kp`` and ``ki``,
+    read in the cycle after the strobe, as a PI reads them). ``valid`` comes exactly
+    ``latency`` cycles after a strobe no reset met,
     with the model's output and flags; ``out`` holds it, and a reset clears it."""
     plan = PLANS[kind]
     latency = plan.latency
@@ -128,9 +160,10 @@ def test_serial_loop_is_the_model_cycle_for_cycle(kind):
                 "ki": rng.randint(0, GAIN_FORMAT.max_raw),
                 "reset": int(rng.random() < 0.01),
             }
-            for name in ("setpoint", "feedback", "strobe", "kp", "reset") + \
-                    (("ki",) if plan.integral else ()):
+            for name in ("setpoint", "feedback", "strobe", "reset"):
                 ctx.set(getattr(ch, name), values[name])
+            for name in ("kp", "ki") if plan.integral else ("kp",):
+                ctx.set(getattr(dut, name), values[name])
             if flight is not None and cycle == flight[0] + 1:
                 # The gains of the cycle after the strobe.
                 start, sp, fb = flight
@@ -179,7 +212,8 @@ def test_loops_taken_in_turn_match_the_model(kind):
     or a serial datapath's evaluation) after loop 0, each with the model's output, and the
     integrators stay apart."""
     plan, n = PLANS[kind], 4
-    dut = SharedLoops(plan=plan, n=n)
+    top = _WithGains(plan, n)
+    dut = top.dut
     models = [PIModel.like(plan) for _ in range(n)]
     rng = random.Random(8)
     outs = []
@@ -191,8 +225,9 @@ def test_loops_taken_in_turn_match_the_model(kind):
                 sp, fb = rng.randint(-(6 << 8), 6 << 8), rng.randint(-(6 << 8), 6 << 8)
                 kp = GAIN_FORMAT.max_raw if rng.random() < 0.15 else rng.randint(0, GAIN_FORMAT.max_raw >> 2)
                 ki = rng.randint(0, 400)
-                for name, value in (("setpoint", sp), ("feedback", fb), ("kp", kp), ("ki", ki)):
+                for name, value in (("setpoint", sp), ("feedback", fb)):
                     ctx.set(getattr(ch, name), value)
+                await top.set_gains(ctx, k, kp=kp, ki=ki)
                 wanted.append(models[k].step(sp, fb, kp, ki))
             for ch in dut.ch:
                 ctx.set(ch.strobe, 1)
@@ -211,7 +246,7 @@ def test_loops_taken_in_turn_match_the_model(kind):
             assert valid_at == {k: plan.latency + k * plan.interval for k in range(n)}, valid_at
             outs.extend(w.out for w in wanted)
 
-    sim = Simulator(dut)
+    sim = Simulator(top)
     sim.add_clock(20e-9)
     sim.add_testbench(bench)
     sim.run()
@@ -240,10 +275,11 @@ def _run_group(group, programs):
         for period in range(len(programs[0])):
             for k, axis in enumerate(axes):
                 step = programs[k][period]
-                for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd", "kp_pos", "kp_spd",
-                             "ki_spd", "ff_source", "ff_cmd", "ff_gain", "trq_ff"):
-                    if name in step:
-                        ctx.set(getattr(axis, name), step[name])
+                await set_stores(ctx, group, k, {
+                    name: step[name] for name in ("mode", "pos_cmd", "spd_cmd", "duty_cmd",
+                                                  "kp_pos", "kp_spd", "ki_spd", "ff_source",
+                                                  "ff_cmd", "ff_gain", "trq_ff")
+                    if name in step})
                 ctx.set(axis.enable, step["enable"])
                 counts[k] = await move(ctx, axis, counts[k], step["delta"])
             await ctx.tick().repeat(settle_cycles(first))
@@ -349,10 +385,10 @@ def test_shared_current_loops_bit_exact_on_every_axis(clk_freq, serial):
     seen = []
 
     async def bench(ctx):
-        for axis, (kp_s, ki_s, kp_c, ki_c) in zip(axes, gains):
-            for name, value in (("kp_spd", kp_s), ("ki_spd", ki_s), ("kp_cur", kp_c),
-                                ("ki_cur", ki_c), ("mode", AXIS_MODES["speed"]), ("enable", 1)):
-                ctx.set(getattr(axis, name), value)
+        for k, (kp_s, ki_s, kp_c, ki_c) in enumerate(gains):
+            await set_stores(ctx, group, k, {"kp_spd": kp_s, "ki_spd": ki_s, "kp_cur": kp_c,
+                                             "ki_cur": ki_c, "mode": AXIS_MODES["speed"],
+                                             "enable": 1})
         cur_ref = [0] * len(axes)
         for period in range(60):
             if period % 8 == 0:
@@ -404,14 +440,15 @@ def test_integrators_are_zero_after_the_ics_reset(kind):
     from amaranth.hdl import ClockDomain
 
     plan, n = PLANS[kind], 3
-    dut = SharedLoops(plan=plan, n=n)
+    gains = _WithGains(plan, n)
+    dut = gains.dut
     sync = ClockDomain("sync")
 
     class Top(Elaboratable):
         def elaborate(self, platform):
             m = Module()
             m.domains.sync = sync
-            m.submodules.dut = dut
+            m.submodules.gains = gains
             return m
 
     wait = plan.latency + n * plan.interval + 1
@@ -427,10 +464,12 @@ def test_integrators_are_zero_after_the_ics_reset(kind):
         await ctx.tick().repeat(wait)
         return [ctx.get(ch.out) for ch in dut.ch]
 
+    async def set_gains(ctx):
+        for k in range(n):
+            await gains.set_gains(ctx, k, kp=0, ki=GAIN_FORMAT.max_raw >> 4)
+
     async def bench(ctx):
-        for ch in dut.ch:
-            ctx.set(ch.kp, 0)
-            ctx.set(ch.ki, GAIN_FORMAT.max_raw >> 4)
+        await set_gains(ctx)
         for _ in range(3):
             charged = await strobe_all(ctx, 4 << 8)
         assert all(out > 0 for out in charged), charged
@@ -438,6 +477,8 @@ def test_integrators_are_zero_after_the_ics_reset(kind):
         await ctx.tick()
         ctx.set(sync.rst, 0)
         await ctx.tick()
+        # (The reset clears the gains' registers too, or their memories' words.)
+        await set_gains(ctx)
         assert await strobe_all(ctx, 0) == [0] * n
         charged = await strobe_all(ctx, 4 << 8)
         assert all(out > 0 for out in charged)

@@ -43,14 +43,14 @@ def test_read_back_and_sign_extension(small_ic):
 def test_writes_are_posted_one_cycle(small_ic):
     # The bus pins are registered: the register takes a write at the edge after the one
     # that closed the write cycle, and back-to-back writes land in order.
-    port = small_ic.axes[0].kp_pos
-    first, second = GAIN_FORMAT.quantize("kp", 1.5), GAIN_FORMAT.quantize("kp", 3.0)
+    port = small_ic.axes[0].spd_cmd
+    first, second = 3 << 7, 3 << 8
 
     async def bench(ctx, bus, addr):
         before = ctx.get(port)
-        await bus.write(ctx, addr("axis0.KP_POS"), first)
+        await bus.write(ctx, addr("axis0.SPD_CMD"), first)
         assert ctx.get(port) == before
-        await bus.write(ctx, addr("axis0.KP_POS"), second)
+        await bus.write(ctx, addr("axis0.SPD_CMD"), second)
         assert ctx.get(port) == first
         await ctx.tick()
         assert ctx.get(port) == second

@@ -8,6 +8,8 @@ from description.regmap import AXIS_MODES
 from hdl.axis import Axis, FAULT_BIT
 from hdl.models.qep import GRAY_UP
 
+from test_axis import set_stores
+
 
 FOLLOWING, STALL, OVERCURRENT, TRIPPED = (1 << FAULT_BIT[name] for name in
                                           ("following", "stall", "overcurrent", "tripped"))
@@ -275,11 +277,10 @@ def test_shared_serial_servo_judges_the_error_its_position_datapath_forms():
         return _group_tick(ctx, axes, FOLLOWING)
 
     async def bench(ctx):
-        for axis in axes:
+        for k, axis in enumerate(axes):
             ctx.set(axis.enable, 1)
             ctx.set(axis.mode, AXIS_MODES["position"])
-            ctx.set(axis.ferr_limit, limit)
-            ctx.set(axis.ferr_time, ferr_time)
+            await set_stores(ctx, group, k, {"ferr_limit": limit, "ferr_time": ferr_time})
             ctx.set(axis.pos_cmd, limit)          # at the limit: not over it
         ctx.set(axes[1].pos_cmd, -limit - 1)      # one count over, on axis 1 only
         ctx.set(axes[1].hold, 1)                  # its loop held: the error is formed still
@@ -297,9 +298,9 @@ def test_shared_serial_servo_judges_the_error_its_position_datapath_forms():
         for axis in axes:
             ctx.set(axis.fault_clear, 0)
         # Limit 0, then speed mode: no trip on any number of ticks.
-        ctx.set(axes[1].ferr_limit, 0)
+        await set_stores(ctx, group, 1, {"ferr_limit": 0})
         off = [await tick(ctx) for _ in range(3)]
-        ctx.set(axes[1].ferr_limit, limit)
+        await set_stores(ctx, group, 1, {"ferr_limit": limit})
         ctx.set(axes[1].mode, AXIS_MODES["speed"])
         off += [await tick(ctx) for _ in range(3)]
         seen["off"] = any(any(row) for trace in off for row in trace)
@@ -336,10 +337,10 @@ def test_shared_serial_servo_judges_each_axis_stall_on_its_tick_condition():
             ctx.set(axis.fault_clear, 0)
 
     async def bench(ctx):
-        for axis in axes:
+        for k, axis in enumerate(axes):
             ctx.set(axis.enable, 1)
             ctx.set(axis.mode, AXIS_MODES["duty"])
-            ctx.set(axis.stall_time, 2)
+            await set_stores(ctx, group, k, {"stall_time": 2})
             ctx.set(axis.duty_cmd, duty_max - 1)      # one short of the limit: no stall
         ctx.set(axes[1].duty_cmd, -duty_max)          # flat out, the encoder still
         await ctx.tick().repeat(2)
@@ -363,9 +364,9 @@ def test_shared_serial_servo_judges_each_axis_stall_on_its_tick_condition():
         await ctx.tick()
         unclear(ctx)
         # Time 0, then the brake: no trip on any number of ticks.
-        ctx.set(axes[1].stall_time, 0)
+        await set_stores(ctx, group, 1, {"stall_time": 0})
         off = [await tick(ctx) for _ in range(3)]
-        ctx.set(axes[1].stall_time, 2)
+        await set_stores(ctx, group, 1, {"stall_time": 2})
         ctx.set(axes[1].brake, 1)
         off += [await tick(ctx) for _ in range(3)]
         seen["off"] = any(any(row) for trace in off for row in trace)
