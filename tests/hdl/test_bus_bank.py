@@ -342,3 +342,48 @@ def test_a_file_index_the_address_bits_do_not_spell_is_decoded():
     sim.run()
     assert len(spelled) == 3
     assert seen == [0, 1, 2, 3, 4, 0, 1, 2]
+
+
+def test_store_in_rejects_what_does_not_fit_its_file(rejects):
+    """``RegisterBank.store_in`` names the register and the bound: a register of another
+    width than the file's words, a word outside the file or taken already, a store that is
+    not RW; and a file some of whose words have no register is refused when the bank is
+    built."""
+    from hdl.registers import StoreFile
+
+    regmap = ICPlan.build(robot="rvm1").regmap
+    gains = StoreFile(16, 5)
+
+    def bank():
+        return RegisterBank(regmap, shared_saturator=True)
+
+    rejects(lambda: StoreFile(16, 0), r"n must be an integer in \[1, 64\], not 0")
+    rejects(lambda: bank().store_in("axis0.FERR_LIMIT", gains, 0, Signal()),
+            r"axis0.FERR_LIMIT is 24 bits wide, its file's words 16")
+    rejects(lambda: bank().store_in("axis0.KP_POS", gains, 5, Signal()),
+            r"index must be in \[0, 4\], not 5")
+    rejects(lambda: bank().store_in("axis0.POSITION", StoreFile(32, 5), 0, Signal()),
+            r"axis0.POSITION is ro, not rw")
+
+    def twice():
+        b = bank()
+        b.store_in("axis0.KP_POS", gains, 0, Signal())
+        b.store_in("axis1.KP_POS", gains, 0, Signal())
+    rejects(twice, r"axis1.KP_POS: word 0 of its file is axis0.KP_POS's already")
+
+    def incomplete():
+        partial = StoreFile(16, 5)
+        b = RegisterBank(regmap)
+        for mapped in regmap.entries.values():
+            reg, name = mapped.register, mapped.name
+            if name in ("axis0.KP_POS", "axis1.KP_POS"):
+                b.store_in(name, partial, int(name[4]), Signal())
+                continue
+            if reg.access is not Access.WO:
+                b.read(name, Signal(reg.fmt.shape if reg.fmt is not None else unsigned(reg.width)))
+            if reg.access is not Access.RO:
+                b.action(name, lambda m, data: None)
+        bus = avalon_signature(regmap.address_width).flip().create()
+        b.elaborate(Module(), bus, unmapped=Signal(), readonly=Signal(), bad_addr=Signal(32))
+    rejects(incomplete, r"a file of 5 words has registers for words \[0, 1\] only: "
+                        r"axis0.KP_POS, axis1.KP_POS")
