@@ -352,27 +352,30 @@ def test_store_in_rejects_what_does_not_fit_its_file(rejects):
     from hdl.registers import StoreFile
 
     regmap = ICPlan.build(robot="rvm1").regmap
-    gains = StoreFile(16, 5)
+
+    def gains():
+        # Made inside each factory, so that `rejects` collects it with the bank.
+        return StoreFile(16, 5)
 
     def bank():
         return RegisterBank(regmap, shared_saturator=True)
 
     rejects(lambda: StoreFile(16, 0), r"n must be an integer in \[1, 64\], not 0")
-    rejects(lambda: bank().store_in("axis0.FERR_LIMIT", gains, 0, Signal()),
+    rejects(lambda: bank().store_in("axis0.FERR_LIMIT", gains(), 0, Signal()),
             r"axis0.FERR_LIMIT is 24 bits wide, its file's words 16")
-    rejects(lambda: bank().store_in("axis0.KP_POS", gains, 5, Signal()),
+    rejects(lambda: bank().store_in("axis0.KP_POS", gains(), 5, Signal()),
             r"index must be in \[0, 4\], not 5")
     rejects(lambda: bank().store_in("axis0.POSITION", StoreFile(32, 5), 0, Signal()),
             r"axis0.POSITION is ro, not rw")
 
     def twice():
-        b = bank()
-        b.store_in("axis0.KP_POS", gains, 0, Signal())
-        b.store_in("axis1.KP_POS", gains, 0, Signal())
+        b, file = bank(), gains()
+        b.store_in("axis0.KP_POS", file, 0, Signal())
+        b.store_in("axis1.KP_POS", file, 0, Signal())
     rejects(twice, r"axis1.KP_POS: word 0 of its file is axis0.KP_POS's already")
 
     def incomplete():
-        partial = StoreFile(16, 5)
+        partial = gains()
         b = RegisterBank(regmap)
         for mapped in regmap.entries.values():
             reg, name = mapped.register, mapped.name
