@@ -3,8 +3,8 @@
 // Cycle convention (the one of cosim/engines/base.py): cycle n is the clock period that ends
 // with the (n+1)-th rising edge after reset. Inputs applied "at cycle n" are on the pins
 // during it and are sampled at its closing edge; the gates counted for cycle n are the ones
-// seen during it, after its inputs were applied. One cycle is: inputs, clk = 0 and eval,
-// read the gates, clk = 1 and eval.
+// seen during it, after its inputs were applied. One cycle is: inputs, clk = 0 and eval
+// (skipped when no input changed, see below), read the gates, clk = 1 and eval.
 //
 // Built by cosim/engines/verilator.py with:
 //   MIC_N_AXES   number of axes (sizes the leg-state counters)
@@ -24,6 +24,12 @@
 // asleep when a whole cycle left its state (every byte of the model) as it was with its
 // inputs unchanged: the state is then a fixed point, and every further cycle with the same
 // inputs would leave it as it is. A change of any input wakes it. So skipping it is exact.
+//
+// The IC's clk = 0 eval is skipped as well when no input of the IC changed since its last
+// eval: the design has no logic on the falling edge and none that reads the clock as a
+// value, so that eval would recompute the values the last one left and record only that
+// the clock is low; the harness records that instead (the model's previous value of the
+// clock, the one its rising-edge trigger compares with). A trace build evaluates always.
 
 #include <cstdint>
 #include <cstring>
@@ -41,6 +47,9 @@
 // the function, the build fails to link: it never runs a different model. A --trace build
 // keeps eval(), which also marks the model's activity for the waveform dump.
 void Vmotion_ic___024root___eval(Vmotion_ic___024root* vlSelf);
+// What the model's trigger of the rising edge compares the clock with: its value at the
+// model's last eval. Should a Verilator version rename it, the build fails to compile.
+#define MIC_CLOCK_WAS_LOW(root) ((root)->__Vtrigprevexpr___TOP__clk__0 = 0)
 #if MIC_TRACE
 #define MIC_EVAL(model, root) (model).eval()
 #else
@@ -140,8 +149,9 @@ struct IKUnit {
         MIC_EVAL(model, Vmotion_ic_ik___024root);
     }
 
-    void edge(Vmotion_ic& ic) {
-        if (!awake) return;
+    // True when an output, an input of the IC, changed.
+    bool edge(Vmotion_ic& ic) {
+        if (!awake) return false;
         model.clk = 1;
         MIC_EVAL(model, Vmotion_ic_ik___024root);
         ++edges;
@@ -151,7 +161,7 @@ struct IKUnit {
         } else {
             std::memcpy(last.data(), now, last.size());
         }
-        give(ic);
+        return give(ic);
     }
 };
 #endif
@@ -186,6 +196,8 @@ struct Harness {
     uint32_t gates = 0;
     int64_t since = 0;
     int64_t counts[kLegs][kLegStates];
+    // An input of the IC changed since its last eval (see the top of this file).
+    bool inputs_changed = true;
 
     explicit Harness(uint64_t half_period_time) : half_period(half_period_time) {
         std::memset(counts, 0, sizeof(counts));
@@ -215,7 +227,12 @@ struct Harness {
     // The first half of a cycle: clk low, the inputs applied, the gates of this cycle seen.
     inline void settle() {
         model.clk = 0;
-        MIC_EVAL(model, Vmotion_ic___024root);
+        if (inputs_changed || MIC_TRACE) {
+            MIC_EVAL(model, Vmotion_ic___024root);
+            inputs_changed = false;
+        } else {
+            MIC_CLOCK_WAS_LOW(model.rootp);
+        }
 #if MIC_IK
         // The unit's outputs are registers, so its clk = 0 eval leaves them as they were;
         // were one to follow its inputs, the IC is evaluated again with it.
@@ -241,7 +258,7 @@ struct Harness {
         model.clk = 1;
         MIC_EVAL(model, Vmotion_ic___024root);
 #if MIC_IK
-        ik.edge(model);
+        if (ik.edge(model)) inputs_changed = true;
 #endif
         dump((2 * edges + 1) * half_period);
         ++edges;
@@ -258,6 +275,7 @@ struct Harness {
         model.enc_a = pins[0];
         model.enc_b = pins[1];
         model.enc_z = pins[2];
+        inputs_changed = true;
     }
 };
 
@@ -315,12 +333,14 @@ MIC_API void mic_reset(void* handle, int cycles) {
     set_port(h->model.current, zero);
 #endif
     h->model.rst = 1;
+    h->inputs_changed = true;
 #if MIC_IK
     h->ik.model.rst = 1;
     h->ik.awake = true;
 #endif
     for (int i = 0; i < cycles; ++i) h->step();
     h->model.rst = 0;
+    h->inputs_changed = true;
 #if MIC_IK
     h->ik.model.rst = 0;
     h->ik.awake = true;
@@ -376,8 +396,10 @@ MIC_API void mic_bus_write(void* handle, uint32_t word_address, uint32_t data) {
     h->model.BUS(address) = word_address;
     h->model.BUS(writedata) = data;
     h->model.BUS(write) = 1;
+    h->inputs_changed = true;
     h->step();
     h->model.BUS(write) = 0;
+    h->inputs_changed = true;
 }
 
 // One read: `read` high for two cycles, data taken in the second, where waitrequest must be
@@ -386,19 +408,23 @@ MIC_API int mic_bus_read(void* handle, uint32_t word_address, uint32_t* data) {
     Harness* h = static_cast<Harness*>(handle);
     h->model.BUS(address) = word_address;
     h->model.BUS(read) = 1;
+    h->inputs_changed = true;
     h->step();
     h->settle();
     const int status = h->model.BUS(waitrequest) ? -1 : 0;
     *data = h->model.BUS(readdata);
     h->edge();
     h->model.BUS(read) = 0;
+    h->inputs_changed = true;
     return status;
 }
 
 // Current samples: MIC_ADC_BITS * n_axes bits packed into 32-bit words, held until changed.
 MIC_API void mic_set_currents(void* handle, const uint32_t* words) {
 #if MIC_CURRENT
-    set_port(static_cast<Harness*>(handle)->model.current, words);
+    Harness* h = static_cast<Harness*>(handle);
+    set_port(h->model.current, words);
+    h->inputs_changed = true;
 #else
     (void)handle;
     (void)words;

@@ -2,8 +2,10 @@
 C++ harness (``harness.cpp``), driven through ctypes.
 
 The clock loop runs inside the library: per cycle it applies the due encoder edges, evaluates
-the model at clk = 0 and clk = 1 and extends the leg-state run lengths, so Python is met only
-once per :meth:`~cosim.engines.base.Engine.run`, ``write`` or ``read`` call.
+the model at clk = 0 (only when an input changed since its last eval: otherwise that eval
+would leave every value as it is) and at clk = 1 and extends the leg-state run lengths, so
+Python is met only once per :meth:`~cosim.engines.base.Engine.run`, ``write`` or ``read``
+call.
 
 An IC with an IK unit is compiled as two models joined by the harness port for port: the IC
 without the unit, and the unit, which is evaluated only while its state still changes. An
