@@ -32,8 +32,8 @@ from .registers import StoreFile, layout
 from .speed import SpeedEstimates, SpeedEstimator, speed_signature
 
 
-__all__ = ["Axis", "AxisGroup", "StickyFaults", "SharedTrips", "FAULT_BIT",
-           "trip_signature"]
+__all__ = ["Axis", "AxisGroup", "ServoEngine", "StickyFaults", "SharedTrips", "FAULT_BIT",
+           "servo_engine_signature", "trip_signature"]
 
 
 #: Bit index of each axis fault, by name.
@@ -724,6 +724,152 @@ class StickyFaults(wiring.Component):
         return m
 
 
+def _shared_loops(plan):
+    """The shared servo's loop datapaths' plans, by name (``pos``, ``spd``, ``cur``)."""
+    loops = {"pos": plan.pos_loop, "spd": plan.spd_loop}
+    if plan.current_loop:
+        loops["cur"] = plan.cur_loop
+    return loops
+
+
+def servo_engine_signature(plan, n):
+    """The ports of the :class:`ServoEngine` of ``n`` axes of ``plan`` (an AxisPlan), as the
+    engine has them: axis ``k``'s channel of each datapath, as the datapath's ``ch[k]``
+    (``pos_ch<k>``, ``spd_ch<k>``, ``cur_ch<k>``, ``ff_ch<k>``, ``trq_ch<k>``, and in the
+    serial build ``trip_ch<k>`` and ``speed_ch<k>``), the speed estimates' ``speed_strobe``, and for each
+    register of :func:`filed_ports` the read of its file: ``<name>_read_en`` and
+    ``<name>_read_index`` out, the word read, ``<name>``, in."""
+    channels = {f"{name}_ch": loop_signature(loop)
+                for name, loop in _shared_loops(plan).items()}
+    channels["ff_ch"] = feedforward_signature(plan)
+    channels["trq_ch"] = torque_signature(plan)
+    if plan.pos_loop.serial:
+        channels["trip_ch"] = trip_signature()
+    if plan.speed_estimator.shared:
+        channels["speed_ch"] = speed_signature(plan.speed_estimator)
+    # One member per axis (`pos_ch0`...), not an array: a flipped interface (the IC's port
+    # for an engine outside) does not reach into arrays.
+    ports = {f"{name}{k}": Out(signature) for name, signature in channels.items()
+             for k in range(n)}
+    if plan.speed_estimator.shared:
+        ports["speed_strobe"] = In(1)
+    for name, shape in filed_ports(plan).items():
+        ports.update({f"{name}_read_en": Out(1), f"{name}_read_index": Out(range(n)),
+                      name: In(shape)})
+    return wiring.Signature(ports)
+
+
+def _servo_units(plan, n):
+    """The shared servo's datapaths for ``n`` axes of ``plan``: ``engines`` (the loops',
+    by name), ``feedforward``, ``torque``, ``trips`` and ``speeds`` (None when the build
+    has none)."""
+    return {
+        "engines": {name: SharedLoops(plan=loop, n=n)
+                    for name, loop in _shared_loops(plan).items()},
+        "feedforward": FeedforwardTerms(plan=plan, n=n),
+        "torque": TorqueSums(plan=plan, n=n),
+        "trips": SharedTrips(n, plan.pos_loop.error_width) if plan.pos_loop.serial else None,
+        "speeds": (SpeedEstimates(plan=plan.speed_estimator, n=n)
+                   if plan.speed_estimator.shared else None),
+    }
+
+
+def _wire_servo_units(m, plan, units, channel, speed_strobe, files):
+    """Add the shared servo's ``units`` (:func:`_servo_units`) to ``m`` and wire them:
+    among themselves, every unit's channel ``k`` to ``channel(kind, k)`` (kind ``pos``,
+    ``spd``, ``cur``, ``ff``, ``trq``, ``trip`` or ``speed``), the speed estimates' strobe
+    to ``speed_strobe``, and the reads of the registers of :func:`filed_ports`:
+    ``files[name]`` is (the :class:`hdl.registers.StoreFile`, to add too, or None; the
+    read index; the read enable; the word read)."""
+    engines = units["engines"]
+    for name, engine in engines.items():
+        m.submodules[f"{name}_loops"] = engine
+        for k, ch in enumerate(engine.ch):
+            wiring.connect(m, channel(name, k), ch)
+    pos, spd = engines["pos"], engines["spd"]
+    m.submodules.ff_terms = ff = units["feedforward"]
+    m.d.comb += [ff.index.eq(pos.index), ff.loop_out.eq(pos.result)]
+    if plan.pos_loop.serial:
+        m.d.comb += [ff.take.eq(pos.take), ff.command.eq(pos.setpoint)]
+    for k, ch in enumerate(ff.ch):
+        wiring.connect(m, channel("ff", k), ch)
+    m.submodules.trq_sums = trq = units["torque"]
+    m.d.comb += [trq.index.eq(spd.result_index), trq.loop_out.eq(spd.result)]
+    for k, ch in enumerate(trq.ch):
+        wiring.connect(m, channel("trq", k), ch)
+    trips = units["trips"]
+    if files:
+        # Each read at the index its datapath takes, in the cycle it takes the axis: the
+        # gains and the trip limit there to be used in the cycle after (with the error),
+        # the trips' times in that cycle, for the judgement in the next (SharedTrips).
+        readers = {"kp_pos": (pos, pos.take, pos.kp), "kp_spd": (spd, spd.take, spd.kp),
+                   "ki_spd": (spd, spd.take, spd.ki),
+                   "ff_gain": (pos, pos.take, ff.gain),
+                   "ferr_limit": (pos, pos.take, trips.limit),
+                   "ferr_time": (pos, pos.error_valid, trips.ferr_time),
+                   "stall_time": (pos, pos.error_valid, trips.stall_time)}
+        if "cur" in engines:
+            cur = engines["cur"]
+            readers.update(kp_cur=(cur, cur.take, cur.kp), ki_cur=(cur, cur.take, cur.ki))
+        for name, (file, read_index, read_en, data) in files.items():
+            engine, when, port = readers[name]
+            if file is not None:
+                m.submodules[f"{name}_file"] = file
+            m.d.comb += [read_index.eq(engine.index), read_en.eq(when), port.eq(data)]
+    if trips is not None:
+        m.submodules.trips = trips
+        m.d.comb += [trips.error.eq(pos.error), trips.error_valid.eq(pos.error_valid),
+                     trips.index.eq(pos.index)]
+        for k, ch in enumerate(trips.ch):
+            wiring.connect(m, channel("trip", k), ch)
+    speeds = units["speeds"]
+    if speeds is not None:
+        m.submodules.speeds = speeds
+        m.d.comb += speeds.strobe.eq(speed_strobe)
+        for k, ch in enumerate(speeds.ch):
+            wiring.connect(m, channel("speed", k), ch)
+
+
+class ServoEngine(wiring.Component):
+    """The datapaths the shared servo's axes take in turn (the loops'
+    :class:`hdl.loops.SharedLoops`, one per loop type; the speed and the torque
+    feedforward's :class:`hdl.feedforward.FeedforwardTerms` and
+    :class:`hdl.feedforward.TorqueSums`; in the serial build the trips'
+    :class:`SharedTrips` and the speed estimates' :class:`hdl.speed.SpeedEstimates`) as a
+    component of their own, with the ports of :func:`servo_engine_signature`: what the
+    co-simulation runs as a model of its own beside the IC without them
+    (``AxisGroup(engine_outside=True)``), which sleeps while its state no longer changes.
+    Joined port for port, the two are the :class:`AxisGroup` with its datapaths inside.
+
+    Parameters
+    ----------
+    plan : AxisPlan
+        The plan of every axis.
+    n : int
+        Number of axes, >= 1.
+    """
+
+    def __init__(self, plan, n):
+        if not isinstance(plan, AxisPlan):
+            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        self.plan = plan
+        self.units = _servo_units(plan, n)
+        super().__init__(servo_engine_signature(plan, n))
+
+    def elaborate(self, platform):
+        m = Module()
+        files = {name: (None, getattr(self, f"{name}_read_index"),
+                        getattr(self, f"{name}_read_en"), getattr(self, name))
+                 for name in filed_ports(self.plan)}
+        _wire_servo_units(
+            m, self.plan, self.units,
+            lambda kind, k: wiring.flipped(getattr(self, f"{kind}_ch{k}")),
+            self.speed_strobe if self.units["speeds"] is not None else None, files)
+        return m
+
+
 class AxisGroup(Elaboratable):
     """``n`` axes of one plan and, for the shared servo, the loop datapaths they take in turn
     (:class:`hdl.loops.SharedLoops`, one per loop type) and the one PWM carrier
@@ -745,41 +891,54 @@ class AxisGroup(Elaboratable):
         Number of axes, >= 1.
     shared : bool
         Shared loop datapaths (True) or a datapath per axis and loop.
+    engine_outside : bool
+        With ``shared``: leave the shared datapaths out (a :class:`ServoEngine` of the
+        same plan outside runs them); the axes then meet them at :attr:`engine_io`, which
+        the owner sets before elaboration to an interface of
+        :func:`servo_engine_signature`, flipped (the IC's ports, for a co-simulation that
+        runs the engine as a model of its own).
     """
 
-    def __init__(self, plan, n, *, shared=True):
+    _LINKS = {"pos": "pos_link", "spd": "spd_link", "cur": "cur_link", "ff": "ff_link",
+              "trq": "trq_link", "trip": "trip_link", "speed": "speed_link"}
+
+    def __init__(self, plan, n, *, shared=True, engine_outside=False):
         if not isinstance(plan, AxisPlan):
             raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        if engine_outside and not shared:
+            raise ValueError("engine_outside needs the shared servo (shared=True)")
         self.plan = plan
         self.shared = bool(shared)
+        self.engine_outside = bool(engine_outside)
         self.axes = [Axis(plan=plan, shared=self.shared) for _ in range(n)]
-        self.engines = {}
         #: The one PWM carrier of the shared servo (None: every axis has its own).
         self.carrier = Carrier(plan=plan.pwm) if self.shared else None
-        if self.shared:
-            loops = {"pos": plan.pos_loop, "spd": plan.spd_loop}
-            if plan.current_loop:
-                loops["cur"] = plan.cur_loop
-            self.engines = {name: SharedLoops(plan=loop, n=n) for name, loop in loops.items()}
+        units = (_servo_units(plan, n) if self.shared and not self.engine_outside else
+                 {"engines": {}, "feedforward": None, "torque": None, "trips": None,
+                  "speeds": None})
+        self._units = units
+        #: The shared loop datapaths by loop name (empty: per axis, or the engine outside).
+        self.engines = units["engines"]
         #: The speed feedforward's and the torque feedforward's datapaths of the shared
-        #: servo (None: per axis).
-        self.feedforward = FeedforwardTerms(plan=plan, n=n) if self.shared else None
-        self.torque = TorqueSums(plan=plan, n=n) if self.shared else None
+        #: servo (None: per axis, or the engine outside).
+        self.feedforward = units["feedforward"]
+        self.torque = units["torque"]
         #: The trips of the serial build's shared servo, judged by one unit (else None:
-        #: every axis judges its own).
-        self.trips = (SharedTrips(n, plan.pos_loop.error_width)
-                      if self.shared and plan.pos_loop.serial else None)
+        #: every axis judges its own, or the engine is outside).
+        self.trips = units["trips"]
         #: The speed estimates of the serial build's shared servo, one subtractor for all
-        #: axes (else None: every axis has its own estimator).
-        self.speeds = (SpeedEstimates(plan=plan.speed_estimator, n=n)
-                       if self.shared and plan.speed_estimator.shared else None)
+        #: axes (else None: every axis has its own estimator, or the engine is outside).
+        self.speeds = units["speeds"]
         #: The serial build's registers of :func:`filed_ports`, each a
         #: :class:`hdl.registers.StoreFile` of every axis's, by port name (else empty): the
         #: bus writes them (:meth:`hdl.bus.RegisterBank.store_in`), the datapaths read
         #: them at the index the position or the loop's datapath takes.
         self.files = {name: StoreFile(shape, n) for name, shape in filed_ports(plan).items()}
+        #: With ``engine_outside``: the engine's ports as the axes meet them (set by the
+        #: owner before elaboration).
+        self.engine_io = None
 
     def elaborate(self, platform):
         m = Module()
@@ -787,56 +946,31 @@ class AxisGroup(Elaboratable):
             m.submodules.carrier = self.carrier
             for axis in self.axes:
                 wiring.connect(m, self.carrier, axis.carrier)
-        for name, engine in self.engines.items():
-            m.submodules[f"{name}_loops"] = engine
-            for k, axis in enumerate(self.axes):
-                wiring.connect(m, getattr(axis, f"{name}_link"), engine.ch[k])
-        if self.feedforward is not None:
-            m.submodules.ff_terms = ff = self.feedforward
-            pos = self.engines["pos"]
-            m.d.comb += [ff.index.eq(pos.index), ff.loop_out.eq(pos.result)]
-            if self.plan.pos_loop.serial:
-                m.d.comb += [ff.take.eq(pos.take), ff.command.eq(pos.setpoint)]
-            for k, axis in enumerate(self.axes):
-                wiring.connect(m, axis.ff_link, ff.ch[k])
-            m.submodules.trq_sums = trq = self.torque
-            spd = self.engines["spd"]
-            m.d.comb += [trq.index.eq(spd.result_index), trq.loop_out.eq(spd.result)]
-            for k, axis in enumerate(self.axes):
-                wiring.connect(m, axis.trq_link, trq.ch[k])
-        if self.files:
-            # Each read at the index its datapath takes, in the cycle it takes the axis: the
-            # gains and the trip limit there to be used in the cycle after (with the error),
-            # the trips' times in that cycle, for the judgement in the next (SharedTrips).
-            pos, spd = self.engines["pos"], self.engines["spd"]
-            readers = {"kp_pos": (pos, pos.take, pos.kp), "kp_spd": (spd, spd.take, spd.kp),
-                       "ki_spd": (spd, spd.take, spd.ki),
-                       "ff_gain": (pos, pos.take, self.feedforward.gain),
-                       "ferr_limit": (pos, pos.take, self.trips.limit),
-                       "ferr_time": (pos, pos.error_valid, self.trips.ferr_time),
-                       "stall_time": (pos, pos.error_valid, self.trips.stall_time)}
-            if "cur" in self.engines:
-                cur = self.engines["cur"]
-                readers.update(kp_cur=(cur, cur.take, cur.kp), ki_cur=(cur, cur.take, cur.ki))
+        if self.shared and not self.engine_outside:
+            _wire_servo_units(
+                m, self.plan, self._units,
+                lambda kind, k: getattr(self.axes[k], self._LINKS[kind]),
+                # Strobed by the axes' common speed tick (axis 0's port: the IC drives
+                # every axis's from its one loop timer).
+                self.axes[0].speed_tick,
+                {name: (file, file.read_index, file.read_en, file.data)
+                 for name, file in self.files.items()})
+        elif self.shared:
+            io = self.engine_io
+            if io is None:
+                raise ValueError("AxisGroup(engine_outside=True) needs its engine_io set "
+                                 "before elaboration")
+            for kind, link in self._LINKS.items():
+                for k, axis in enumerate(self.axes):
+                    if f"{kind}_ch{k}" in io.signature.members:
+                        wiring.connect(m, getattr(axis, link), getattr(io, f"{kind}_ch{k}"))
+            if "speed_strobe" in io.signature.members:
+                m.d.comb += io.speed_strobe.eq(self.axes[0].speed_tick)
             for name, file in self.files.items():
-                engine, when, port = readers[name]
                 m.submodules[f"{name}_file"] = file
-                m.d.comb += [file.read_index.eq(engine.index), file.read_en.eq(when),
-                             port.eq(file.data)]
-        if self.trips is not None:
-            m.submodules.trips = trips = self.trips
-            pos = self.engines["pos"]
-            m.d.comb += [trips.error.eq(pos.error), trips.error_valid.eq(pos.error_valid),
-                         trips.index.eq(pos.index)]
-            for k, axis in enumerate(self.axes):
-                wiring.connect(m, axis.trip_link, trips.ch[k])
-        if self.speeds is not None:
-            # Strobed by the axes' common speed tick (axis 0's port: the IC drives every
-            # axis's from its one loop timer).
-            m.submodules.speeds = speeds = self.speeds
-            m.d.comb += speeds.strobe.eq(self.axes[0].speed_tick)
-            for k, axis in enumerate(self.axes):
-                wiring.connect(m, axis.speed_link, speeds.ch[k])
+                m.d.comb += [file.read_index.eq(getattr(io, f"{name}_read_index")),
+                             file.read_en.eq(getattr(io, f"{name}_read_en")),
+                             getattr(io, name).eq(file.data)]
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
         return m

@@ -11,7 +11,7 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ, MAX_AXES
 from description.robot import POSE_NAMES
 
-from .axis import AxisGroup
+from .axis import AxisGroup, servo_engine_signature
 from .bus import RegisterBank, avalon_signature
 from .ik import IKPlan, ik_signature
 from .ik_folded import ik_unit
@@ -49,9 +49,10 @@ class _ICLogic(Planned):
     :class:`MotionICWithoutIK`; the plan's facts (``n_axes``, ``clk_freq``, ``regmap``...)
     read as the IC's own."""
 
-    def _build_parts(self, plan):
+    def _build_parts(self, plan, *, engine_outside=False):
         self._plan = plan
-        self._servo = AxisGroup(plan.axis, plan.n_axes, shared=plan.servo == "shared")
+        self._servo = AxisGroup(plan.axis, plan.n_axes, shared=plan.servo == "shared",
+                                engine_outside=engine_outside)
         self._axes = self._servo.axes
         self._engines = self._servo.engines
         self._timer = LoopTimer(plan=plan.timer)
@@ -401,19 +402,33 @@ class MotionICWithoutIK(_ICLogic, wiring.Component):
     (``ik__start`` out, ``ik__busy`` in, ...). Connected port for port to
     ``IK(plan.robot, **plan.ik_options)``, it is ``MotionIC(plan=plan)``.
 
+    With ``engine_outside`` the shared servo's datapaths are left out as well, and port
+    ``engine`` has the ports of their :class:`hdl.axis.ServoEngine` flipped: connected port
+    for port to ``ServoEngine(plan.axis, plan.n_axes)`` too, it is ``MotionIC(plan=plan)``.
+
     Parameters
     ----------
     plan : ICPlan
-        A plan with a robot (an IK unit).
+        A plan with a robot (an IK unit), and with the shared servo for ``engine_outside``.
+    engine_outside : bool
+        Leave the servo engine out too.
     """
 
-    def __init__(self, plan):
+    def __init__(self, plan, *, engine_outside=False):
         if not isinstance(plan, ICPlan) or not plan.has_ik:
             raise ValueError(f"plan must be an ICPlan with an IK unit, not {plan!r}")
-        self._build_parts(plan)
+        if engine_outside and plan.servo != "shared":
+            raise ValueError(f"engine_outside needs the shared servo, not servo="
+                             f"{plan.servo!r}")
+        self._build_parts(plan, engine_outside=engine_outside)
         self._ik = None
         ik_plan = IKPlan(plan.robot, **plan.ik_options)
-        super().__init__({**_ports(plan), "ik": In(ik_signature(ik_plan))})
+        ports = {**_ports(plan), "ik": In(ik_signature(ik_plan))}
+        if engine_outside:
+            ports["engine"] = In(servo_engine_signature(plan.axis, plan.n_axes))
+        super().__init__(ports)
+        if engine_outside:
+            self._servo.engine_io = wiring.flipped(self.engine)
 
     def elaborate(self, platform):
         return self._elaborate(self, self.ik)

@@ -2,7 +2,8 @@
 (``harness.cpp``) compiled into one library, cached, optionally profile-guided.
 
 An IC with an IK unit is compiled as two models, the IC without the unit and the unit,
-which the harness joins port for port (see :mod:`cosim.engines.verilator`).
+which the harness joins port for port (see :mod:`cosim.engines.verilator`); with the
+shared servo, its datapaths (:class:`hdl.axis.ServoEngine`) are a third.
 
 Builds are cached in ``<cache>/verilator/<key>/`` (``<cache>`` from
 :func:`cosim.engines.base.cache_root`), where ``key`` hashes the Verilog text, the harness
@@ -36,6 +37,7 @@ from cosim import toolchain
 from description.plan import ICPlan
 from hdl.bus import PLAIN_READ
 from hdl.ik_folded import ik_unit
+from hdl.axis import ServoEngine
 from hdl.top import MotionIC, MotionICWithoutIK
 from hdl.verilog import Design, convert_with_header
 
@@ -50,6 +52,9 @@ __all__ = ["build", "check_tools", "OPT_LEVELS", "TOP", "TIME_PER_SECOND"]
 TOP = "motion_ic"
 #: Module name of the IK unit when it is built as a model of its own.
 IK_TOP = "motion_ic_ik"
+#: Module name of the shared servo's datapaths (:class:`hdl.axis.ServoEngine`) when they
+#: are built as a model of their own.
+ENGINE_TOP = "motion_ic_engine"
 #: Compiler optimisation levels the model may be built with (the first is the default: the
 #: faster of the two on this design, see benchmarks/bench_engines.py).
 OPT_LEVELS = ("-O3", "-Os")
@@ -95,6 +100,20 @@ def _ik_wiring(ik):
     members = ik.signature.members
     inputs = [name for name, member in members.items() if member.flow == In]
     outputs = [name for name, member in members.items() if member.flow == Out]
+    return inputs, outputs
+
+
+def _cxx_name(path):
+    """The C++ member of the Verilated model for the port at ``path`` of a component's
+    signature: Amaranth joins the path with ``__``, which Verilator escapes as ``___05F``."""
+    return "___05F".join(str(part) for part in path)
+
+
+def _unit_wiring(unit):
+    """A component's flattened port names as C++ members, as (inputs, outputs) of the unit."""
+    inputs, outputs = [], []
+    for path, member, _ in unit.signature.flatten(unit):
+        (inputs if member.flow == In else outputs).append(_cxx_name(path))
     return inputs, outputs
 
 
@@ -163,7 +182,7 @@ def _verilog(name, make, plan, cache_dir):
     return text
 
 
-def _build_plan(ic, *, trace, opt, split_ik=True, cache_dir=None):
+def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, cache_dir=None):
     """Everything a build depends on: the Verilog text of each model (``{module: text}``)
     and the commands' flags.
 
@@ -171,17 +190,21 @@ def _build_plan(ic, *, trace, opt, split_ik=True, cache_dir=None):
     (then converted as it is when it is built whole). An IC with an IK unit is built as two
     models from its plan, the IC without the unit (:class:`hdl.top.MotionICWithoutIK`) and
     the unit, which the harness evaluates only while it is not at rest (see
-    ``harness.cpp``); a ``--trace`` build keeps the IC whole, so that its waveforms hold
-    the unit too.
+    ``harness.cpp``); with the shared servo (and ``split_engine``) its datapaths
+    (:class:`hdl.axis.ServoEngine`) are a third model, which the harness evaluates likewise.
+    A ``--trace`` build keeps the IC whole, so that its waveforms hold the unit too.
     """
     if opt not in OPT_LEVELS:
         raise ValueError(f"opt must be one of {OPT_LEVELS}, not {opt!r}")
     plan = ic if isinstance(ic, ICPlan) else ic.plan
     split = split_ik and plan.has_ik and not trace
+    engine_outside = split and split_engine and plan.servo == "shared"
     if split:
-        sources = {TOP: _verilog(f"{TOP}_without_ik",
-                                 lambda: Design(TOP, MotionICWithoutIK(plan), plan.parameters),
-                                 plan, cache_dir)}
+        sources = {TOP: _verilog(
+            f"{TOP}_without_ik" + ("_engine" if engine_outside else ""),
+            lambda: Design(TOP, MotionICWithoutIK(plan, engine_outside=engine_outside),
+                           plan.parameters),
+            plan, cache_dir)}
     elif isinstance(ic, MotionIC):
         # An IC given as it is: converted as it is, not cached by its plan.
         sources = {TOP: convert_with_header(Design(TOP, ic, plan.parameters), command=_COMMAND)}
@@ -198,13 +221,24 @@ def _build_plan(ic, *, trace, opt, split_ik=True, cache_dir=None):
         ik_flags = ["-DMIC_IK=1",
                     "-DMIC_IK_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
                     "-DMIC_IK_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
+    engine_flags = ["-DMIC_ENGINE=0"]
+    if engine_outside:
+        engine = ServoEngine(plan.axis, plan.n_axes)
+        engine._MustUse__silence = True   # as the IK unit's
+        sources[ENGINE_TOP] = _verilog(ENGINE_TOP,
+                                       lambda: Design(ENGINE_TOP, engine, plan.parameters),
+                                       plan, cache_dir)
+        inputs, outputs = _unit_wiring(engine)
+        engine_flags = ["-DMIC_ENGINE=1",
+                        "-DMIC_ENGINE_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
+                        "-DMIC_ENGINE_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
     verilator_flags = [*_VERILATOR_FLAGS, *(["--trace"] if trace else []),
                        *toolchain.VERILATOR_MAKEFLAGS,
                        "-MAKEFLAGS", f"OPT_FAST={opt} OPT_GLOBAL={opt}",
                        "-CFLAGS", "-fPIC"]
     harness_flags = [opt, "-std=c++17", "-fPIC", "-shared",
                      f"-DMIC_N_AXES={plan.n_axes}", f"-DMIC_CURRENT={int(plan.current_loop)}",
-                     f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags,
+                     f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags, *engine_flags,
                      f"-DMIC_TRACE={int(trace)}", f"-DVM_TRACE={int(trace)}"]
     # The model's static libraries stay private to this library, so two designs loaded in
     # one process never resolve each other's Verilated symbols.
@@ -212,7 +246,8 @@ def _build_plan(ic, *, trace, opt, split_ik=True, cache_dir=None):
     return sources, verilator_flags, harness_flags, link_flags
 
 
-def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, cache_dir=None):
+def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, split_engine=True,
+          cache_dir=None):
     """The compiled library of ``ic``, from the cache or built now.
 
     Parameters
@@ -232,6 +267,10 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, cach
     split_ik : bool
         Build the IK unit as a model of its own (see the module docstring); False keeps the
         IC whole, as a trace build does.
+    split_engine : bool
+        With ``split_ik`` and the shared servo, build the servo's datapaths
+        (:class:`hdl.axis.ServoEngine`) as a model of their own too; False keeps them in
+        the IC's model.
     cache_dir : path or None
         Cache root (default :func:`cosim.engines.base.cache_root`).
 
@@ -251,7 +290,8 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, cach
     # The profile flags are gcc's: another compiler builds without a profile.
     pgo = train is not None and not trace and _gcc_version(cxx.path) >= (10,)
     sources, verilator_flags, harness_flags, link_flags = _build_plan(
-        ic, trace=trace, opt=opt, split_ik=split_ik, cache_dir=cache_dir)
+        ic, trace=trace, opt=opt, split_ik=split_ik, split_engine=split_engine,
+        cache_dir=cache_dir)
     key_source = json.dumps({
         "verilog": sources, "config": _CONFIG, "harness": _HARNESS.read_text(),
         "verilator_flags": verilator_flags, "harness_flags": harness_flags,

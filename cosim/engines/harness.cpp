@@ -14,6 +14,10 @@
 //   MIC_IK       1 when the IK unit is a model of its own (Vmotion_ic_ik), joined here to
 //                the IC's `ik__*` ports; then MIC_IK_INPUTS(X) and MIC_IK_OUTPUTS(X) list
 //                the unit's input and output port names as X(name) X(name)...
+//   MIC_ENGINE   1 when the shared servo's datapaths (hdl.axis.ServoEngine) are a model of
+//                their own (Vmotion_ic_engine), joined to the IC's `engine__*` ports as the
+//                IK unit is to its `ik__*` ports; MIC_ENGINE_INPUTS(X), MIC_ENGINE_OUTPUTS(X)
+//                list their ports as C++ members
 //
 // The IK unit as a model of its own: an idle unit is a large block of logic whose state no
 // longer changes, and evaluating it every cycle doubles the cost of a cycle. Every unit port
@@ -24,6 +28,11 @@
 // asleep when a whole cycle left its state (every byte of the model) as it was with its
 // inputs unchanged: the state is then a fixed point, and every further cycle with the same
 // inputs would leave it as it is. A change of any input wakes it. So skipping it is exact.
+// The servo engine is such a unit too: its datapaths run a few hundred cycles after each
+// loop tick, and in between only a new position or command on its inputs wakes it, for the
+// cycle that takes it in and the one that finds its state unchanged. The clk = 0 phase
+// evaluates the IC and the awake units in turn until no port changes, so that a port that
+// follows another within the cycle is exact too.
 //
 // The IC's clk = 0 eval is skipped as well when no input of the IC changed since its last
 // eval: the design has no logic on the falling edge and none that reads the clock as a
@@ -60,6 +69,11 @@ void Vmotion_ic___024root___eval(Vmotion_ic___024root* vlSelf);
 #include "Vmotion_ic_ik___024root.h"
 void Vmotion_ic_ik___024root___eval(Vmotion_ic_ik___024root* vlSelf);
 #endif
+#if MIC_ENGINE
+#include "Vmotion_ic_engine.h"
+#include "Vmotion_ic_engine___024root.h"
+void Vmotion_ic_engine___024root___eval(Vmotion_ic_engine___024root* vlSelf);
+#endif
 #if MIC_TRACE
 #include "verilated_vcd_c.h"
 #endif
@@ -70,6 +84,7 @@ void Vmotion_ic_ik___024root___eval(Vmotion_ic_ik___024root* vlSelf);
 // underscore of those names in its C++ members.
 #define BUS(member) bus___05F##member
 #define IK_PORT(member) ik___05F##member
+#define ENGINE_PORT(member) engine___05F##member
 
 namespace {
 
@@ -110,50 +125,50 @@ inline bool copy_port(T& dst, const U& src) {
     return true;
 }
 
-#if MIC_IK
-// The IK unit's model and its sleep (see the top of this file).
-struct IKUnit {
-    Vmotion_ic_ik model;
+// A model of its own joined to the IC port for port, and its sleep (see the top of this
+// file): `Take` copies the unit's inputs from the IC, `Give` the unit's outputs to the IC,
+// each true when a port changed.
+template <typename Model, typename Root, void (*Eval)(Root*), bool (*Take)(Model&, Vmotion_ic&),
+          bool (*Give)(Vmotion_ic&, Model&)>
+struct Unit {
+    Model model;
     bool awake = true;
     int64_t edges = 0;                 // edges evaluated since construction
     std::vector<unsigned char> last;   // the state after the previous edge
 
-    explicit IKUnit(VerilatedContext* context)
-        : model{context}, last(sizeof(*model.rootp)) {
+    explicit Unit(VerilatedContext* context) : model{context}, last(sizeof(*model.rootp)) {
         model.clk = 0;
         model.eval();   // the first through the public API: it initialises the model
     }
 
+    void eval() {
+#if MIC_TRACE
+        model.eval();
+#else
+        Eval(model.rootp);
+#endif
+    }
+
     // Inputs from the IC; wakes the unit when one changed.
     void take(Vmotion_ic& ic) {
-        bool changed = false;
-#define MIC_TAKE(name) changed |= copy_port(model.name, ic.IK_PORT(name));
-        MIC_IK_INPUTS(MIC_TAKE)
-#undef MIC_TAKE
-        if (changed) awake = true;
+        if (Take(model, ic)) awake = true;
     }
 
     // Outputs to the IC; true when one changed.
-    bool give(Vmotion_ic& ic) {
-        bool changed = false;
-#define MIC_GIVE(name) changed |= copy_port(ic.IK_PORT(name), model.name);
-        MIC_IK_OUTPUTS(MIC_GIVE)
-#undef MIC_GIVE
-        return changed;
-    }
+    bool give(Vmotion_ic& ic) { return Give(ic, model); }
 
     void settle(Vmotion_ic& ic) {
         take(ic);
         if (!awake) return;
         model.clk = 0;
-        MIC_EVAL(model, Vmotion_ic_ik___024root);
+        eval();
     }
 
-    // True when an output, an input of the IC, changed.
+    // The rising edge; true when an output, an input of the IC, changed.
     bool edge(Vmotion_ic& ic) {
         if (!awake) return false;
         model.clk = 1;
-        MIC_EVAL(model, Vmotion_ic_ik___024root);
+        eval();
         ++edges;
         const unsigned char* now = reinterpret_cast<const unsigned char*>(model.rootp);
         if (std::memcmp(last.data(), now, last.size()) == 0) {
@@ -163,7 +178,53 @@ struct IKUnit {
         }
         return give(ic);
     }
+
+    void reset(bool high) {
+        model.rst = high;
+        awake = true;
+    }
 };
+
+#if MIC_IK
+inline bool ik_take(Vmotion_ic_ik& unit, Vmotion_ic& ic) {
+    bool changed = false;
+#define MIC_TAKE(name) changed |= copy_port(unit.name, ic.IK_PORT(name));
+    MIC_IK_INPUTS(MIC_TAKE)
+#undef MIC_TAKE
+    return changed;
+}
+
+inline bool ik_give(Vmotion_ic& ic, Vmotion_ic_ik& unit) {
+    bool changed = false;
+#define MIC_GIVE(name) changed |= copy_port(ic.IK_PORT(name), unit.name);
+    MIC_IK_OUTPUTS(MIC_GIVE)
+#undef MIC_GIVE
+    return changed;
+}
+
+using IKUnit = Unit<Vmotion_ic_ik, Vmotion_ic_ik___024root, Vmotion_ic_ik___024root___eval,
+                    ik_take, ik_give>;
+#endif
+
+#if MIC_ENGINE
+inline bool engine_take(Vmotion_ic_engine& unit, Vmotion_ic& ic) {
+    bool changed = false;
+#define MIC_TAKE(name) changed |= copy_port(unit.name, ic.ENGINE_PORT(name));
+    MIC_ENGINE_INPUTS(MIC_TAKE)
+#undef MIC_TAKE
+    return changed;
+}
+
+inline bool engine_give(Vmotion_ic& ic, Vmotion_ic_engine& unit) {
+    bool changed = false;
+#define MIC_GIVE(name) changed |= copy_port(ic.ENGINE_PORT(name), unit.name);
+    MIC_ENGINE_OUTPUTS(MIC_GIVE)
+#undef MIC_GIVE
+    return changed;
+}
+
+using EngineUnit = Unit<Vmotion_ic_engine, Vmotion_ic_engine___024root,
+                        Vmotion_ic_engine___024root___eval, engine_take, engine_give>;
 #endif
 
 // Tracing must be allowed before the model is built on the context. A model with public
@@ -185,6 +246,9 @@ struct Harness {
 #if MIC_IK
     IKUnit ik{&context};
 #endif
+#if MIC_ENGINE
+    EngineUnit engine{&context};
+#endif
 #if MIC_TRACE
     VerilatedVcdC* vcd = nullptr;
 #endif
@@ -203,9 +267,30 @@ struct Harness {
         std::memset(counts, 0, sizeof(counts));
         model.clk = 0;
         model.eval();
+        settle_units();
+    }
+
+    // The units' clk = 0 phase: each takes its inputs from the IC and, awake, is evaluated;
+    // while an output of one changes an input of the IC, the IC is evaluated again and the
+    // units take from it again.
+    void settle_units() {
+#if MIC_IK || MIC_ENGINE
+        for (int pass = 0;; ++pass) {
+            bool changed = false;
 #if MIC_IK
-        ik.settle(model);
-        if (ik.give(model)) model.eval();
+            ik.settle(model);
+            changed |= ik.awake && ik.give(model);
+#endif
+#if MIC_ENGINE
+            engine.settle(model);
+            changed |= engine.awake && engine.give(model);
+#endif
+            if (!changed) break;
+            if (pass == kSettlePasses) {
+                VL_FATAL_MT(__FILE__, __LINE__, "", "IC and its units do not settle");
+            }
+            model.eval();
+        }
 #endif
     }
 
@@ -233,18 +318,7 @@ struct Harness {
         } else {
             MIC_CLOCK_WAS_LOW(model.rootp);
         }
-#if MIC_IK
-        // The unit's outputs are registers, so its clk = 0 eval leaves them as they were;
-        // were one to follow its inputs, the IC is evaluated again with it.
-        ik.settle(model);
-        for (int pass = 0; ik.awake && ik.give(model); ++pass) {
-            if (pass == kSettlePasses) {
-                VL_FATAL_MT(__FILE__, __LINE__, "", "IC and IK unit do not settle");
-            }
-            model.eval();
-            ik.settle(model);
-        }
-#endif
+        settle_units();
         dump(2 * edges * half_period);
         const uint32_t now = model.gates;
         if (now != gates) {
@@ -259,6 +333,9 @@ struct Harness {
         MIC_EVAL(model, Vmotion_ic___024root);
 #if MIC_IK
         if (ik.edge(model)) inputs_changed = true;
+#endif
+#if MIC_ENGINE
+        if (engine.edge(model)) inputs_changed = true;
 #endif
         dump((2 * edges + 1) * half_period);
         ++edges;
@@ -302,6 +379,9 @@ MIC_API void mic_destroy(void* handle) {
 #if MIC_IK
     h->ik.model.final();
 #endif
+#if MIC_ENGINE
+    h->engine.model.final();
+#endif
     delete h;
     Verilated::threadContextp(nullptr);   // not left pointing at the context just deleted
 }
@@ -313,6 +393,17 @@ MIC_API int64_t mic_cycle(void* handle) { return static_cast<Harness*>(handle)->
 MIC_API int64_t mic_ik_edges(void* handle) {
 #if MIC_IK
     return static_cast<Harness*>(handle)->ik.edges;
+#else
+    (void)handle;
+    return -1;
+#endif
+}
+
+// Clock edges the servo engine's own model was evaluated at since construction (-1: the
+// engine is inside the IC's model, or the IC has none).
+MIC_API int64_t mic_engine_edges(void* handle) {
+#if MIC_ENGINE
+    return static_cast<Harness*>(handle)->engine.edges;
 #else
     (void)handle;
     return -1;
@@ -335,15 +426,19 @@ MIC_API void mic_reset(void* handle, int cycles) {
     h->model.rst = 1;
     h->inputs_changed = true;
 #if MIC_IK
-    h->ik.model.rst = 1;
-    h->ik.awake = true;
+    h->ik.reset(true);
+#endif
+#if MIC_ENGINE
+    h->engine.reset(true);
 #endif
     for (int i = 0; i < cycles; ++i) h->step();
     h->model.rst = 0;
     h->inputs_changed = true;
 #if MIC_IK
-    h->ik.model.rst = 0;
-    h->ik.awake = true;
+    h->ik.reset(false);
+#endif
+#if MIC_ENGINE
+    h->engine.reset(false);
 #endif
     h->cycle = 0;
     h->since = 0;

@@ -11,7 +11,9 @@ An IC with an IK unit is compiled as two models joined by the harness port for p
 without the unit, and the unit, which is evaluated only while its state still changes. An
 idle unit is about as much logic as the five axes, so this nearly halves the cost of a cycle;
 the outputs are those of the whole IC to the bit (the harness explains why; the engine tests
-compare the two engines on IK sessions).
+compare the two engines on IK sessions). With the shared servo its datapaths
+(:class:`hdl.axis.ServoEngine`), idle between the loop ticks, are a third model that sleeps
+likewise.
 
 The library is built and cached by :func:`cosim.engines.build.build`, profile-guided by
 default; the engine tests run on these builds.
@@ -52,6 +54,7 @@ _SIGNATURES = {
     "mic_destroy": ([_VOID], None),
     "mic_cycle": ([_VOID], ctypes.c_int64),
     "mic_ik_edges": ([_VOID], ctypes.c_int64),
+    "mic_engine_edges": ([_VOID], ctypes.c_int64),
     "mic_reset": ([_VOID, ctypes.c_int], None),
     "mic_run": ([_VOID, ctypes.c_int64, ctypes.c_int64, _VOID, _VOID], ctypes.c_int64),
     "mic_bus_write": ([_VOID, ctypes.c_uint32, ctypes.c_uint32], None),
@@ -104,6 +107,10 @@ class VerilatorEngine(Engine):
     split_ik : bool
         Run the IK unit as a model of its own that sleeps at rest (default; see
         :func:`~.build.build`).
+    split_engine : bool
+        With ``split_ik`` and the shared servo: run the servo's datapaths
+        (:class:`hdl.axis.ServoEngine`) as a model of their own that sleeps between loop
+        ticks (default).
 
     Raises
     ------
@@ -116,14 +123,15 @@ class VerilatorEngine(Engine):
     name = "verilator"
 
     def __init__(self, ic, *, vcd=None, cache_dir=None, opt=OPT_LEVELS[0], pgo=None,
-                 split_ik=True, _library=None):
+                 split_ik=True, split_engine=True, _library=None):
         super().__init__(ic, vcd=vcd, cache_dir=cache_dir)
         if pgo is None:
             pgo = pgo_default()
         self._trace = vcd is not None and vcd is not False
         self._library_path = _library or build(ic, trace=self._trace, opt=opt,
                                                train=_train if pgo else None,
-                                               split_ik=split_ik, cache_dir=self._cache_dir)
+                                               split_ik=split_ik, split_engine=split_engine,
+                                               cache_dir=self._cache_dir)
         self._lib = _load(self._library_path)
         built = (self._lib.mic_n_axes(), bool(self._lib.mic_has_current()),
                  bool(self._lib.mic_has_trace()))
@@ -160,6 +168,14 @@ class VerilatorEngine(Engine):
         (it sleeps while at rest), or None when the unit is inside the IC's model (a
         ``--trace`` build) or the IC has none."""
         edges = self._lib.mic_ik_edges(self._handle)
+        return None if edges < 0 else edges
+
+    @property
+    def engine_edges(self):
+        """Clock edges at which the servo engine's own model was evaluated since
+        construction (it sleeps between its loops' evaluations while its inputs hold), or
+        None when the engine is inside the IC's model or the IC has none."""
+        edges = self._lib.mic_engine_edges(self._handle)
         return None if edges < 0 else edges
 
     def _reset(self):

@@ -259,6 +259,29 @@ def test_sleeping_ik_unit_equals_the_whole_ic():
     assert_same_results(ops, results)
 
 
+@pytest.mark.parametrize("current_loop", [False, True])
+def test_sleeping_servo_engine_equals_the_whole_ic(current_loop):
+    """The shared servo's datapaths as a model of their own (with the IK unit's) against the
+    IC with them inside, both by Verilator: random sessions with fast loop ticks, in every
+    mode, with IK requests between them. The engine slept through most of the cycles and
+    was woken at every tick."""
+    ic = MotionIC(robot="rvm1", speed_log2=SMALL_SPEED_LOG2, current_loop=current_loop)
+    rng = np.random.default_rng(13 + current_loop)
+    ops = []
+    for _ in range(3):
+        ops += random_script(ic, rng, quanta=12)
+        ops += ik_session(ic, rng, requests=2)
+    with verilator_or_skip(ic) as split, \
+            verilator_or_skip(ic, split_engine=False) as whole:
+        results = {"split": play(split, ops)[0], "whole": play(whole, ops)[0]}
+        assert whole.engine_edges is None
+        edges, cycles = split.engine_edges, split.cycle
+    assert_same_results(ops, results)
+    ticks = cycles >> SMALL_SPEED_LOG2
+    assert ticks > 10
+    assert ticks * ic.loop_engines["spd"].worst_latency < edges < cycles / 2
+
+
 def current_loop_session(ic, rng):
     """Reads and counts of a session in which every axis runs the current loop on random
     current samples, one sample per quantum, on both engines."""
