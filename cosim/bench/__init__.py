@@ -14,9 +14,10 @@ Figures (clock cycles per wall-clock second, the RV-M1 IC with its IK unit):
   ticks of the firmware, ~10^5 cycles; ``amaranth_quantum``: the engine alone on the
   quanta of the ``quantum`` figure, for comparison;
 * ``plant_us_per_step``: one step of the plant (:mod:`cosim.bench.plant`);
-* with ``instructions``, ``eval_instructions_per_cycle``: the compiled model's instructions
-  per cycle, counted by valgrind (:mod:`cosim.bench.instructions`): unlike the rates, a
-  figure the machine's load and clock do not move.
+* with ``instructions``, ``eval_instructions_per_cycle`` and ``run_instructions_per_cycle``:
+  the compiled IC model's and the harness's whole clock loop's instructions per cycle,
+  counted by valgrind (:mod:`cosim.bench.instructions`): unlike the rates, figures the
+  machine's load and clock do not move.
 
 Every benchmark lives in this package: :mod:`cosim.bench.engines` (the engines on the
 stepping workload of :mod:`cosim.engines.workload`), :mod:`cosim.bench.plant` (the plant's
@@ -99,8 +100,9 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
     wall time per simulated second grows with the clock. With ``compare_servo`` the IC with
     one servo datapath per axis free-runs in the same rounds as the compiled figures
     (``per_axis_servo_free_run_cycles_per_s``, ``free_run_vs_per_axis_servo``). With
-    ``instructions``, ``eval_instructions_per_cycle``: valgrind's count of the instructions
-    the compiled model executes per cycle on the free-running workload
+    ``instructions``, ``eval_instructions_per_cycle`` and ``run_instructions_per_cycle``:
+    valgrind's count of the instructions the compiled IC model, and the harness's whole
+    clock loop, execute per cycle on the free-running workload
     (:mod:`cosim.bench.instructions`), which the machine's load does not move."""
     # cocotb imports cosim.bench.cocotb inside the simulator, which imports this package
     # first: the engines and the plant (Pinocchio, numba) are loaded only here, where the
@@ -168,6 +170,7 @@ def run_bench(*, seconds=3.0, window_s=0.05, cocotb_cycles=20000,
         out["cocotb_icarus_unavailable"] = icarus_reason
     if instructions:
         from .instructions import eval_instructions_per_cycle
-        out["eval_instructions_per_cycle"] = eval_instructions_per_cycle(
-            robot="rvm1", clk_freq=ic.clk_freq)["eval_instructions_per_cycle"]
+        counted = eval_instructions_per_cycle(robot="rvm1", clk_freq=ic.clk_freq)
+        out["eval_instructions_per_cycle"] = counted["eval_instructions_per_cycle"]
+        out["run_instructions_per_cycle"] = counted["run_instructions_per_cycle"]
     return out

@@ -6,8 +6,11 @@ The model free-runs the benchmarks' workload (:func:`cosim.engines.workload.conf
 two run lengths in two processes under ``valgrind --tool=callgrind``; the difference of the
 instructions counted inside the IC model's ``eval`` (inclusive of what it calls), divided by
 the difference of the cycles, is the count per cycle: construction, reset, configuration
-and the interpreter's start cancel out. A build with the IK unit as a model of its own
-counts the IC's model alone (the unit sleeps at rest: :mod:`cosim.engines.verilator`).
+and the interpreter's start cancel out. A build with the IK unit and the servo engine as
+models of their own counts the IC's model alone there (they sleep while idle:
+:mod:`cosim.engines.verilator`); ``run_instructions_per_cycle`` counts, the same way, the
+harness's whole clock loop (``run_cycles`` in ``cosim/engines/harness.cpp``): every
+model's evals, their joins and the leg-state counts.
 
     python -m cosim.bench.instructions [--robot rvm1] [--clock-mhz 50]
 
@@ -34,6 +37,8 @@ CYCLES = (100_000, 300_000)
 _COUNTED = Path(__file__).with_name("_counted_run.py")
 #: The IC model's eval as callgrind_annotate names it (``V<top>___024root___eval``).
 _EVAL = re.compile(r"^\s*([\d,]+)\s.*\bVmotion_ic___024root___eval\(Vmotion_ic___024root\*\)")
+#: The harness's clock loop, a function of its own (``Harness::run_cycles``).
+_RUN = re.compile(r"^\s*([\d,]+)\s.*\bHarness::run_cycles\(")
 
 
 def check_tools():
@@ -55,12 +60,13 @@ def _plan(robot, n_axes, clk_freq):
     return ICPlan.build(n_axes, clk_freq=clock)
 
 
-def _eval_instructions(annotated):
-    """The largest inclusive count of the IC model's eval in callgrind_annotate's output."""
-    counts = [int(m.group(1).replace(",", "")) for m in map(_EVAL.match, annotated.splitlines())
-              if m]
+def _inclusive(annotated, pattern, what):
+    """The largest inclusive count of the function ``pattern`` matches in
+    callgrind_annotate's output."""
+    counts = [int(m.group(1).replace(",", ""))
+              for m in map(pattern.match, annotated.splitlines()) if m]
     if not counts:
-        raise EngineUnavailable("callgrind_annotate listed no eval of the IC's model")
+        raise EngineUnavailable(f"callgrind_annotate listed no {what}")
     return max(counts)
 
 
@@ -82,7 +88,8 @@ def eval_instructions_per_cycle(*, robot="rvm1", n_axes=None, clk_freq=None, cyc
     -------
     dict
         ``eval_instructions_per_cycle`` and the ``instructions`` counted in each run
-        (``{cycles: count}``).
+        (``{cycles: count}``); ``run_instructions_per_cycle`` and ``run_instructions``,
+        the same for the harness's whole clock loop.
 
     Raises
     ------
@@ -116,7 +123,7 @@ def eval_instructions_per_cycle(*, robot="rvm1", n_axes=None, clk_freq=None, cyc
         library = str(engine.library)
     spec = {"library": library, "half_period": round(TIME_PER_SECOND / (2 * plan.clk_freq)),
             "reset_cycles": RESET_CYCLES, "writes": writes}
-    counts = {}
+    counts, runs = {}, {}
     with tempfile.TemporaryDirectory(prefix="motion-ic-callgrind-") as tmp:
         for n in cycles:
             out = Path(tmp) / f"callgrind.{n}"
@@ -129,9 +136,12 @@ def eval_instructions_per_cycle(*, robot="rvm1", n_axes=None, clk_freq=None, cyc
                                         f"{result.returncode}):\n{result.stderr[-2000:]}")
             annotated = subprocess.run([annotate, "--inclusive=yes", "--threshold=100", str(out)],
                                        capture_output=True, text=True, check=True).stdout
-            counts[n] = _eval_instructions(annotated)
+            counts[n] = _inclusive(annotated, _EVAL, "eval of the IC's model")
+            runs[n] = _inclusive(annotated, _RUN, "clock loop of the harness")
     per_cycle = (counts[long] - counts[short]) / (long - short)
-    return {"eval_instructions_per_cycle": round(per_cycle, 1), "instructions": counts}
+    run_per_cycle = (runs[long] - runs[short]) / (long - short)
+    return {"eval_instructions_per_cycle": round(per_cycle, 1), "instructions": counts,
+            "run_instructions_per_cycle": round(run_per_cycle, 1), "run_instructions": runs}
 
 
 def main(argv=None):

@@ -348,6 +348,28 @@ struct Harness {
         edge();
     }
 
+    // The clock loop up to cycle `end`, with the edges [edges, last) (see mic_run). A
+    // function of its own, so that an instruction count can name it
+    // (cosim.bench.instructions).
+    __attribute__((noinline)) void run_cycles(int64_t end, const Edge* edges,
+                                              const Edge* const last) {
+        for (;;) {
+            if (edges != last && edges->cycle <= cycle) {
+                do {
+                    const uint8_t bit = static_cast<uint8_t>(1u << edges->axis);
+                    for (int pin = 0; pin < 3; ++pin) {
+                        if ((edges->pins >> pin) & 1) pins[pin] |= bit;
+                        else pins[pin] &= static_cast<uint8_t>(~bit);
+                    }
+                    ++edges;
+                } while (edges != last && edges->cycle <= cycle);
+                apply_pins();
+            }
+            if (cycle == end) break;
+            step();
+        }
+    }
+
     void apply_pins() {
         model.enc_a = pins[0];
         model.enc_b = pins[1];
@@ -463,22 +485,7 @@ MIC_API int64_t mic_run(void* handle, int64_t n, int64_t n_edges, const Edge* ed
             return k + 1;
         }
     }
-    const Edge* const last = edges + n_edges;
-    for (;;) {
-        if (edges != last && edges->cycle <= h->cycle) {
-            do {
-                const uint8_t bit = static_cast<uint8_t>(1u << edges->axis);
-                for (int pin = 0; pin < 3; ++pin) {
-                    if ((edges->pins >> pin) & 1) h->pins[pin] |= bit;
-                    else h->pins[pin] &= static_cast<uint8_t>(~bit);
-                }
-                ++edges;
-            } while (edges != last && edges->cycle <= h->cycle);
-            h->apply_pins();
-        }
-        if (h->cycle == end) break;
-        h->step();
-    }
+    h->run_cycles(end, edges, edges + n_edges);
     h->flush();
     std::memcpy(counts_out, h->counts, sizeof(h->counts));
     std::memset(h->counts, 0, sizeof(h->counts));

@@ -65,6 +65,11 @@ def test_instruction_count_is_repeatable_and_grows_with_the_design():
     assert one == again
     assert set(one["instructions"]) == {1000, 3000}
     assert 0 < one["eval_instructions_per_cycle"] < three["eval_instructions_per_cycle"]
+    # The clock loop holds the model's evals.
+    assert set(one["run_instructions"]) == {1000, 3000}
+    for counted in (one, three):
+        assert counted["eval_instructions_per_cycle"] < counted["run_instructions_per_cycle"]
+    assert one["run_instructions_per_cycle"] < three["run_instructions_per_cycle"]
     with pytest.raises(ValueError, match="two increasing positive integers"):
         eval_instructions_per_cycle(robot=None, n_axes=1, cycles=(3000, 1000))
 
