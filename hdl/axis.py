@@ -200,8 +200,9 @@ cur_scale_log2, current_loop, current_limit
                 "cur_sample": Out(CURRENT_FORMAT.shape), "cur_ref": Out(CURRENT_FORMAT.shape),
             })
         #: Whether the registers of :func:`filed_ports` are kept outside the axis.
-        self._filed = bool(filed_ports(plan))
-        for name in filed_ports(plan):
+        filed = filed_ports(plan)
+        self._filed = bool(filed)
+        for name in filed:
             del ports[name]
         if shared:
             ports["carrier"] = In(CarrierSignature(plan.pwm))
