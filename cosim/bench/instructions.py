@@ -4,8 +4,9 @@ machine's load or clock.
 
 The model free-runs the benchmarks' workload (:func:`cosim.engines.workload.configure`) for
 two run lengths in two processes under ``valgrind --tool=callgrind``; the difference of the
-instructions counted inside the IC model's ``eval`` (inclusive of what it calls), divided by
-the difference of the cycles, is the count per cycle: construction, reset, configuration
+instructions counted inside the IC model's evals (inclusive of what they call: its
+``___eval``, and ``eval_edge`` of ``cosim/engines/harness.cpp``, the rising edge's), divided
+by the difference of the cycles, is the count per cycle: construction, reset, configuration
 and the interpreter's start cancel out. A build with the IK unit and the servo engine as
 models of their own counts the IC's model alone there (they sleep while idle:
 :mod:`cosim.engines.verilator`); ``run_instructions_per_cycle`` counts, the same way, the
@@ -37,6 +38,8 @@ CYCLES = (100_000, 300_000)
 _COUNTED = Path(__file__).with_name("_counted_run.py")
 #: The IC model's eval as callgrind_annotate names it (``V<top>___024root___eval``).
 _EVAL = re.compile(r"^\s*([\d,]+)\s.*\bVmotion_ic___024root___eval\(Vmotion_ic___024root\*\)")
+#: The IC model's rising-edge eval in the harness (``eval_edge<Vmotion_ic___024root, ...>``).
+_EDGE = re.compile(r"^\s*([\d,]+)\s.*\beval_edge<Vmotion_ic___024root\b")
 #: The harness's clock loop, a function of its own (``Harness::run_cycles``).
 _RUN = re.compile(r"^\s*([\d,]+)\s.*\bHarness::run_cycles\(")
 
@@ -136,7 +139,8 @@ def eval_instructions_per_cycle(*, robot="rvm1", n_axes=None, clk_freq=None, cyc
                                         f"{result.returncode}):\n{result.stderr[-2000:]}")
             annotated = subprocess.run([annotate, "--inclusive=yes", "--threshold=100", str(out)],
                                        capture_output=True, text=True, check=True).stdout
-            counts[n] = _inclusive(annotated, _EVAL, "eval of the IC's model")
+            counts[n] = (_inclusive(annotated, _EVAL, "eval of the IC's model")
+                         + _inclusive(annotated, _EDGE, "rising-edge eval of the IC's model"))
             runs[n] = _inclusive(annotated, _RUN, "clock loop of the harness")
     per_cycle = (counts[long] - counts[short]) / (long - short)
     run_per_cycle = (runs[long] - runs[short]) / (long - short)

@@ -4,7 +4,8 @@
 // with the (n+1)-th rising edge after reset. Inputs applied "at cycle n" are on the pins
 // during it and are sampled at its closing edge; the gates counted for cycle n are the ones
 // seen during it, after its inputs were applied. One cycle is: inputs, clk = 0 and eval
-// (skipped when no input changed, see below), read the gates, clk = 1 and eval.
+// (skipped when no input changed, see below), read the gates, clk = 1 and the eval of the
+// rising edge (without the logic of the input ports, see eval_edge).
 //
 // Built by cosim/engines/verilator.py with:
 //   MIC_N_AXES   number of axes (sizes the leg-state counters)
@@ -38,7 +39,9 @@
 // eval: the design has no logic on the falling edge and none that reads the clock as a
 // value, so that eval would recompute the values the last one left and record only that
 // the clock is low; the harness records that instead (the model's previous value of the
-// clock, the one its rising-edge trigger compares with). A trace build evaluates always.
+// clock, the one its rising-edge trigger compares with). The rising edge's eval, which
+// follows a clk = 0 phase that left every input as the models last saw it, skips the
+// logic of the input ports in every model (eval_edge). A trace build evaluates always.
 
 #include <cstdint>
 #include <cstring>
@@ -59,20 +62,37 @@ void Vmotion_ic___024root___eval(Vmotion_ic___024root* vlSelf);
 // What the model's trigger of the rising edge compares the clock with: its value at the
 // model's last eval. Should a Verilator version rename it, the build fails to compile.
 #define MIC_CLOCK_WAS_LOW(root) ((root)->__Vtrigprevexpr___TOP__clk__0 = 0)
+// The rising edge is evaluated without the model's input-combinational ("ico") region,
+// the logic of the input ports that ___eval recomputes first at every call: the harness
+// changes an input only before a clk = 0 eval (encoder pins, bus cycles, currents, the
+// reset, a unit's output), which computes that region with the inputs as they now are; the
+// rising edge changes only the clock, which no logic reads as a value, so that region's
+// values are the ones the last eval left. The edge then needs only ___eval's other two
+// loops, the active and the NBA regions, by the same generated functions, which the
+// declarations below name (a renaming Verilator fails the build, as for ___eval).
+#define MIC_DECLARE_PHASES(root)                   \
+    void root##___eval(root* vlSelf);              \
+    bool root##___eval_phase__act(root* vlSelf);   \
+    bool root##___eval_phase__nba(root* vlSelf);
+MIC_DECLARE_PHASES(Vmotion_ic___024root)
 #if MIC_TRACE
 #define MIC_EVAL(model, root) (model).eval()
+#define MIC_EVAL_EDGE(model, root) (model).eval()
 #else
 #define MIC_EVAL(model, root) root##___eval((model).rootp)
+#define MIC_EVAL_EDGE(model, root) MIC_PHASES(root)::edge((model).rootp)
 #endif
+#define MIC_PHASES(root) \
+    Phases<root, root##___eval, root##___eval_phase__act, root##___eval_phase__nba>
 #if MIC_IK
 #include "Vmotion_ic_ik.h"
 #include "Vmotion_ic_ik___024root.h"
-void Vmotion_ic_ik___024root___eval(Vmotion_ic_ik___024root* vlSelf);
+MIC_DECLARE_PHASES(Vmotion_ic_ik___024root)
 #endif
 #if MIC_ENGINE
 #include "Vmotion_ic_engine.h"
 #include "Vmotion_ic_engine___024root.h"
-void Vmotion_ic_engine___024root___eval(Vmotion_ic_engine___024root* vlSelf);
+MIC_DECLARE_PHASES(Vmotion_ic_engine___024root)
 #endif
 #if MIC_TRACE
 #include "verilated_vcd_c.h"
@@ -92,6 +112,33 @@ constexpr int kWordBits = 32;
 constexpr int kLegs = 2 * MIC_N_AXES;
 constexpr int kLegStates = 4;   // index = high side | low side << 1
 constexpr int kSettlePasses = 8;   // IC <-> IK unit evaluations of one clk = 0 phase, at most
+constexpr uint32_t kConvergeLimit = 10000;   // Verilator's default --converge-limit
+
+// ___eval of a model whose inputs are as they were at its last eval, clock aside (see the
+// top of this file): its active and NBA loops, as ___eval runs them after the ico region.
+// A function of its own, so that an instruction count can name it (cosim.bench.instructions).
+template <typename Root, bool (*Act)(Root*), bool (*Nba)(Root*)>
+__attribute__((noinline)) void eval_edge(Root* root) {
+    uint32_t nba = 0;
+    do {
+        if (VL_UNLIKELY(++nba > kConvergeLimit)) {
+            VL_FATAL_MT(__FILE__, __LINE__, "", "NBA region did not converge");
+        }
+        root->__VactIterCount = 0;
+        do {
+            if (VL_UNLIKELY(++root->__VactIterCount > kConvergeLimit)) {
+                VL_FATAL_MT(__FILE__, __LINE__, "", "active region did not converge");
+            }
+        } while (Act(root));
+    } while (Nba(root));
+}
+
+// A model's two evals: the whole one, and the rising edge's (eval_edge).
+template <typename Root, void (*Eval)(Root*), bool (*Act)(Root*), bool (*Nba)(Root*)>
+struct Phases {
+    static void eval(Root* root) { Eval(root); }
+    static void edge(Root* root) { eval_edge<Root, Act, Nba>(root); }
+};
 
 // Ports up to 64 bits are integers in the model, wider ones VlWide arrays of 32-bit words.
 template <typename T>
@@ -128,7 +175,7 @@ inline bool copy_port(T& dst, const U& src) {
 // A model of its own joined to the IC port for port, and its sleep (see the top of this
 // file): `Take` copies the unit's inputs from the IC, `Give` the unit's outputs to the IC,
 // each true when a port changed.
-template <typename Model, typename Root, void (*Eval)(Root*), bool (*Take)(Model&, Vmotion_ic&),
+template <typename Model, typename Eval, bool (*Take)(Model&, Vmotion_ic&),
           bool (*Give)(Vmotion_ic&, Model&)>
 struct Unit {
     Model model;
@@ -145,7 +192,16 @@ struct Unit {
 #if MIC_TRACE
         model.eval();
 #else
-        Eval(model.rootp);
+        Eval::eval(model.rootp);
+#endif
+    }
+
+    // The rising edge's eval: the unit's inputs are the ones its clk = 0 eval took.
+    void eval_edge() {
+#if MIC_TRACE
+        model.eval();
+#else
+        Eval::edge(model.rootp);
 #endif
     }
 
@@ -168,7 +224,7 @@ struct Unit {
     bool edge(Vmotion_ic& ic) {
         if (!awake) return false;
         model.clk = 1;
-        eval();
+        eval_edge();
         ++edges;
         const unsigned char* now = reinterpret_cast<const unsigned char*>(model.rootp);
         if (std::memcmp(last.data(), now, last.size()) == 0) {
@@ -202,8 +258,7 @@ inline bool ik_give(Vmotion_ic& ic, Vmotion_ic_ik& unit) {
     return changed;
 }
 
-using IKUnit = Unit<Vmotion_ic_ik, Vmotion_ic_ik___024root, Vmotion_ic_ik___024root___eval,
-                    ik_take, ik_give>;
+using IKUnit = Unit<Vmotion_ic_ik, MIC_PHASES(Vmotion_ic_ik___024root), ik_take, ik_give>;
 #endif
 
 #if MIC_ENGINE
@@ -223,8 +278,8 @@ inline bool engine_give(Vmotion_ic& ic, Vmotion_ic_engine& unit) {
     return changed;
 }
 
-using EngineUnit = Unit<Vmotion_ic_engine, Vmotion_ic_engine___024root,
-                        Vmotion_ic_engine___024root___eval, engine_take, engine_give>;
+using EngineUnit = Unit<Vmotion_ic_engine, MIC_PHASES(Vmotion_ic_engine___024root), engine_take,
+                        engine_give>;
 #endif
 
 // Tracing must be allowed before the model is built on the context. A model with public
@@ -330,7 +385,7 @@ struct Harness {
     // The rising edge that closes the cycle.
     inline void edge() {
         model.clk = 1;
-        MIC_EVAL(model, Vmotion_ic___024root);
+        MIC_EVAL_EDGE(model, Vmotion_ic___024root);
 #if MIC_IK
         if (ik.edge(model)) inputs_changed = true;
 #endif
