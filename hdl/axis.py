@@ -217,6 +217,21 @@ cur_scale_log2, current_loop, current_limit
             if current_loop:
                 ports["cur_link"] = In(loop_signature(plan.cur_loop))
         super().__init__(ports)
+        self._qep_io = None
+
+    @property
+    def qep_io(self):
+        """None (the QEP is inside the axis), or the ports of a QEP outside as the axis
+        meets them: an interface of :func:`hdl.qep.qep_signature`, flipped (``a`` out,
+        ``position`` in...), which the owner sets before elaboration
+        (``MotionICWithoutIK(plan, qep_outside=True)``, whose QEPs a
+        :class:`hdl.qep.QEPBank` outside runs)."""
+        return self._qep_io
+
+    @qep_io.setter
+    def qep_io(self, io):
+        self._qep_io = io
+        self._qep._MustUse__silence = io is not None    # then never elaborated
 
     @property
     def shared(self):
@@ -255,7 +270,10 @@ cur_scale_log2, current_loop, current_limit
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.qep = qep = self._qep
+        if self._qep_io is None:
+            m.submodules.qep = qep = self._qep
+        else:
+            qep = self._qep_io
         if self._speed is None:
             speed = self.speed_link
         else:

@@ -26,7 +26,7 @@ from description.plan import SYNC_STAGES, check_filter_len
 from .plans import QEPPlan, Planned, plan_of
 
 
-__all__ = ["GlitchFilter", "QEP"]
+__all__ = ["GlitchFilter", "QEP", "QEPBank", "qep_signature", "qep_bank_signature"]
 
 #: Longest glitch filter built as a shift register of its samples: up to this length the
 #: samples and the output fit one 6-input LUT; longer filters count the samples instead.
@@ -109,6 +109,27 @@ class GlitchFilter(wiring.Component):
         return m
 
 
+def qep_signature(plan):
+    """The ports of the :class:`QEP` of ``plan`` (a :class:`~hdl.plans.QEPPlan`)."""
+    width = plan.width
+    return wiring.Signature({
+        "a": In(1),
+        "b": In(1),
+        "z": In(1),
+        "position": Out(signed(width)),
+        "dir": Out(1),
+        "count_en": Out(1),
+        "illegal": Out(1),
+        "illegal_count": Out(ILLEGAL_COUNT_WIDTH),
+        "index_pos": Out(signed(width)),
+        "index_seen": Out(1),
+        "index_clear": In(1),
+        "load": In(1),
+        "load_value": In(signed(width)),
+        "overflow": Out(1),
+    })
+
+
 class QEP(Planned, wiring.Component):
     """Quadrature encoder interface with glitch filter, x4 decoder and index latch.
 
@@ -165,25 +186,7 @@ class QEP(Planned, wiring.Component):
     def __init__(self, *, filter_len=4, width=32, pipelined=False, plan=None):
         self._plan = plan = plan_of(QEPPlan, plan, filter_len=filter_len, width=width,
                                     pipelined=pipelined)
-        width = plan.width
-        # Amaranth 0.5 takes either annotations or a signature, so with width-dependent
-        # ports every port is listed here.
-        super().__init__({
-            "a": In(1),
-            "b": In(1),
-            "z": In(1),
-            "position": Out(signed(width)),
-            "dir": Out(1),
-            "count_en": Out(1),
-            "illegal": Out(1),
-            "illegal_count": Out(ILLEGAL_COUNT_WIDTH),
-            "index_pos": Out(signed(width)),
-            "index_seen": Out(1),
-            "index_clear": In(1),
-            "load": In(1),
-            "load_value": In(signed(width)),
-            "overflow": Out(1),
-        })
+        super().__init__(qep_signature(plan))
         # The at-limit flags of the pipelined counter, made here so that a property wrapper
         # (:mod:`formal.properties`) can state their invariant.
         self._at_max = Signal(name="at_max")
@@ -294,4 +297,43 @@ class QEP(Planned, wiring.Component):
         with m.Elif(self.index_clear):
             m.d.sync += self.index_seen.eq(0)
 
+        return m
+
+
+def qep_bank_signature(plan, n):
+    """The ports of the :class:`QEPBank` of ``n`` QEPs of ``plan``: member ``ch<k>`` has
+    QEP ``k``'s ports (:func:`qep_signature`)."""
+    return wiring.Signature({f"ch{k}": Out(qep_signature(plan)) for k in range(n)})
+
+
+class QEPBank(wiring.Component):
+    """``n`` QEPs of one plan side by side, QEP ``k`` at member ``ch<k>``
+    (:func:`qep_bank_signature`): the axes' encoder interfaces as a component of their own,
+    which the co-simulation runs as a model of its own beside the IC without them
+    (``MotionICWithoutIK(plan, qep_outside=True)``). A QEP's state is a fixed point while its
+    pins and its inputs from the bus do not change, so that model sleeps between encoder
+    edges. Joined port for port, the two are the IC with its QEPs inside.
+
+    Parameters
+    ----------
+    plan : QEPPlan
+        The plan of every QEP.
+    n : int
+        Number of QEPs, >= 1.
+    """
+
+    def __init__(self, plan, n):
+        if not isinstance(plan, QEPPlan):
+            raise TypeError(f"plan must be a QEPPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        self.plan = plan
+        self.qeps = [QEP(plan=plan) for _ in range(n)]
+        super().__init__(qep_bank_signature(plan, n))
+
+    def elaborate(self, platform):
+        m = Module()
+        for k, qep in enumerate(self.qeps):
+            m.submodules[f"qep{k}"] = qep
+            wiring.connect(m, wiring.flipped(getattr(self, f"ch{k}")), qep)
         return m

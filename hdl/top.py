@@ -15,6 +15,7 @@ from .axis import AxisGroup, servo_engine_signature
 from .bus import RegisterBank, avalon_signature
 from .ik import IKPlan, ik_signature
 from .ik_folded import ik_unit
+from .qep import qep_bank_signature
 from .registers import layout
 from description.regmap import (AXIS_FAULTS, AXIS_MODES, FF_SOURCES, GLOBAL_FAULT_FIELDS,
                                 GLOBAL_FAULTS, IC_ID)
@@ -405,6 +406,9 @@ class MotionICWithoutIK(_ICLogic, wiring.Component):
     With ``engine_outside`` the shared servo's datapaths are left out as well, and port
     ``engine`` has the ports of their :class:`hdl.axis.ServoEngine` flipped: connected port
     for port to ``ServoEngine(plan.axis, plan.n_axes)`` too, it is ``MotionIC(plan=plan)``.
+    With ``qep_outside`` the axes' QEPs are left out likewise, and port ``qep`` has the ports
+    of their :class:`hdl.qep.QEPBank` flipped (``qep__ch0__a`` out, ``qep__ch0__position``
+    in...): connected to ``QEPBank(plan.axis.qep, plan.n_axes)``.
 
     Parameters
     ----------
@@ -412,9 +416,11 @@ class MotionICWithoutIK(_ICLogic, wiring.Component):
         A plan with a robot (an IK unit), and with the shared servo for ``engine_outside``.
     engine_outside : bool
         Leave the servo engine out too.
+    qep_outside : bool
+        Leave the QEPs out too.
     """
 
-    def __init__(self, plan, *, engine_outside=False):
+    def __init__(self, plan, *, engine_outside=False, qep_outside=False):
         if not isinstance(plan, ICPlan) or not plan.has_ik:
             raise ValueError(f"plan must be an ICPlan with an IK unit, not {plan!r}")
         if engine_outside and plan.servo != "shared":
@@ -426,9 +432,14 @@ class MotionICWithoutIK(_ICLogic, wiring.Component):
         ports = {**_ports(plan), "ik": In(ik_signature(ik_plan))}
         if engine_outside:
             ports["engine"] = In(servo_engine_signature(plan.axis, plan.n_axes))
+        if qep_outside:
+            ports["qep"] = In(qep_bank_signature(plan.axis.qep, plan.n_axes))
         super().__init__(ports)
         if engine_outside:
             self._servo.engine_io = wiring.flipped(self.engine)
+        if qep_outside:
+            for k, axis in enumerate(self._axes):
+                axis.qep_io = getattr(self.qep, f"ch{k}")
 
     def elaborate(self, platform):
         return self._elaborate(self, self.ik)

@@ -38,6 +38,7 @@ from description.plan import ICPlan
 from hdl.bus import PLAIN_READ
 from hdl.ik_folded import ik_unit
 from hdl.axis import ServoEngine
+from hdl.qep import QEPBank
 from hdl.top import MotionIC, MotionICWithoutIK
 from hdl.verilog import Design, convert_with_header
 
@@ -55,6 +56,9 @@ IK_TOP = "motion_ic_ik"
 #: Module name of the shared servo's datapaths (:class:`hdl.axis.ServoEngine`) when they
 #: are built as a model of their own.
 ENGINE_TOP = "motion_ic_engine"
+#: Module name of the axes' QEPs (:class:`hdl.qep.QEPBank`) when they are built as a model of
+#: their own.
+QEP_TOP = "motion_ic_qep"
 #: Compiler optimisation levels the model may be built with (the first is the default: the
 #: faster of the two on this design, see benchmarks/bench_engines.py).
 OPT_LEVELS = ("-O3", "-Os")
@@ -182,7 +186,8 @@ def _verilog(name, make, plan, cache_dir):
     return text
 
 
-def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, cache_dir=None):
+def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=True,
+                cache_dir=None):
     """Everything a build depends on: the Verilog text of each model (``{module: text}``)
     and the commands' flags.
 
@@ -191,7 +196,9 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, cache_dir=N
     models from its plan, the IC without the unit (:class:`hdl.top.MotionICWithoutIK`) and
     the unit, which the harness evaluates only while it is not at rest (see
     ``harness.cpp``); with the shared servo (and ``split_engine``) its datapaths
-    (:class:`hdl.axis.ServoEngine`) are a third model, which the harness evaluates likewise.
+    (:class:`hdl.axis.ServoEngine`) are a third model, which the harness evaluates likewise,
+    and (with ``split_qep``) the axes' QEPs (:class:`hdl.qep.QEPBank`) another, which sleeps
+    between encoder edges.
     A ``--trace`` build keeps the IC whole, so that its waveforms hold the unit too.
     """
     if opt not in OPT_LEVELS:
@@ -199,10 +206,13 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, cache_dir=N
     plan = ic if isinstance(ic, ICPlan) else ic.plan
     split = split_ik and plan.has_ik and not trace
     engine_outside = split and split_engine and plan.servo == "shared"
+    qep_outside = split and split_qep
     if split:
         sources = {TOP: _verilog(
-            f"{TOP}_without_ik" + ("_engine" if engine_outside else ""),
-            lambda: Design(TOP, MotionICWithoutIK(plan, engine_outside=engine_outside),
+            f"{TOP}_without_ik" + ("_engine" if engine_outside else "")
+            + ("_qep" if qep_outside else ""),
+            lambda: Design(TOP, MotionICWithoutIK(plan, engine_outside=engine_outside,
+                                                  qep_outside=qep_outside),
                            plan.parameters),
             plan, cache_dir)}
     elif isinstance(ic, MotionIC):
@@ -232,13 +242,23 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, cache_dir=N
         engine_flags = ["-DMIC_ENGINE=1",
                         "-DMIC_ENGINE_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
                         "-DMIC_ENGINE_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
+    qep_flags = ["-DMIC_QEP=0"]
+    if qep_outside:
+        bank = QEPBank(plan.axis.qep, plan.n_axes)
+        bank._MustUse__silence = True     # as the IK unit's
+        sources[QEP_TOP] = _verilog(QEP_TOP, lambda: Design(QEP_TOP, bank, plan.parameters),
+                                    plan, cache_dir)
+        inputs, outputs = _unit_wiring(bank)
+        qep_flags = ["-DMIC_QEP=1",
+                     "-DMIC_QEP_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
+                     "-DMIC_QEP_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
     verilator_flags = [*_VERILATOR_FLAGS, *(["--trace"] if trace else []),
                        *toolchain.VERILATOR_MAKEFLAGS,
                        "-MAKEFLAGS", f"OPT_FAST={opt} OPT_GLOBAL={opt}",
                        "-CFLAGS", "-fPIC"]
     harness_flags = [opt, "-std=c++17", "-fPIC", "-shared",
                      f"-DMIC_N_AXES={plan.n_axes}", f"-DMIC_CURRENT={int(plan.current_loop)}",
-                     f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags, *engine_flags,
+                     f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags, *engine_flags, *qep_flags,
                      f"-DMIC_TRACE={int(trace)}", f"-DVM_TRACE={int(trace)}"]
     # The model's static libraries stay private to this library, so two designs loaded in
     # one process never resolve each other's Verilated symbols.
@@ -247,7 +267,7 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, cache_dir=N
 
 
 def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, split_engine=True,
-          cache_dir=None):
+          split_qep=True, cache_dir=None):
     """The compiled library of ``ic``, from the cache or built now.
 
     Parameters
@@ -271,6 +291,9 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, spli
         With ``split_ik`` and the shared servo, build the servo's datapaths
         (:class:`hdl.axis.ServoEngine`) as a model of their own too; False keeps them in
         the IC's model.
+    split_qep : bool
+        With ``split_ik``, build the axes' QEPs (:class:`hdl.qep.QEPBank`) as a model of
+        their own too; False keeps them in the IC's model.
     cache_dir : path or None
         Cache root (default :func:`cosim.engines.base.cache_root`).
 
@@ -291,7 +314,7 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, spli
     pgo = train is not None and not trace and _gcc_version(cxx.path) >= (10,)
     sources, verilator_flags, harness_flags, link_flags = _build_plan(
         ic, trace=trace, opt=opt, split_ik=split_ik, split_engine=split_engine,
-        cache_dir=cache_dir)
+        split_qep=split_qep, cache_dir=cache_dir)
     key_source = json.dumps({
         "verilog": sources, "config": _CONFIG, "harness": _HARNESS.read_text(),
         "verilator_flags": verilator_flags, "harness_flags": harness_flags,

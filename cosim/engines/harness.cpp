@@ -19,6 +19,9 @@
 //                their own (Vmotion_ic_engine), joined to the IC's `engine__*` ports as the
 //                IK unit is to its `ik__*` ports; MIC_ENGINE_INPUTS(X), MIC_ENGINE_OUTPUTS(X)
 //                list their ports as C++ members
+//   MIC_QEP      1 when the axes' QEPs (hdl.qep.QEPBank) are a model of their own
+//                (Vmotion_ic_qep), joined to the IC's `qep__*` ports likewise; then
+//                MIC_QEP_INPUTS(X), MIC_QEP_OUTPUTS(X)
 //
 // The IK unit as a model of its own: an idle unit is a large block of logic whose state no
 // longer changes, and evaluating it every cycle doubles the cost of a cycle. Every unit port
@@ -33,7 +36,9 @@
 // loop tick, and in between only a new position or command on its inputs wakes it, for the
 // cycle that takes it in and the one that finds its state unchanged. The clk = 0 phase
 // evaluates the IC and the awake units in turn until no port changes, so that a port that
-// follows another within the cycle is exact too.
+// follows another within the cycle is exact too. The QEPs are such a unit as well: their
+// state (synchronisers, glitch filters, counters) is a fixed point a few cycles after an
+// encoder edge or a preset, and their pins come to them from the IC's encoder inputs.
 //
 // The IC's clk = 0 eval is skipped as well when no input of the IC changed since its last
 // eval: the design has no logic on the falling edge and none that reads the clock as a
@@ -94,6 +99,11 @@ MIC_DECLARE_PHASES(Vmotion_ic_ik___024root)
 #include "Vmotion_ic_engine___024root.h"
 MIC_DECLARE_PHASES(Vmotion_ic_engine___024root)
 #endif
+#if MIC_QEP
+#include "Vmotion_ic_qep.h"
+#include "Vmotion_ic_qep___024root.h"
+MIC_DECLARE_PHASES(Vmotion_ic_qep___024root)
+#endif
 #if MIC_TRACE
 #include "verilated_vcd_c.h"
 #endif
@@ -105,6 +115,7 @@ MIC_DECLARE_PHASES(Vmotion_ic_engine___024root)
 #define BUS(member) bus___05F##member
 #define IK_PORT(member) ik___05F##member
 #define ENGINE_PORT(member) engine___05F##member
+#define QEP_PORT(member) qep___05F##member
 
 namespace {
 
@@ -282,6 +293,26 @@ using EngineUnit = Unit<Vmotion_ic_engine, MIC_PHASES(Vmotion_ic_engine___024roo
                         engine_give>;
 #endif
 
+#if MIC_QEP
+inline bool qep_take(Vmotion_ic_qep& unit, Vmotion_ic& ic) {
+    bool changed = false;
+#define MIC_TAKE(name) changed |= copy_port(unit.name, ic.QEP_PORT(name));
+    MIC_QEP_INPUTS(MIC_TAKE)
+#undef MIC_TAKE
+    return changed;
+}
+
+inline bool qep_give(Vmotion_ic& ic, Vmotion_ic_qep& unit) {
+    bool changed = false;
+#define MIC_GIVE(name) changed |= copy_port(ic.QEP_PORT(name), unit.name);
+    MIC_QEP_OUTPUTS(MIC_GIVE)
+#undef MIC_GIVE
+    return changed;
+}
+
+using QEPUnit = Unit<Vmotion_ic_qep, MIC_PHASES(Vmotion_ic_qep___024root), qep_take, qep_give>;
+#endif
+
 // Tracing must be allowed before the model is built on the context. A model with public
 // signals registers its scopes in the thread's context (Verilated::threadContextp(), which
 // is the first context the thread used unless set), and its destructor erases them from
@@ -303,6 +334,9 @@ struct Harness {
 #endif
 #if MIC_ENGINE
     EngineUnit engine{&context};
+#endif
+#if MIC_QEP
+    QEPUnit qep{&context};
 #endif
 #if MIC_TRACE
     VerilatedVcdC* vcd = nullptr;
@@ -329,7 +363,7 @@ struct Harness {
     // while an output of one changes an input of the IC, the IC is evaluated again and the
     // units take from it again.
     void settle_units() {
-#if MIC_IK || MIC_ENGINE
+#if MIC_IK || MIC_ENGINE || MIC_QEP
         for (int pass = 0;; ++pass) {
             bool changed = false;
 #if MIC_IK
@@ -339,6 +373,10 @@ struct Harness {
 #if MIC_ENGINE
             engine.settle(model);
             changed |= engine.awake && engine.give(model);
+#endif
+#if MIC_QEP
+            qep.settle(model);
+            changed |= qep.awake && qep.give(model);
 #endif
             if (!changed) break;
             if (pass == kSettlePasses) {
@@ -391,6 +429,9 @@ struct Harness {
 #endif
 #if MIC_ENGINE
         if (engine.edge(model)) inputs_changed = true;
+#endif
+#if MIC_QEP
+        if (qep.edge(model)) inputs_changed = true;
 #endif
         dump((2 * edges + 1) * half_period);
         ++edges;
@@ -459,6 +500,9 @@ MIC_API void mic_destroy(void* handle) {
 #if MIC_ENGINE
     h->engine.model.final();
 #endif
+#if MIC_QEP
+    h->qep.model.final();
+#endif
     delete h;
     Verilated::threadContextp(nullptr);   // not left pointing at the context just deleted
 }
@@ -487,6 +531,17 @@ MIC_API int64_t mic_engine_edges(void* handle) {
 #endif
 }
 
+// Clock edges the QEPs' own model was evaluated at since construction (-1: they are inside
+// the IC's model).
+MIC_API int64_t mic_qep_edges(void* handle) {
+#if MIC_QEP
+    return static_cast<Harness*>(handle)->qep.edges;
+#else
+    (void)handle;
+    return -1;
+#endif
+}
+
 // All inputs to 0, rst high for `cycles` cycles, then cycle 0 starts with rst low.
 MIC_API void mic_reset(void* handle, int cycles) {
     Harness* h = static_cast<Harness*>(handle);
@@ -508,6 +563,9 @@ MIC_API void mic_reset(void* handle, int cycles) {
 #if MIC_ENGINE
     h->engine.reset(true);
 #endif
+#if MIC_QEP
+    h->qep.reset(true);
+#endif
     for (int i = 0; i < cycles; ++i) h->step();
     h->model.rst = 0;
     h->inputs_changed = true;
@@ -516,6 +574,9 @@ MIC_API void mic_reset(void* handle, int cycles) {
 #endif
 #if MIC_ENGINE
     h->engine.reset(false);
+#endif
+#if MIC_QEP
+    h->qep.reset(false);
 #endif
     h->cycle = 0;
     h->since = 0;

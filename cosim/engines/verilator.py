@@ -13,7 +13,7 @@ idle unit is about as much logic as the five axes, so this nearly halves the cos
 the outputs are those of the whole IC to the bit (the harness explains why; the engine tests
 compare the two engines on IK sessions). With the shared servo its datapaths
 (:class:`hdl.axis.ServoEngine`), idle between the loop ticks, are a third model that sleeps
-likewise.
+likewise, and so are the axes' QEPs (:class:`hdl.qep.QEPBank`), idle between encoder edges.
 
 The library is built and cached by :func:`cosim.engines.build.build`, profile-guided by
 default; the engine tests run on these builds.
@@ -55,6 +55,7 @@ _SIGNATURES = {
     "mic_cycle": ([_VOID], ctypes.c_int64),
     "mic_ik_edges": ([_VOID], ctypes.c_int64),
     "mic_engine_edges": ([_VOID], ctypes.c_int64),
+    "mic_qep_edges": ([_VOID], ctypes.c_int64),
     "mic_reset": ([_VOID, ctypes.c_int], None),
     "mic_run": ([_VOID, ctypes.c_int64, ctypes.c_int64, _VOID, _VOID], ctypes.c_int64),
     "mic_bus_write": ([_VOID, ctypes.c_uint32, ctypes.c_uint32], None),
@@ -111,6 +112,9 @@ class VerilatorEngine(Engine):
         With ``split_ik`` and the shared servo: run the servo's datapaths
         (:class:`hdl.axis.ServoEngine`) as a model of their own that sleeps between loop
         ticks (default).
+    split_qep : bool
+        With ``split_ik``: run the axes' QEPs (:class:`hdl.qep.QEPBank`) as a model of
+        their own that sleeps between encoder edges (default).
 
     Raises
     ------
@@ -123,7 +127,7 @@ class VerilatorEngine(Engine):
     name = "verilator"
 
     def __init__(self, ic, *, vcd=None, cache_dir=None, opt=OPT_LEVELS[0], pgo=None,
-                 split_ik=True, split_engine=True, _library=None):
+                 split_ik=True, split_engine=True, split_qep=True, _library=None):
         super().__init__(ic, vcd=vcd, cache_dir=cache_dir)
         if pgo is None:
             pgo = pgo_default()
@@ -131,6 +135,7 @@ class VerilatorEngine(Engine):
         self._library_path = _library or build(ic, trace=self._trace, opt=opt,
                                                train=_train if pgo else None,
                                                split_ik=split_ik, split_engine=split_engine,
+                                               split_qep=split_qep,
                                                cache_dir=self._cache_dir)
         self._lib = _load(self._library_path)
         built = (self._lib.mic_n_axes(), bool(self._lib.mic_has_current()),
@@ -167,6 +172,7 @@ class VerilatorEngine(Engine):
         """Clock edges at which the IK unit's own model was evaluated since construction
         (it sleeps while at rest), or None when the unit is inside the IC's model (a
         ``--trace`` build) or the IC has none."""
+        self._check_open()    # a closed model's handle is gone
         edges = self._lib.mic_ik_edges(self._handle)
         return None if edges < 0 else edges
 
@@ -175,7 +181,17 @@ class VerilatorEngine(Engine):
         """Clock edges at which the servo engine's own model was evaluated since
         construction (it sleeps between its loops' evaluations while its inputs hold), or
         None when the engine is inside the IC's model or the IC has none."""
+        self._check_open()    # a closed model's handle is gone
         edges = self._lib.mic_engine_edges(self._handle)
+        return None if edges < 0 else edges
+
+    @property
+    def qep_edges(self):
+        """Clock edges at which the QEPs' own model was evaluated since construction (it
+        sleeps while the pins and its inputs from the bus hold), or None when the QEPs are
+        inside the IC's model."""
+        self._check_open()    # a closed model's handle is gone
+        edges = self._lib.mic_qep_edges(self._handle)
         return None if edges < 0 else edges
 
     def _reset(self):

@@ -56,21 +56,28 @@ def test_verilog_of_a_plan_is_cached_by_plan_and_gateware_source(monkeypatch, tm
     given as an elaboratable is converted as it is."""
     from cosim.engines import build as build_module
     from hdl.axis import ServoEngine
+    from hdl.qep import QEPBank
     from hdl.top import MotionIC, MotionICWithoutIK
 
     plan = ICPlan.build(robot="scara")
     first = _build_plan(plan, trace=False, opt="-O3", cache_dir=tmp_path)[0]
     written = sorted(p.name for p in (tmp_path / "verilog").iterdir())
-    # The IC without its IK unit and its servo engine, the unit, the engine.
-    assert len(written) == 3 and not any(name.endswith(".tmp") for name in written)
+    # The IC without its IK unit, its servo engine and its QEPs; the unit, the engine, the
+    # QEPs.
+    assert len(written) == 4 and not any(name.endswith(".tmp") for name in written)
     fresh = convert_with_header(
-        Design("motion_ic", MotionICWithoutIK(plan, engine_outside=True), plan.parameters),
+        Design("motion_ic", MotionICWithoutIK(plan, engine_outside=True, qep_outside=True),
+               plan.parameters),
         command=build_module._COMMAND)
     assert first["motion_ic"] == fresh
     fresh = convert_with_header(
         Design("motion_ic_engine", ServoEngine(plan.axis, plan.n_axes), plan.parameters),
         command=build_module._COMMAND)
     assert first["motion_ic_engine"] == fresh
+    fresh = convert_with_header(
+        Design("motion_ic_qep", QEPBank(plan.axis.qep, plan.n_axes), plan.parameters),
+        command=build_module._COMMAND)
+    assert first["motion_ic_qep"] == fresh
 
     converted = []
     real = build_module.convert_with_header
@@ -87,13 +94,14 @@ def test_verilog_of_a_plan_is_cached_by_plan_and_gateware_source(monkeypatch, tm
     assert converted == ["motion_ic"]
     other = ICPlan.build(robot="scara", ik_variant="folded")
     _build_plan(other, trace=False, opt="-O3", cache_dir=tmp_path)
-    assert converted == ["motion_ic", "motion_ic", "motion_ic_ik", "motion_ic_engine"]
+    assert converted == ["motion_ic", "motion_ic", "motion_ic_ik", "motion_ic_engine",
+                         "motion_ic_qep"]
     monkeypatch.setattr(build_module, "_gateware_digest", lambda: "edited source")
     _build_plan(plan, trace=False, opt="-O3", cache_dir=tmp_path)
-    assert converted[4:] == ["motion_ic", "motion_ic_ik", "motion_ic_engine"]
+    assert converted[5:] == ["motion_ic", "motion_ic_ik", "motion_ic_engine", "motion_ic_qep"]
     _build_plan(MotionIC(plan=plan), trace=True, opt="-O3", cache_dir=tmp_path)
     _build_plan(MotionIC(plan=plan), trace=True, opt="-O3", cache_dir=tmp_path)
-    assert converted[7:] == ["motion_ic", "motion_ic"]
+    assert converted[9:] == ["motion_ic", "motion_ic"]
     # The digest covers the gateware's source files.
     monkeypatch.undo()
     digest = build_module._gateware_digest()

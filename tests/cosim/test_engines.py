@@ -282,6 +282,63 @@ def test_sleeping_servo_engine_equals_the_whole_ic(current_loop):
     assert ticks * ic.loop_engines["spd"].worst_latency < edges < cycles / 2
 
 
+def test_sleeping_qeps_equal_the_whole_ic():
+    """The axes' QEPs as a model of their own (with the IK unit's and the servo engine's)
+    against the IC with them inside, both by Verilator: random sessions of encoder walks
+    with glitches and illegal jumps, position presets and index clears between quanta, and
+    IK requests. The QEPs slept through most of the cycles and were woken at every edge."""
+    ic = MotionIC(robot="rvm1", speed_log2=SMALL_SPEED_LOG2)
+    rng = np.random.default_rng(17)
+    addr = ic.regmap.address
+    qep_reads = [addr(f"axis{n}.{name}") for n in range(ic.n_axes)
+                 for name in ("INDEX_POS", "ILLEGAL_COUNT", "STATUS")]
+    ops = []
+    for _ in range(3):
+        # The script's edges are timed from its own start: moved to where it starts here.
+        offset = sum(op_cycles(op) for op in ops)
+        for op in random_script(ic, rng, quanta=12):
+            if op[0] == "run" and op[2] is not None:
+                edges = op[2].copy()
+                edges["cycle"] += offset
+                op = ("run", op[1], edges)
+            ops.append(op)
+            if op[0] == "run":
+                n = int(rng.integers(ic.n_axes))
+                if rng.random() < 0.3:
+                    ops.append(("write", addr(f"axis{n}.POS_LOAD"),
+                                int(rng.integers(-(1 << 31), 1 << 31))))
+                if rng.random() < 0.3:
+                    ops.append(("write", addr(f"axis{n}.CTRL"),
+                                ctrl_word(ic.regmap, enable=1, mode=AXIS_MODES["duty"],
+                                          index_clear=1)))
+                ops.extend(("read", address) for address in qep_reads)
+        ops += ik_session(ic, rng, requests=2)
+    with verilator_or_skip(ic) as split, verilator_or_skip(ic, split_qep=False) as whole:
+        results = {"split": play(split, ops)[0], "whole": play(whole, ops)[0]}
+        assert whole.qep_edges is None
+        edges, cycles = split.qep_edges, split.cycle
+    assert_same_results(ops, results)
+    # A closed engine's counts are an error, not a read through the freed model.
+    for name in ("qep_edges", "engine_edges", "ik_edges"):
+        with pytest.raises(EngineError, match="closed"):
+            getattr(split, name)
+    # Every cycle an edge comes in wakes the QEPs (for the synchronisers' and the filters'
+    # cycles after it too), and they slept through the IK sessions and the quiet quanta.
+    edge_cycles = {int(c) for op in ops if op[0] == "run" and op[2] is not None
+                   for c in op[2]["cycle"]}
+    assert len(edge_cycles) > 1000
+    assert len(edge_cycles) < edges < 0.9 * cycles
+    # The presets and the index clears took effect: positions far from the walks were read.
+    positions = {addr(f"axis{n}.POSITION") for n in range(ic.n_axes)}
+    assert any(abs(signed_word(r)) > 1 << 20 for op, r in zip(ops, results["split"])
+               if op[0] == "read" and op[1] in positions)
+
+
+def signed_word(word):
+    """A 32-bit register word as a signed integer."""
+    return word - (1 << 32) if word >> 31 else word
+
+
 def current_loop_session(ic, rng):
     """Reads and counts of a session in which every axis runs the current loop on random
     current samples, one sample per quantum, on both engines."""
