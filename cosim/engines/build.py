@@ -99,26 +99,23 @@ def _version(path):
     return (result.stdout or result.stderr).strip().splitlines()[0]
 
 
-def _ik_wiring(ik):
-    """The IK unit's port names, as (inputs, outputs) of the unit."""
-    members = ik.signature.members
-    inputs = [name for name, member in members.items() if member.flow == In]
-    outputs = [name for name, member in members.items() if member.flow == Out]
-    return inputs, outputs
-
-
 def _cxx_name(path):
     """The C++ member of the Verilated model for the port at ``path`` of a component's
     signature: Amaranth joins the path with ``__``, which Verilator escapes as ``___05F``."""
     return "___05F".join(str(part) for part in path)
 
 
-def _unit_wiring(unit):
-    """A component's flattened port names as C++ members, as (inputs, outputs) of the unit."""
-    inputs, outputs = [], []
+def _unit_flags(macro, unit, port):
+    """The harness's flags for ``unit``, a model of its own joined to the IC's port ``port``
+    (``ik``, ``engine``, ``qep``): ``MIC_<macro>=1`` and the lists
+    ``MIC_<macro>_INPUTS(X)`` and ``MIC_<macro>_OUTPUTS(X)`` of the unit's inputs and
+    outputs as ``X(unit member, IC member)``, C++ members of the two models."""
+    lists = {In: [], Out: []}
     for path, member, _ in unit.signature.flatten(unit):
-        (inputs if member.flow == In else outputs).append(_cxx_name(path))
-    return inputs, outputs
+        lists[member.flow].append(f"X({_cxx_name(path)}, {_cxx_name((port, *path))})")
+    return [f"-DMIC_{macro}=1",
+            f"-DMIC_{macro}_INPUTS(X)=" + " ".join(lists[In]),
+            f"-DMIC_{macro}_OUTPUTS(X)=" + " ".join(lists[Out])]
 
 
 @functools.cache
@@ -221,44 +218,33 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=T
     else:
         sources = {TOP: _verilog(TOP, lambda: Design(TOP, MotionIC(plan=plan), plan.parameters),
                                  plan, cache_dir)}
-    ik_flags = ["-DMIC_IK=0"]
+    # The models of their own beside the IC: (flag macro, module, the IC's port, component,
+    # the parameters its Verilog header names).
+    units = []
     if split:
-        ik = ik_unit(plan.robot, plan.ik_variant, **plan.ik_options)
-        ik._MustUse__silence = True    # its ports are read; it is elaborated only if converted
-        sources[IK_TOP] = _verilog(IK_TOP, lambda: Design(IK_TOP, ik, {"robot": plan.robot.name}),
-                                   plan, cache_dir)
-        inputs, outputs = _ik_wiring(ik)
-        ik_flags = ["-DMIC_IK=1",
-                    "-DMIC_IK_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
-                    "-DMIC_IK_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
-    engine_flags = ["-DMIC_ENGINE=0"]
+        units.append(("IK", IK_TOP, "ik", ik_unit(plan.robot, plan.ik_variant, **plan.ik_options),
+                      {"robot": plan.robot.name}))
     if engine_outside:
-        engine = ServoEngine(plan.axis, plan.n_axes)
-        engine._MustUse__silence = True   # as the IK unit's
-        sources[ENGINE_TOP] = _verilog(ENGINE_TOP,
-                                       lambda: Design(ENGINE_TOP, engine, plan.parameters),
-                                       plan, cache_dir)
-        inputs, outputs = _unit_wiring(engine)
-        engine_flags = ["-DMIC_ENGINE=1",
-                        "-DMIC_ENGINE_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
-                        "-DMIC_ENGINE_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
-    qep_flags = ["-DMIC_QEP=0"]
+        units.append(("ENGINE", ENGINE_TOP, "engine", ServoEngine(plan.axis, plan.n_axes),
+                      plan.parameters))
     if qep_outside:
-        bank = QEPBank(plan.axis.qep, plan.n_axes)
-        bank._MustUse__silence = True     # as the IK unit's
-        sources[QEP_TOP] = _verilog(QEP_TOP, lambda: Design(QEP_TOP, bank, plan.parameters),
-                                    plan, cache_dir)
-        inputs, outputs = _unit_wiring(bank)
-        qep_flags = ["-DMIC_QEP=1",
-                     "-DMIC_QEP_INPUTS(X)=" + " ".join(f"X({name})" for name in inputs),
-                     "-DMIC_QEP_OUTPUTS(X)=" + " ".join(f"X({name})" for name in outputs)]
+        units.append(("QEP", QEP_TOP, "qep", QEPBank(plan.axis.qep, plan.n_axes),
+                      plan.parameters))
+    unit_flags = [f"-DMIC_{macro}=0" for macro in ("IK", "ENGINE", "QEP")
+                  if macro not in {unit[0] for unit in units}]
+    for macro, module, port, unit, parameters in units:
+        unit._MustUse__silence = True    # its ports are read; it is elaborated only if converted
+        sources[module] = _verilog(
+            module, lambda module=module, unit=unit, parameters=parameters:
+            Design(module, unit, parameters), plan, cache_dir)
+        unit_flags += _unit_flags(macro, unit, port)
     verilator_flags = [*_VERILATOR_FLAGS, *(["--trace"] if trace else []),
                        *toolchain.VERILATOR_MAKEFLAGS,
                        "-MAKEFLAGS", f"OPT_FAST={opt} OPT_GLOBAL={opt}",
                        "-CFLAGS", "-fPIC"]
     harness_flags = [opt, "-std=c++17", "-fPIC", "-shared",
                      f"-DMIC_N_AXES={plan.n_axes}", f"-DMIC_CURRENT={int(plan.current_loop)}",
-                     f"-DMIC_ADC_BITS={ADC_BITS}", *ik_flags, *engine_flags, *qep_flags,
+                     f"-DMIC_ADC_BITS={ADC_BITS}", *unit_flags,
                      f"-DMIC_TRACE={int(trace)}", f"-DVM_TRACE={int(trace)}"]
     # The model's static libraries stay private to this library, so two designs loaded in
     # one process never resolve each other's Verilated symbols.

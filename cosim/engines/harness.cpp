@@ -14,14 +14,13 @@
 //   MIC_TRACE    1 for the build made with --trace (waveform windows)
 //   MIC_IK       1 when the IK unit is a model of its own (Vmotion_ic_ik), joined here to
 //                the IC's `ik__*` ports; then MIC_IK_INPUTS(X) and MIC_IK_OUTPUTS(X) list
-//                the unit's input and output port names as X(name) X(name)...
+//                the unit's input and output ports as X(unit member, IC member)...
 //   MIC_ENGINE   1 when the shared servo's datapaths (hdl.axis.ServoEngine) are a model of
 //                their own (Vmotion_ic_engine), joined to the IC's `engine__*` ports as the
-//                IK unit is to its `ik__*` ports; MIC_ENGINE_INPUTS(X), MIC_ENGINE_OUTPUTS(X)
-//                list their ports as C++ members
+//                IK unit is to its `ik__*` ports (MIC_ENGINE_INPUTS(X), MIC_ENGINE_OUTPUTS(X))
 //   MIC_QEP      1 when the axes' QEPs (hdl.qep.QEPBank) are a model of their own
-//                (Vmotion_ic_qep), joined to the IC's `qep__*` ports likewise; then
-//                MIC_QEP_INPUTS(X), MIC_QEP_OUTPUTS(X)
+//                (Vmotion_ic_qep), joined to the IC's `qep__*` ports likewise
+//                (MIC_QEP_INPUTS(X), MIC_QEP_OUTPUTS(X))
 //
 // The IK unit as a model of its own: an idle unit is a large block of logic whose state no
 // longer changes, and evaluating it every cycle doubles the cost of a cycle. Every unit port
@@ -111,11 +110,9 @@ MIC_DECLARE_PHASES(Vmotion_ic_qep___024root)
 #define MIC_API extern "C" __attribute__((visibility("default")))
 
 // Amaranth flattens the bus interface into `bus__address`...; Verilator escapes the double
-// underscore of those names in its C++ members.
+// underscore of those names in its C++ members (so the IC's port of a unit's member
+// `start` is `ik___05Fstart`: build.py's lists name both).
 #define BUS(member) bus___05F##member
-#define IK_PORT(member) ik___05F##member
-#define ENGINE_PORT(member) engine___05F##member
-#define QEP_PORT(member) qep___05F##member
 
 namespace {
 
@@ -252,65 +249,31 @@ struct Unit {
     }
 };
 
+// The join of a unit: `Name` is the Unit of `Model`, whose Take and Give copy the ports the
+// lists INPUTS and OUTPUTS name, each as X(the unit's member, the IC's member).
+#define MIC_TAKE(unit_port, ic_port) changed |= copy_port(unit.unit_port, ic.ic_port);
+#define MIC_GIVE(unit_port, ic_port) changed |= copy_port(ic.ic_port, unit.unit_port);
+#define MIC_JOIN(Name, Model, INPUTS, OUTPUTS)                            \
+    inline bool Name##_take(Model& unit, Vmotion_ic& ic) {                \
+        bool changed = false;                                             \
+        INPUTS(MIC_TAKE)                                                  \
+        return changed;                                                   \
+    }                                                                     \
+    inline bool Name##_give(Vmotion_ic& ic, Model& unit) {                \
+        bool changed = false;                                             \
+        OUTPUTS(MIC_GIVE)                                                 \
+        return changed;                                                   \
+    }                                                                     \
+    using Name = Unit<Model, MIC_PHASES(Model##___024root), Name##_take, Name##_give>;
+
 #if MIC_IK
-inline bool ik_take(Vmotion_ic_ik& unit, Vmotion_ic& ic) {
-    bool changed = false;
-#define MIC_TAKE(name) changed |= copy_port(unit.name, ic.IK_PORT(name));
-    MIC_IK_INPUTS(MIC_TAKE)
-#undef MIC_TAKE
-    return changed;
-}
-
-inline bool ik_give(Vmotion_ic& ic, Vmotion_ic_ik& unit) {
-    bool changed = false;
-#define MIC_GIVE(name) changed |= copy_port(ic.IK_PORT(name), unit.name);
-    MIC_IK_OUTPUTS(MIC_GIVE)
-#undef MIC_GIVE
-    return changed;
-}
-
-using IKUnit = Unit<Vmotion_ic_ik, MIC_PHASES(Vmotion_ic_ik___024root), ik_take, ik_give>;
+MIC_JOIN(IKUnit, Vmotion_ic_ik, MIC_IK_INPUTS, MIC_IK_OUTPUTS)
 #endif
-
 #if MIC_ENGINE
-inline bool engine_take(Vmotion_ic_engine& unit, Vmotion_ic& ic) {
-    bool changed = false;
-#define MIC_TAKE(name) changed |= copy_port(unit.name, ic.ENGINE_PORT(name));
-    MIC_ENGINE_INPUTS(MIC_TAKE)
-#undef MIC_TAKE
-    return changed;
-}
-
-inline bool engine_give(Vmotion_ic& ic, Vmotion_ic_engine& unit) {
-    bool changed = false;
-#define MIC_GIVE(name) changed |= copy_port(ic.ENGINE_PORT(name), unit.name);
-    MIC_ENGINE_OUTPUTS(MIC_GIVE)
-#undef MIC_GIVE
-    return changed;
-}
-
-using EngineUnit = Unit<Vmotion_ic_engine, MIC_PHASES(Vmotion_ic_engine___024root), engine_take,
-                        engine_give>;
+MIC_JOIN(EngineUnit, Vmotion_ic_engine, MIC_ENGINE_INPUTS, MIC_ENGINE_OUTPUTS)
 #endif
-
 #if MIC_QEP
-inline bool qep_take(Vmotion_ic_qep& unit, Vmotion_ic& ic) {
-    bool changed = false;
-#define MIC_TAKE(name) changed |= copy_port(unit.name, ic.QEP_PORT(name));
-    MIC_QEP_INPUTS(MIC_TAKE)
-#undef MIC_TAKE
-    return changed;
-}
-
-inline bool qep_give(Vmotion_ic& ic, Vmotion_ic_qep& unit) {
-    bool changed = false;
-#define MIC_GIVE(name) changed |= copy_port(ic.QEP_PORT(name), unit.name);
-    MIC_QEP_OUTPUTS(MIC_GIVE)
-#undef MIC_GIVE
-    return changed;
-}
-
-using QEPUnit = Unit<Vmotion_ic_qep, MIC_PHASES(Vmotion_ic_qep___024root), qep_take, qep_give>;
+MIC_JOIN(QEPUnit, Vmotion_ic_qep, MIC_QEP_INPUTS, MIC_QEP_OUTPUTS)
 #endif
 
 // Tracing must be allowed before the model is built on the context. A model with public
