@@ -266,15 +266,26 @@ struct Unit {
     }                                                                     \
     using Name = Unit<Model, MIC_PHASES(Model##___024root), Name##_take, Name##_give>;
 
+// The units built, as X(member of the harness) for each: MIC_UNITS(X).
 #if MIC_IK
 MIC_JOIN(IKUnit, Vmotion_ic_ik, MIC_IK_INPUTS, MIC_IK_OUTPUTS)
+#define MIC_IK_UNIT(X) X(ik)
+#else
+#define MIC_IK_UNIT(X)
 #endif
 #if MIC_ENGINE
 MIC_JOIN(EngineUnit, Vmotion_ic_engine, MIC_ENGINE_INPUTS, MIC_ENGINE_OUTPUTS)
+#define MIC_ENGINE_UNIT(X) X(engine)
+#else
+#define MIC_ENGINE_UNIT(X)
 #endif
 #if MIC_QEP
 MIC_JOIN(QEPUnit, Vmotion_ic_qep, MIC_QEP_INPUTS, MIC_QEP_OUTPUTS)
+#define MIC_QEP_UNIT(X) X(qep)
+#else
+#define MIC_QEP_UNIT(X)
 #endif
+#define MIC_UNITS(X) MIC_IK_UNIT(X) MIC_ENGINE_UNIT(X) MIC_QEP_UNIT(X)
 
 // Tracing must be allowed before the model is built on the context. A model with public
 // signals registers its scopes in the thread's context (Verilated::threadContextp(), which
@@ -329,18 +340,11 @@ struct Harness {
 #if MIC_IK || MIC_ENGINE || MIC_QEP
         for (int pass = 0;; ++pass) {
             bool changed = false;
-#if MIC_IK
-            ik.settle(model);
-            changed |= ik.awake && ik.give(model);
-#endif
-#if MIC_ENGINE
-            engine.settle(model);
-            changed |= engine.awake && engine.give(model);
-#endif
-#if MIC_QEP
-            qep.settle(model);
-            changed |= qep.awake && qep.give(model);
-#endif
+#define MIC_SETTLE(unit)  \
+    unit.settle(model);   \
+    changed |= unit.awake && unit.give(model);
+            MIC_UNITS(MIC_SETTLE)
+#undef MIC_SETTLE
             if (!changed) break;
             if (pass == kSettlePasses) {
                 VL_FATAL_MT(__FILE__, __LINE__, "", "IC and its units do not settle");
@@ -387,15 +391,9 @@ struct Harness {
     inline void edge() {
         model.clk = 1;
         MIC_EVAL_EDGE(model, Vmotion_ic___024root);
-#if MIC_IK
-        if (ik.edge(model)) inputs_changed = true;
-#endif
-#if MIC_ENGINE
-        if (engine.edge(model)) inputs_changed = true;
-#endif
-#if MIC_QEP
-        if (qep.edge(model)) inputs_changed = true;
-#endif
+#define MIC_EDGE(unit) if (unit.edge(model)) inputs_changed = true;
+        MIC_UNITS(MIC_EDGE)
+#undef MIC_EDGE
         dump((2 * edges + 1) * half_period);
         ++edges;
         ++cycle;
@@ -457,15 +455,9 @@ MIC_API void mic_destroy(void* handle) {
 #endif
     Verilated::threadContextp(&h->context);
     h->model.final();
-#if MIC_IK
-    h->ik.model.final();
-#endif
-#if MIC_ENGINE
-    h->engine.model.final();
-#endif
-#if MIC_QEP
-    h->qep.model.final();
-#endif
+#define MIC_FINAL(unit) h->unit.model.final();
+    MIC_UNITS(MIC_FINAL)
+#undef MIC_FINAL
     delete h;
     Verilated::threadContextp(nullptr);   // not left pointing at the context just deleted
 }
@@ -520,27 +512,15 @@ MIC_API void mic_reset(void* handle, int cycles) {
 #endif
     h->model.rst = 1;
     h->inputs_changed = true;
-#if MIC_IK
-    h->ik.reset(true);
-#endif
-#if MIC_ENGINE
-    h->engine.reset(true);
-#endif
-#if MIC_QEP
-    h->qep.reset(true);
-#endif
+#define MIC_RESET(unit) h->unit.reset(true);
+    MIC_UNITS(MIC_RESET)
+#undef MIC_RESET
     for (int i = 0; i < cycles; ++i) h->step();
     h->model.rst = 0;
     h->inputs_changed = true;
-#if MIC_IK
-    h->ik.reset(false);
-#endif
-#if MIC_ENGINE
-    h->engine.reset(false);
-#endif
-#if MIC_QEP
-    h->qep.reset(false);
-#endif
+#define MIC_RESET(unit) h->unit.reset(false);
+    MIC_UNITS(MIC_RESET)
+#undef MIC_RESET
     h->cycle = 0;
     h->since = 0;
     h->gates = h->model.gates;
