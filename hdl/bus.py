@@ -111,10 +111,10 @@ def _write(m, target, value, file_data):
     """A store's write of ``value``: into its register, or (``(file, index)``, see
     :meth:`RegisterBank.store_in`) into the word of its :class:`hdl.registers.StoreFile`,
     whose data ``file_data`` collects (driven outside the decode, so that it is the
-    saturator's output as it is, not that output under the decode's select)."""
+    saturator's output as it is, not that output under the decode's select; the file's
+    write enable is decoded from the pins, see :meth:`RegisterBank.elaborate`)."""
     if isinstance(target, tuple):
         file, _ = target
-        m.d.comb += file.write_en.eq(1)
         file_data.setdefault(file, value)
     else:
         m.d.sync += target.eq(value)
@@ -132,7 +132,9 @@ def saturate_by_format(data, select, formats):
     returns); its low ``width`` bits are the register's value. Every bit of the word is one
     function of its data bit, the two overflow flags and whether the bit is at or above the
     format's first bit that must equal the sign (signed) or be 0 (unsigned): too high, the
-    bits below are 1 and the rest 0; too low, the reverse; else the data.
+    bits below are 1 and the rest 0; too low, the reverse; else the data. It is written on
+    whole words, the selected format's mask of those upper bits picked from constants, so
+    that a compiled model computes a few word operations, not one multiplexer per bit.
     """
     data = Value.cast(data)
     width = len(data)
@@ -146,11 +148,11 @@ def saturate_by_format(data, select, formats):
                       for k, (_, signed) in enumerate(formats) if signed])
     high = ~sign & above_any
     low = sign & ~above_all
-    word = []
-    for b in range(width):
-        upper = _any([chosen[k] for k, keep in enumerate(keeps) if keep <= b])
-        word.append(Mux(high, ~upper, Mux(low, upper, data[b])))
-    return Cat(*word), high | low
+    full = (1 << width) - 1
+    upper = Const(0, width)          # no format chosen: no upper bits
+    for k, keep in enumerate(keeps):
+        upper = Mux(chosen[k], Const(full ^ ((1 << min(keep, width)) - 1), width), upper)
+    return Mux(high, ~upper, Mux(low, upper, data)), high | low
 
 
 class RegisterBank:
@@ -448,8 +450,6 @@ class RegisterBank:
         if mirrored:
             m.d.comb += mirror_write.addr.eq(address)
         data_signed = writedata.as_signed()
-        hit_write = Signal()
-        ro_write = Signal()
         formats = []
         if self.shared_saturator:
             formats = sorted({(reg.fmt.width, reg.fmt.signed)
@@ -459,23 +459,49 @@ class RegisterBank:
             write_format = Signal(range(len(formats) + 1), name="write_format")
             saturated = Signal(DATA_WIDTH, name="write_saturated")
             saturated_over = Signal(name="write_saturated_over")
-        file_data = {}
-        # The decode sits under the strobe, so a simulator walks it only on a write.
-        with m.If(write), m.Switch(address):
+        # What kind of register the address is (read-only, writable, and the shared
+        # saturator's format), decoded from the pins and registered with them: a decode
+        # of the registered address would be evaluated by a compiled model at every cycle.
+        hit_class, ro_class = Signal(name="write_hit_class"), Signal(name="write_ro_class")
+        pin_hit, pin_ro = Signal(), Signal()
+        pin_format = Signal.like(write_format) if formats else None
+        with m.Switch(bus.address):
             for address_value, mapped in self.regmap.entries.items():
                 reg = mapped.register
                 with m.Case(address_value >> 2):
                     if reg.access is Access.RO:
-                        m.d.comb += ro_write.eq(1)
+                        m.d.comb += pin_ro.eq(1)
                         continue
-                    m.d.comb += hit_write.eq(1)
+                    m.d.comb += pin_hit.eq(1)
+                    kind = self._writes[mapped.name][0]
+                    if kind == "store" and reg.fmt is not None and formats:
+                        m.d.comb += pin_format.eq(
+                            formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
+        m.d.sync += [hit_class.eq(pin_hit), ro_class.eq(pin_ro)]
+        if formats:
+            m.d.sync += write_format.eq(pin_format)
+        hit_write, ro_write = write & hit_class, write & ro_class
+        # Likewise whether the address is a word of each StoreFile (its write enable).
+        for k, (file, words) in enumerate(self._files.items()):
+            in_file = Signal(name=f"write_file_class{k}")
+            m.d.sync += in_file.eq(_any([bus.address == self.regmap.address(name) >> 2
+                                         for name in words.values()]))
+            m.d.comb += file.write_en.eq(write & in_file)
+        file_data = {}
+        # The decode sits under the strobe, one test of the address per register (no
+        # switch, whose cases a compiled model would walk in order at every cycle), so a
+        # simulator walks it only on a write.
+        with m.If(write):
+            for address_value, mapped in self.regmap.entries.items():
+                reg = mapped.register
+                if reg.access is Access.RO:
+                    continue
+                with m.If(address == (address_value >> 2)):
                     m.d.comb += [strobe.eq(1) for strobe in self._strobes.get(mapped.name, ())]
                     kind, target, cfg_error = self._writes[mapped.name]
                     if kind == "action":
                         target(m, writedata)
                     elif reg.fmt is not None and formats:
-                        m.d.comb += write_format.eq(
-                            formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
                         clamped = saturated[:reg.fmt.width]
                         _write(m, target, clamped, file_data)
                         m.d.comb += cfg_error.eq(saturated_over)

@@ -204,7 +204,9 @@ def test_testbench_reports_yosys_trigger_on_g2012(benches):
     passed, _, bad, _ = _verdict(_icarus(directory, "2012", "yosys.v"))
     assert not passed
     # (The storage registers only the bus writes are read from a memory, and escape it.)
-    assert {"axis0.POS_CMD", "axis0.STATUS", "global.FAULT", "ik.CTRL", "irq"} <= bad
+    # (The storage registers only the bus writes are read from a memory, and escape it;
+    # so do those whose next state no longer sits in a process of the bus's write decode.)
+    assert {"axis0.CTRL", "axis0.FAULT", "global.FAULT", "ik.CTRL", "irq"} <= bad
 
 
 @pytest.mark.parametrize("generation", GENERATIONS)
