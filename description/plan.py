@@ -956,6 +956,17 @@ class ICPlan:
         return self.clk_freq <= DEFAULT_CLOCK_HZ
 
     @property
+    def bus_write_classes(self):
+        """Whether the bus decodes a write's class (read-only, writable, its saturator's
+        format, its StoreFile) from the pins and registers it with them, and tests each
+        register's own address in the write's cycle (at :data:`DEFAULT_CLOCK_HZ`; a
+        compiled model then walks the decode only on a write), rather than decoding all of
+        it from the registered address in one switch (above it: nextpnr placed the 100 MHz
+        IC built so at 98.79 MHz): :class:`hdl.bus.RegisterBank` ``write_classes``. The
+        registers written, the errors and the faults are the same in every cycle."""
+        return self.clk_freq <= DEFAULT_CLOCK_HZ
+
+    @property
     def ik_launch_cycles(self):
         """Cycles the IC adds to the IK unit's latency between the starting write and
         ``valid``: 1 with :attr:`ik_start_register`, else 0."""

@@ -107,14 +107,17 @@ def _index_of(address, words, width):
     return index
 
 
-def _write(m, target, value, file_data):
+def _write(m, target, value, file_data, *, enable=False):
     """A store's write of ``value``: into its register, or (``(file, index)``, see
     :meth:`RegisterBank.store_in`) into the word of its :class:`hdl.registers.StoreFile`,
     whose data ``file_data`` collects (driven outside the decode, so that it is the
     saturator's output as it is, not that output under the decode's select; the file's
-    write enable is decoded from the pins, see :meth:`RegisterBank.elaborate`)."""
+    write enable is decoded from the pins, see :meth:`RegisterBank.elaborate`, or with
+    ``enable`` driven here, in the decode)."""
     if isinstance(target, tuple):
         file, _ = target
+        if enable:
+            m.d.comb += file.write_en.eq(1)
         file_data.setdefault(file, value)
     else:
         m.d.sync += target.eq(value)
@@ -148,10 +151,12 @@ def saturate_by_format(data, select, formats):
                       for k, (_, signed) in enumerate(formats) if signed])
     high = ~sign & above_any
     low = sign & ~above_all
+    # At most one format is chosen: the OR of each chosen format's mask (none: 0), bit by
+    # bit the OR of the formats whose upper bits include it, as a multiplexer per bit was.
     full = (1 << width) - 1
-    upper = Const(0, width)          # no format chosen: no upper bits
+    upper = Const(0, width)
     for k, keep in enumerate(keeps):
-        upper = Mux(chosen[k], Const(full ^ ((1 << min(keep, width)) - 1), width), upper)
+        upper = upper | Mux(chosen[k], Const(full ^ ((1 << min(keep, width)) - 1), width), 0)
     return Mux(high, ~upper, Mux(low, upper, data)), high | low
 
 
@@ -163,10 +168,12 @@ class RegisterBank:
     that nothing in the map was left without hardware.
     """
 
-    def __init__(self, regmap, *, shared_saturator=False, read_tree=False):
+    def __init__(self, regmap, *, shared_saturator=False, read_tree=False,
+                 write_classes=False):
         self.regmap = regmap
         self.shared_saturator = bool(shared_saturator)
         self.read_tree = bool(read_tree)
+        self.write_classes = bool(write_classes)
         self._reads = {}
         self._unit_reads = set()
         self._writes = {}
@@ -450,6 +457,9 @@ class RegisterBank:
         if mirrored:
             m.d.comb += mirror_write.addr.eq(address)
         data_signed = writedata.as_signed()
+        if not self.write_classes:
+            hit_write = Signal()
+            ro_write = Signal()
         formats = []
         if self.shared_saturator:
             formats = sorted({(reg.fmt.width, reg.fmt.signed)
@@ -459,67 +469,110 @@ class RegisterBank:
             write_format = Signal(range(len(formats) + 1), name="write_format")
             saturated = Signal(DATA_WIDTH, name="write_saturated")
             saturated_over = Signal(name="write_saturated_over")
-        # What kind of register the address is (read-only, writable, and the shared
-        # saturator's format), decoded from the pins and registered with them: a decode
-        # of the registered address would be evaluated by a compiled model at every cycle.
-        hit_class, ro_class = Signal(name="write_hit_class"), Signal(name="write_ro_class")
-        pin_hit, pin_ro = Signal(), Signal()
-        pin_format = Signal.like(write_format) if formats else None
-        with m.Switch(bus.address):
-            for address_value, mapped in self.regmap.entries.items():
-                reg = mapped.register
-                with m.Case(address_value >> 2):
-                    if reg.access is Access.RO:
-                        m.d.comb += pin_ro.eq(1)
-                        continue
-                    m.d.comb += pin_hit.eq(1)
-                    kind = self._writes[mapped.name][0]
-                    if kind == "store" and reg.fmt is not None and formats:
-                        m.d.comb += pin_format.eq(
-                            formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
-        m.d.sync += [hit_class.eq(pin_hit), ro_class.eq(pin_ro)]
-        if formats:
-            m.d.sync += write_format.eq(pin_format)
-        hit_write, ro_write = write & hit_class, write & ro_class
-        # Likewise whether the address is a word of each StoreFile (its write enable).
-        for k, (file, words) in enumerate(self._files.items()):
-            in_file = Signal(name=f"write_file_class{k}")
-            m.d.sync += in_file.eq(_any([bus.address == self.regmap.address(name) >> 2
-                                         for name in words.values()]))
-            m.d.comb += file.write_en.eq(write & in_file)
         file_data = {}
-        # The decode sits under the strobe, one test of the address per register (no
-        # switch, whose cases a compiled model would walk in order at every cycle), so a
-        # simulator walks it only on a write.
-        with m.If(write):
-            for address_value, mapped in self.regmap.entries.items():
-                reg = mapped.register
-                if reg.access is Access.RO:
-                    continue
-                with m.If(address == (address_value >> 2)):
-                    m.d.comb += [strobe.eq(1) for strobe in self._strobes.get(mapped.name, ())]
-                    kind, target, cfg_error = self._writes[mapped.name]
-                    if kind == "action":
-                        target(m, writedata)
-                    elif reg.fmt is not None and formats:
-                        clamped = saturated[:reg.fmt.width]
+        if self.write_classes:
+            # What kind of register the address is (read-only, writable, and the shared
+            # saturator's format), decoded from the pins and registered with them: a decode
+            # of the registered address would be evaluated by a compiled model at every cycle.
+            hit_class, ro_class = Signal(name="write_hit_class"), Signal(name="write_ro_class")
+            pin_hit, pin_ro = Signal(), Signal()
+            pin_format = Signal.like(write_format) if formats else None
+            with m.Switch(bus.address):
+                for address_value, mapped in self.regmap.entries.items():
+                    reg = mapped.register
+                    with m.Case(address_value >> 2):
+                        if reg.access is Access.RO:
+                            m.d.comb += pin_ro.eq(1)
+                            continue
+                        m.d.comb += pin_hit.eq(1)
+                        kind = self._writes[mapped.name][0]
+                        if kind == "store" and reg.fmt is not None and formats:
+                            m.d.comb += pin_format.eq(
+                                formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
+            m.d.sync += [hit_class.eq(pin_hit), ro_class.eq(pin_ro)]
+            if formats:
+                m.d.sync += write_format.eq(pin_format)
+            hit_write, ro_write = write & hit_class, write & ro_class
+            # Likewise whether the address is a word of each StoreFile (its write enable).
+            for k, (file, words) in enumerate(self._files.items()):
+                in_file = Signal(name=f"write_file_class{k}")
+                m.d.sync += in_file.eq(_any([bus.address == self.regmap.address(name) >> 2
+                                             for name in words.values()]))
+                m.d.comb += file.write_en.eq(write & in_file)
+            # The decode sits under the strobe, so a simulator walks it only on a write: each
+            # register's own next state under a test of its own address (not a case of a switch
+            # over every address, whose cases before its own a compiled model would test at
+            # every cycle), and what several registers drive (the cfg errors, the mirror's
+            # write) in a switch, a parallel select in the netlist.
+            shared = {}
+            with m.If(write):
+                for address_value, mapped in self.regmap.entries.items():
+                    reg = mapped.register
+                    if reg.access is Access.RO:
+                        continue
+                    with m.If(address == (address_value >> 2)):
+                        m.d.comb += [strobe.eq(1) for strobe in self._strobes.get(mapped.name, ())]
+                        kind, target, cfg_error = self._writes[mapped.name]
+                        if kind == "action":
+                            target(m, writedata)
+                            continue
+                        if reg.fmt is not None and formats:
+                            clamped, overflow = saturated[:reg.fmt.width], saturated_over
+                        elif reg.fmt is not None:
+                            data = data_signed if reg.fmt.signed else writedata
+                            clamped, overflow = hdl_saturate(data, reg.fmt)
+                        else:
+                            clamped, overflow = writedata[:reg.width], writedata[reg.width:].any()
                         _write(m, target, clamped, file_data)
-                        m.d.comb += cfg_error.eq(saturated_over)
-                    elif reg.fmt is not None:
-                        data = data_signed if reg.fmt.signed else writedata
-                        clamped, overflow = hdl_saturate(data, reg.fmt)
-                        _write(m, target, clamped, file_data)
+                        word = None
+                        if kind == "store" and mapped.name in mirrored:
+                            # The shared saturator's word is the value extended already.
+                            word = (saturated if formats and reg.fmt is not None
+                                    else _extend(clamped, reg.fmt))
+                            m.d.sync += written[mirrored[mapped.name]].eq(1)
+                        shared[address_value >> 2] = (cfg_error, overflow, word)
+            with m.If(write), m.Switch(address):
+                for word_address, (cfg_error, overflow, word) in shared.items():
+                    with m.Case(word_address):
                         m.d.comb += cfg_error.eq(overflow)
-                    else:
-                        clamped = writedata[:reg.width]
-                        _write(m, target, clamped, file_data)
-                        m.d.comb += cfg_error.eq(writedata[reg.width:].any())
-                    if kind == "store" and mapped.name in mirrored:
-                        # The shared saturator's word is the value extended already.
-                        word = (saturated if formats and reg.fmt is not None
-                                else _extend(clamped, reg.fmt))
-                        m.d.comb += [mirror_write.data.eq(word), mirror_write.en.eq(1)]
-                        m.d.sync += written[mirrored[mapped.name]].eq(1)
+                        if word is not None:
+                            m.d.comb += [mirror_write.data.eq(word), mirror_write.en.eq(1)]
+        else:
+            # The decode sits under the strobe, so a simulator walks it only on a write.
+            with m.If(write), m.Switch(address):
+                for address_value, mapped in self.regmap.entries.items():
+                    reg = mapped.register
+                    with m.Case(address_value >> 2):
+                        if reg.access is Access.RO:
+                            m.d.comb += ro_write.eq(1)
+                            continue
+                        m.d.comb += hit_write.eq(1)
+                        m.d.comb += [strobe.eq(1)
+                                     for strobe in self._strobes.get(mapped.name, ())]
+                        kind, target, cfg_error = self._writes[mapped.name]
+                        if kind == "action":
+                            target(m, writedata)
+                        elif reg.fmt is not None and formats:
+                            m.d.comb += write_format.eq(
+                                formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
+                            clamped = saturated[:reg.fmt.width]
+                            _write(m, target, clamped, file_data, enable=True)
+                            m.d.comb += cfg_error.eq(saturated_over)
+                        elif reg.fmt is not None:
+                            data = data_signed if reg.fmt.signed else writedata
+                            clamped, overflow = hdl_saturate(data, reg.fmt)
+                            _write(m, target, clamped, file_data, enable=True)
+                            m.d.comb += cfg_error.eq(overflow)
+                        else:
+                            clamped = writedata[:reg.width]
+                            _write(m, target, clamped, file_data, enable=True)
+                            m.d.comb += cfg_error.eq(writedata[reg.width:].any())
+                        if kind == "store" and mapped.name in mirrored:
+                            # The shared saturator's word is the value extended already.
+                            word = (saturated if formats and reg.fmt is not None
+                                    else _extend(clamped, reg.fmt))
+                            m.d.comb += [mirror_write.data.eq(word), mirror_write.en.eq(1)]
+                            m.d.sync += written[mirrored[mapped.name]].eq(1)
         if formats:
             with m.If(write):
                 word, overflow = saturate_by_format(writedata, write_format, formats)

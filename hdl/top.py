@@ -66,7 +66,8 @@ class _ICLogic(Planned):
         m.submodules.timer = timer = self._timer
         m.d.comb += [io.speed_tick.eq(timer.speed_tick), io.pos_tick.eq(timer.pos_tick)]
         bank = RegisterBank(self._regmap, shared_saturator=self._plan.bus_shared_saturator,
-                            read_tree=self._plan.bus_read_tree)
+                            read_tree=self._plan.bus_read_tree,
+                            write_classes=self._plan.bus_write_classes)
 
         # Global registers.
         g_fault = Signal(len(GLOBAL_FAULTS))

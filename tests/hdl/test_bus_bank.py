@@ -137,12 +137,13 @@ def test_the_pins_do_not_reach_readdata_in_the_second_cycle(name, read_tree):
     assert seen == [77] * 4
 
 
-def _store_bank(regmap, shared_saturator):
+def _store_bank(regmap, shared_saturator, write_classes=False):
     """A bank of ``regmap`` whose every RW register is a store (every other one mirrored),
     with a count of the ``cfg`` errors of each."""
     m = Module()
     bus = avalon_signature(regmap.address_width).flip().create()
-    bank = RegisterBank(regmap, shared_saturator=shared_saturator)
+    bank = RegisterBank(regmap, shared_saturator=shared_saturator,
+                        write_classes=write_classes)
     stores, errors = {}, {}
     for k, mapped in enumerate(regmap.entries.values()):
         reg, name = mapped.register, mapped.name
@@ -174,15 +175,17 @@ def _written(reg, word):
     return saturate_int(value, reg.fmt)
 
 
+@pytest.mark.parametrize("write_classes", [False, True])
 @pytest.mark.parametrize("shared_saturator", [False, True])
-def test_every_store_saturates_and_flags_as_the_model_says(shared_saturator):
+def test_every_store_saturates_and_flags_as_the_model_says(shared_saturator, write_classes):
     """Every storage register of the largest map (current loop, IK) takes a write of every
     kind of word at and around its format's limits: it holds the saturated value, its
     ``cfg`` error counts once if the word was out of range, and a read returns the value
     extended, from the bus's memory or through the multiplexer. With one saturator for
-    every format as with one per format."""
+    every format as with one per format, and with the write's class decoded from the pins
+    as from the registered address."""
     regmap = ICPlan.build(robot="rvm1", current_loop=True).regmap
-    m, bus, stores, errors = _store_bank(regmap, shared_saturator)
+    m, bus, stores, errors = _store_bank(regmap, shared_saturator, write_classes)
     formats = {(r.fmt.width, r.fmt.signed) for r in map(regmap.register, stores) if r.fmt}
     assert len(formats) >= 4         # the shared saturator does select among formats
     master = AvalonMaster(bus)
@@ -215,7 +218,8 @@ def test_every_store_saturates_and_flags_as_the_model_says(shared_saturator):
     assert any(over for _, over in checked) and not all(over for _, over in checked)
 
 
-def test_store_in_words_read_as_the_registers_they_replace():
+@pytest.mark.parametrize("write_classes", [False, True])
+def test_store_in_words_read_as_the_registers_they_replace(write_classes):
     """The serial build's registers kept in memories of every axis's
     (:meth:`RegisterBank.store_in` into :class:`hdl.registers.StoreFile` s) beside the same
     registers as stores: on the same random writes (in and out of format, to every axis,
@@ -242,7 +246,7 @@ def test_store_in_words_read_as_the_registers_they_replace():
         m.submodules[f"{port}_file"] = file
     for filed in (False, True):
         bus = avalon_signature(regmap.address_width).flip().create()
-        bank = RegisterBank(regmap, shared_saturator=True)
+        bank = RegisterBank(regmap, shared_saturator=True, write_classes=write_classes)
         cfg = Signal(name=f"cfg_{int(filed)}")
         for mapped in regmap.entries.values():
             reg, name = mapped.register, mapped.name

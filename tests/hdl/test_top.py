@@ -13,10 +13,13 @@ from bus_bench import run
 GLOBAL_BIT = {name: bit for bit, (name, _) in enumerate(GLOBAL_FAULTS)}
 
 
-@pytest.fixture
-def small_ic():
-    # A short speed period keeps the Amaranth simulation quick; the bus is the same.
-    return MotionIC(2, speed_log2=8)
+@pytest.fixture(params=[50e6, 100e6], ids=["50MHz", "100MHz"])
+def small_ic(request):
+    # A short speed period keeps the Amaranth simulation quick; the bus is the same. Both
+    # clocks: the bus decodes a write's class from the pins at 50 MHz, from the registered
+    # address above (ICPlan.bus_write_classes), and saturates with one saturator or one
+    # per format.
+    return MotionIC(2, speed_log2=8, clk_freq=request.param)
 
 
 def test_identity_and_config(small_ic):
@@ -24,7 +27,7 @@ def test_identity_and_config(small_ic):
         assert await bus.read(ctx, addr("global.ID")) == IC_ID
         config = await bus.read(ctx, addr("global.CONFIG"))
         assert config & 0xFF == small_ic.n_axes
-        assert await bus.read(ctx, addr("global.CLK_HZ")) == 50_000_000
+        assert await bus.read(ctx, addr("global.CLK_HZ")) == small_ic.clk_freq
     run(small_ic, bench)
 
 
