@@ -12,7 +12,12 @@ Timing (all on the rising clock edge):
 
 The write path is registered so that no register's next state depends on a pin in the same
 cycle: the decode and the saturators of every write sit between flip-flops (timing closure
-at the pins, and the compiled simulation model evaluates them once per cycle).
+at the pins, and the compiled simulation model evaluates them once per cycle). With
+``write_classes`` the class of the address (read-only, writable, the shared saturator's
+format, the StoreFile it is a word of) is decoded from the pins and registered with them,
+and each register tests its own address in the write's cycle, so that a compiled model
+walks the decode only on a write: what depends on the registered address at every cycle
+is then one comparison per register under the strobe, not a switch over the whole map.
 
 Out-of-format writes saturate and report a ``cfg`` error to the register's block; writes to
 read-only registers and any access outside the map are reported as faults, never dropped.
@@ -165,7 +170,9 @@ class RegisterBank:
 
     The top registers every mapped register with :meth:`read` and, if writable, one of
     :meth:`store` or :meth:`action`; :meth:`elaborate` then builds the decoder and checks
-    that nothing in the map was left without hardware.
+    that nothing in the map was left without hardware. ``shared_saturator``, ``read_tree``
+    and ``write_classes`` choose between equivalent forms of the saturators, the read
+    multiplexer and the write decode (see the module docstring).
     """
 
     def __init__(self, regmap, *, shared_saturator=False, read_tree=False,
