@@ -47,6 +47,7 @@
 // follows a clk = 0 phase that left every input as the models last saw it, skips the
 // logic of the input ports in every model (eval_edge). A trace build evaluates always.
 
+#include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <type_traits>
@@ -180,16 +181,72 @@ inline bool copy_port(T& dst, const U& src) {
     return true;
 }
 
+// Where a unit's inputs come from in the IC's model: the bytes of the IC's members that
+// the unit takes, as spans of the model's state (members a few bytes apart merged into one
+// span: Verilator lays the ports out by width, in the order they are declared), and those
+// bytes as the last take saw them. While they are as they were, every input of the unit is
+// as the last take set it (nothing else writes a unit's inputs), so a take need not copy
+// port by port: a few comparisons of contiguous bytes stand for tens of ports.
+struct Sources {
+    static constexpr std::size_t kGap = 64;   // bytes between members that still merge
+    std::vector<std::pair<std::size_t, std::size_t>> spans;   // offset, length
+    std::vector<unsigned char> seen;
+    bool ready = false;
+
+    void add(const void* root, const void* member, std::size_t size) {
+        const std::size_t at = static_cast<std::size_t>(
+            static_cast<const unsigned char*>(member) - static_cast<const unsigned char*>(root));
+        spans.emplace_back(at, size);
+    }
+
+    void finish() {
+        std::sort(spans.begin(), spans.end());
+        std::vector<std::pair<std::size_t, std::size_t>> merged;
+        for (const auto& span : spans) {
+            if (!merged.empty() && span.first <= merged.back().first + merged.back().second + kGap) {
+                const std::size_t end = std::max(merged.back().first + merged.back().second,
+                                                 span.first + span.second);
+                merged.back().second = end - merged.back().first;
+            } else {
+                merged.push_back(span);
+            }
+        }
+        spans = merged;
+        std::size_t bytes = 0;
+        for (const auto& span : spans) bytes += span.second;
+        seen.assign(bytes, 0);
+        ready = true;
+    }
+
+    bool same(const unsigned char* root) const {
+        const unsigned char* copy = seen.data();
+        for (const auto& span : spans) {
+            if (std::memcmp(copy, root + span.first, span.second) != 0) return false;
+            copy += span.second;
+        }
+        return true;
+    }
+
+    void store(const unsigned char* root) {
+        unsigned char* copy = seen.data();
+        for (const auto& span : spans) {
+            std::memcpy(copy, root + span.first, span.second);
+            copy += span.second;
+        }
+    }
+};
+
 // A model of its own joined to the IC port for port, and its sleep (see the top of this
 // file): `Take` copies the unit's inputs from the IC, `Give` the unit's outputs to the IC,
-// each true when a port changed.
+// each true when a port changed; `Find` lists the IC's members that Take reads (Sources).
 template <typename Model, typename Eval, bool (*Take)(Model&, Vmotion_ic&),
-          bool (*Give)(Vmotion_ic&, Model&)>
+          bool (*Give)(Vmotion_ic&, Model&), void (*Find)(Sources&, Vmotion_ic&)>
 struct Unit {
     Model model;
     bool awake = true;
     int64_t edges = 0;                 // edges evaluated since construction
     std::vector<unsigned char> last;   // the state after the previous edge
+    Sources sources;                   // the IC's bytes the inputs come from
 
     explicit Unit(VerilatedContext* context) : model{context}, last(sizeof(*model.rootp)) {
         model.clk = 0;
@@ -215,7 +272,14 @@ struct Unit {
 
     // Inputs from the IC; wakes the unit when one changed.
     void take(Vmotion_ic& ic) {
+        const unsigned char* root = reinterpret_cast<const unsigned char*>(ic.rootp);
+        if (sources.ready && sources.same(root)) return;
+        if (!sources.ready) {
+            Find(sources, ic);
+            sources.finish();
+        }
         if (Take(model, ic)) awake = true;
+        sources.store(root);
     }
 
     // Outputs to the IC; true when one changed.
@@ -253,6 +317,7 @@ struct Unit {
 // lists INPUTS and OUTPUTS name, each as X(the unit's member, the IC's member).
 #define MIC_TAKE(unit_port, ic_port) changed |= copy_port(unit.unit_port, ic.ic_port);
 #define MIC_GIVE(unit_port, ic_port) changed |= copy_port(ic.ic_port, unit.unit_port);
+#define MIC_FIND(unit_port, ic_port) sources.add(ic.rootp, &ic.ic_port, sizeof(ic.ic_port));
 #define MIC_JOIN(Name, Model, INPUTS, OUTPUTS)                            \
     inline bool Name##_take(Model& unit, Vmotion_ic& ic) {                \
         bool changed = false;                                             \
@@ -264,7 +329,11 @@ struct Unit {
         OUTPUTS(MIC_GIVE)                                                 \
         return changed;                                                   \
     }                                                                     \
-    using Name = Unit<Model, MIC_PHASES(Model##___024root), Name##_take, Name##_give>;
+    inline void Name##_find(Sources& sources, Vmotion_ic& ic) {           \
+        INPUTS(MIC_FIND)                                                  \
+    }                                                                     \
+    using Name = Unit<Model, MIC_PHASES(Model##___024root), Name##_take, Name##_give, \
+                      Name##_find>;
 
 // The units built, as X(member of the harness) for each: MIC_UNITS(X).
 #if MIC_IK
