@@ -23,7 +23,7 @@ from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature, pick
 from .feedforward import (FeedforwardTerms, TorqueSums, feedforward_signature, source_value,
                           torque_signature)
 from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
-from .qep import QEP
+from .qep import QEP, qep_signature
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
                                 FF_SOURCES, POSITION_FORMAT, SPEED_REF_FORMAT)
@@ -32,8 +32,9 @@ from .registers import StoreFile, layout
 from .speed import SpeedEstimates, SpeedEstimator, speed_signature
 
 
-__all__ = ["Axis", "AxisGroup", "ServoEngine", "StickyFaults", "SharedTrips", "FAULT_BIT",
-           "servo_engine_signature", "trip_signature"]
+__all__ = ["Axis", "AxisGroup", "ServoEngine", "ServoUnit", "StickyFaults", "SharedTrips",
+           "FAULT_BIT", "pwm_io_signature", "servo_engine_signature", "servo_unit_signature",
+           "trip_signature"]
 
 
 #: Bit index of each axis fault, by name.
@@ -218,6 +219,7 @@ cur_scale_log2, current_loop, current_limit
                 ports["cur_link"] = In(loop_signature(plan.cur_loop))
         super().__init__(ports)
         self._qep_io = None
+        self._pwm_io = None
 
     @property
     def qep_io(self):
@@ -232,6 +234,23 @@ cur_scale_log2, current_loop, current_limit
     def qep_io(self, io):
         self._qep_io = io
         self._qep._MustUse__silence = io is not None    # then never elaborated
+
+    @property
+    def pwm_io(self):
+        """None (the PWM channel is inside the axis), or the ports of a channel outside as
+        the axis meets them: an interface of :func:`pwm_io_signature`, flipped (``duty``,
+        ``en`` and ``brake`` out, ``duty_clip`` in), which the owner sets before elaboration
+        (:class:`ServoUnit`, whose axes' channels the IC outside it runs). Only for an axis
+        of the shared servo; of its ``carrier`` the axis then reads only ``sync``, and its
+        ``gates`` stay 0."""
+        return self._pwm_io
+
+    @pwm_io.setter
+    def pwm_io(self, io):
+        if not self._shared:
+            raise ValueError("pwm_io is for an axis of the shared servo (shared=True)")
+        self._pwm_io = io
+        self._pwm._MustUse__silence = io is not None    # then never elaborated here
 
     @property
     def shared(self):
@@ -283,11 +302,15 @@ cur_scale_log2, current_loop, current_limit
         else:
             m.submodules.pos_loop = pos_loop = self._pos_loop
             m.submodules.spd_loop = spd_loop = self._spd_loop
-        m.submodules.pwm = pwm = self._pwm
-        if self._shared:
+        if self._pwm_io is not None:
+            pwm = self._pwm_io
+            carrier_sync = self.carrier.sync
+        elif self._shared:
+            m.submodules.pwm = pwm = self._pwm
             wiring.connect(m, wiring.flipped(self.carrier), pwm.carrier)
             carrier_sync = self.carrier.sync
         else:
+            m.submodules.pwm = pwm = self._pwm
             carrier_sync = pwm.sync
 
         fault = Signal(len(AXIS_FAULTS))
@@ -849,6 +872,58 @@ def _wire_servo_units(m, plan, units, channel, speed_strobe, files):
             wiring.connect(m, channel("speed", k), ch)
 
 
+#: The ports of an axis that pass straight to or from its QEP and its PWM channel: the IC
+#: outside a :class:`ServoUnit` joins its QEPs and channels to them itself.
+_PASSED_PORTS = ("a", "b", "z", "gates", "load", "load_value", "index_clear", "position",
+                 "index_pos", "index_seen", "illegal_count", "dir")
+#: The ports of an axis of the shared servo that meet the carrier and the shared datapaths.
+_LINK_PORTS = ("carrier", "pos_link", "spd_link", "cur_link", "ff_link", "trq_link",
+               "trip_link", "speed_link")
+
+
+def pwm_io_signature(plan):
+    """The ports of a :class:`hdl.pwm.PWMChannel` of ``plan`` (a PWMPlan) but its carrier:
+    what an axis meets at :attr:`Axis.pwm_io` (flipped)."""
+    return wiring.Signature({"duty": In(signed(plan.duty_width)), "en": In(1), "brake": In(1),
+                             "gates": Out(4), "duty_clip": Out(1)})
+
+
+def _axis_members(plan):
+    """The members of an :class:`Axis` of the shared servo of ``plan``, by name."""
+    axis = Axis(plan=plan, shared=True)
+    axis._MustUse__silence = True
+    axis.pwm._MustUse__silence = True
+    axis.qep._MustUse__silence = True
+    return dict(axis.signature.members.items())
+
+
+def servo_unit_signature(plan, n):
+    """The ports of the :class:`ServoUnit` of ``n`` axes of ``plan`` (an AxisPlan): for axis
+    ``k``, ``axis<k>``, the axis's own ports but those of its QEP, its PWM channel, the
+    carrier and the datapaths (with the axis's flows: ``enable`` in, ``duty`` out...);
+    ``qep<k>``, what the axis reads of its QEP (``position`` in...); ``pwm<k>``, what it
+    gives its channel and reads of it (``duty`` out, ``duty_clip`` in); with the current
+    loop, ``carrier_sync`` in; and the reads of the files as for
+    :func:`servo_engine_signature`."""
+    members = _axis_members(plan)
+    own = wiring.Signature({name: member for name, member in members.items()
+                            if name not in _PASSED_PORTS + _LINK_PORTS})
+    qep_out = wiring.Signature({name: member for name, member in
+                                qep_signature(plan.qep).members.items() if member.flow == Out})
+    pwm = pwm_io_signature(plan.pwm)
+    pwm_in = wiring.Signature({name: member for name, member in pwm.members.items()
+                               if name != "gates"})
+    ports = {}
+    for k in range(n):
+        ports.update({f"axis{k}": Out(own), f"qep{k}": In(qep_out), f"pwm{k}": In(pwm_in)})
+    if plan.current_loop:
+        ports["carrier_sync"] = In(1)
+    for name, shape in filed_ports(plan).items():
+        ports.update({f"{name}_read_en": Out(1), f"{name}_read_index": Out(range(n)),
+                      name: In(shape)})
+    return wiring.Signature(ports)
+
+
 class ServoEngine(wiring.Component):
     """The datapaths the shared servo's axes take in turn (the loops'
     :class:`hdl.loops.SharedLoops`, one per loop type; the speed and the torque
@@ -889,6 +964,97 @@ class ServoEngine(wiring.Component):
         return m
 
 
+class ServoUnit(wiring.Component):
+    """The shared servo's datapaths (:class:`ServoEngine`'s) with the axes' logic around
+    them, all of each :class:`Axis` but its QEP and its PWM channel, as a component of its
+    own with the ports of :func:`servo_unit_signature`: what the co-simulation runs as a
+    model of its own beside the IC without it (``AxisGroup(controls_outside=True)``). The
+    axes' modes, feedforward, trips and sticky faults change only at a loop tick, an encoder
+    edge, a bus write or a PWM period's clipped duty, so this model sleeps as the engine
+    alone does, and the IC outside keeps only what runs at every cycle (the carrier, the
+    channels, the bus, the timers). Joined port for port, the two are the
+    :class:`AxisGroup` with everything inside.
+
+    Parameters
+    ----------
+    plan : AxisPlan
+        The plan of every axis (the shared servo's serial build).
+    n : int
+        Number of axes, >= 1.
+    """
+
+    def __init__(self, plan, n):
+        if not isinstance(plan, AxisPlan):
+            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        self.plan = plan
+        self.units = _servo_units(plan, n)
+        self.axes = [Axis(plan=plan, shared=True) for _ in range(n)]
+        for k, axis in enumerate(self.axes):
+            axis.qep_io = qep_signature(plan.qep).create(path=(f"axis{k}_qep",))
+            axis.pwm_io = pwm_io_signature(plan.pwm).create(path=(f"axis{k}_pwm",))
+        super().__init__(servo_unit_signature(plan, n))
+
+    def elaborate(self, platform):
+        m = Module()
+        for k, axis in enumerate(self.axes):
+            own, qep, pwm = (getattr(self, f"{part}{k}") for part in ("axis", "qep", "pwm"))
+            for name, member in own.signature.members.items():
+                if member.flow == In:
+                    m.d.comb += getattr(axis, name).eq(getattr(own, name))
+                else:
+                    m.d.comb += getattr(own, name).eq(getattr(axis, name))
+            for name in qep.signature.members:
+                m.d.comb += getattr(axis.qep_io, name).eq(getattr(qep, name))
+            m.d.comb += [pwm.duty.eq(axis.pwm_io.duty), pwm.en.eq(axis.pwm_io.en),
+                         pwm.brake.eq(axis.pwm_io.brake),
+                         axis.pwm_io.duty_clip.eq(pwm.duty_clip)]
+            if self.plan.current_loop:
+                m.d.comb += axis.carrier.sync.eq(self.carrier_sync)
+        files = {name: (None, getattr(self, f"{name}_read_index"),
+                        getattr(self, f"{name}_read_en"), getattr(self, name))
+                 for name in filed_ports(self.plan)}
+        _wire_servo_units(
+            m, self.plan, self.units,
+            lambda kind, k: getattr(self.axes[k], AxisGroup._LINKS[kind]),
+            self.axes[0].speed_tick, files)
+        for k, axis in enumerate(self.axes):
+            m.submodules[f"axis{k}"] = axis
+        return m
+
+
+class _AxisShell:
+    """An axis whose logic runs in a :class:`ServoUnit` outside the IC, as the IC meets it:
+    a signal for each of the axis's ports but the carrier's and the datapaths', the QEP's
+    ports it is joined to (``qep_io``, set by the owner like :attr:`Axis.qep_io`; None: the
+    group runs the axis's own QEP), and the axis's facts (``pwm``, ``speed_estimator``...)
+    read from the axis itself, which is never elaborated."""
+
+    def __init__(self, axis, k):
+        axis._MustUse__silence = True
+        self._axis = axis
+        self._io = wiring.Signature({
+            name: member for name, member in axis.signature.members.items()
+            if name not in _LINK_PORTS}).create(path=(f"axis{k}",))
+        self._qep_io = None
+
+    @property
+    def qep_io(self):
+        return self._qep_io
+
+    @qep_io.setter
+    def qep_io(self, io):
+        self._qep_io = io
+        self._axis.qep._MustUse__silence = io is not None    # then never elaborated
+
+    def __getattr__(self, name):
+        io = self.__dict__["_io"]
+        if name in io.signature.members:
+            return getattr(io, name)
+        return getattr(self.__dict__["_axis"], name)
+
+
 class AxisGroup(Elaboratable):
     """``n`` axes of one plan and, for the shared servo, the loop datapaths they take in turn
     (:class:`hdl.loops.SharedLoops`, one per loop type) and the one PWM carrier
@@ -916,22 +1082,35 @@ class AxisGroup(Elaboratable):
         the owner sets before elaboration to an interface of
         :func:`servo_engine_signature`, flipped (the IC's ports, for a co-simulation that
         runs the engine as a model of its own).
+    controls_outside : bool
+        With ``engine_outside``: leave the axes' logic out too, all but their QEPs and PWM
+        channels (a :class:`ServoUnit` of the same plan outside runs it with the
+        datapaths); :attr:`engine_io` is then an interface of :func:`servo_unit_signature`,
+        flipped, and :attr:`axes` are the axes as the IC meets them (signals joined to the
+        unit's ports, the QEPs' and the channels').
     """
 
     _LINKS = {"pos": "pos_link", "spd": "spd_link", "cur": "cur_link", "ff": "ff_link",
               "trq": "trq_link", "trip": "trip_link", "speed": "speed_link"}
 
-    def __init__(self, plan, n, *, shared=True, engine_outside=False):
+    def __init__(self, plan, n, *, shared=True, engine_outside=False, controls_outside=False):
         if not isinstance(plan, AxisPlan):
             raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ValueError(f"n must be an integer >= 1, not {n!r}")
         if engine_outside and not shared:
             raise ValueError("engine_outside needs the shared servo (shared=True)")
+        if controls_outside and not engine_outside:
+            raise ValueError("controls_outside needs the engine outside (engine_outside=True)")
         self.plan = plan
         self.shared = bool(shared)
         self.engine_outside = bool(engine_outside)
+        self.controls_outside = bool(controls_outside)
         self.axes = [Axis(plan=plan, shared=self.shared) for _ in range(n)]
+        if self.controls_outside:
+            # The axes' facts stay readable; their PWM channels run here.
+            self._channels = [axis.pwm for axis in self.axes]
+            self.axes = [_AxisShell(axis, k) for k, axis in enumerate(self.axes)]
         #: The one PWM carrier of the shared servo (None: every axis has its own).
         self.carrier = Carrier(plan=plan.pwm) if self.shared else None
         units = (_servo_units(plan, n) if self.shared and not self.engine_outside else
@@ -961,6 +1140,8 @@ class AxisGroup(Elaboratable):
 
     def elaborate(self, platform):
         m = Module()
+        if self.controls_outside:
+            return self._elaborate_controls_outside(m)
         if self.carrier is not None:
             m.submodules.carrier = self.carrier
             for axis in self.axes:
@@ -992,4 +1173,48 @@ class AxisGroup(Elaboratable):
                              getattr(io, name).eq(file.data)]
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
+        return m
+
+    def _elaborate_controls_outside(self, m):
+        """The carrier, the PWM channels, the QEPs' joins and the files, with the axes'
+        logic in the :class:`ServoUnit` at :attr:`engine_io`: each axis's signals go to the
+        unit's ports, its QEP's and its channel's, as :meth:`Axis.elaborate` joins them."""
+        io = self.engine_io
+        if io is None:
+            raise ValueError("AxisGroup(controls_outside=True) needs its engine_io set "
+                             "before elaboration")
+        m.submodules.carrier = self.carrier
+        qep_outputs = [name for name, member in qep_signature(self.plan.qep).members.items()
+                       if member.flow == Out]
+        for k, (axis, channel) in enumerate(zip(self.axes, self._channels)):
+            own, qep_in, pwm = (getattr(io, f"{part}{k}") for part in ("axis", "qep", "pwm"))
+            for name, member in own.signature.members.items():
+                if member.flow == In:
+                    m.d.comb += getattr(own, name).eq(getattr(axis, name))
+                else:
+                    m.d.comb += getattr(axis, name).eq(getattr(own, name))
+            qep = axis.qep_io
+            if qep is None:
+                m.submodules[f"qep{k}"] = qep = axis.qep
+            m.d.comb += [
+                qep.a.eq(axis.a), qep.b.eq(axis.b), qep.z.eq(axis.z),
+                qep.load.eq(axis.load), qep.load_value.eq(axis.load_value),
+                qep.index_clear.eq(axis.index_clear),
+                axis.position.eq(qep.position), axis.index_pos.eq(qep.index_pos),
+                axis.index_seen.eq(qep.index_seen), axis.illegal_count.eq(qep.illegal_count),
+                axis.dir.eq(qep.dir),
+                *(getattr(qep_in, name).eq(getattr(qep, name)) for name in qep_outputs),
+            ]
+            m.submodules[f"pwm{k}"] = channel
+            wiring.connect(m, self.carrier, channel.carrier)
+            m.d.comb += [channel.duty.eq(pwm.duty), channel.en.eq(pwm.en),
+                         channel.brake.eq(pwm.brake), pwm.duty_clip.eq(channel.duty_clip),
+                         axis.gates.eq(channel.gates)]
+        if self.plan.current_loop:
+            m.d.comb += io.carrier_sync.eq(self.carrier.sync)
+        for name, file in self.files.items():
+            m.submodules[f"{name}_file"] = file
+            m.d.comb += [file.read_index.eq(getattr(io, f"{name}_read_index")),
+                         file.read_en.eq(getattr(io, f"{name}_read_en")),
+                         getattr(io, name).eq(file.data)]
         return m

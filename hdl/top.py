@@ -11,7 +11,7 @@ from amaranth.lib.wiring import In, Out
 from description.plan import DEFAULT_CLOCK_HZ, MAX_AXES
 from description.robot import POSE_NAMES
 
-from .axis import AxisGroup, servo_engine_signature
+from .axis import AxisGroup, servo_engine_signature, servo_unit_signature
 from .bus import RegisterBank, avalon_signature
 from .ik import IKPlan, ik_signature
 from .ik_folded import ik_unit
@@ -50,10 +50,11 @@ class _ICLogic(Planned):
     :class:`MotionICWithoutIK`; the plan's facts (``n_axes``, ``clk_freq``, ``regmap``...)
     read as the IC's own."""
 
-    def _build_parts(self, plan, *, engine_outside=False):
+    def _build_parts(self, plan, *, engine_outside=False, controls_outside=False):
         self._plan = plan
         self._servo = AxisGroup(plan.axis, plan.n_axes, shared=plan.servo == "shared",
-                                engine_outside=engine_outside)
+                                engine_outside=engine_outside,
+                                controls_outside=controls_outside)
         self._axes = self._servo.axes
         self._engines = self._servo.engines
         self._timer = LoopTimer(plan=plan.timer)
@@ -409,7 +410,10 @@ class MotionICWithoutIK(_ICLogic, wiring.Component):
     for port to ``ServoEngine(plan.axis, plan.n_axes)`` too, it is ``MotionIC(plan=plan)``.
     With ``qep_outside`` the axes' QEPs are left out likewise, and port ``qep`` has the ports
     of their :class:`hdl.qep.QEPBank` flipped (``qep__ch0__a`` out, ``qep__ch0__position``
-    in...): connected to ``QEPBank(plan.axis.qep, plan.n_axes)``.
+    in...): connected to ``QEPBank(plan.axis.qep, plan.n_axes)``. With ``controls_outside``
+    (and ``engine_outside``) port ``engine`` has instead the ports of a
+    :class:`hdl.axis.ServoUnit` flipped, the datapaths with all of the axes' logic but
+    their QEPs and PWM channels: connected to ``ServoUnit(plan.axis, plan.n_axes)``.
 
     Parameters
     ----------
@@ -419,19 +423,27 @@ class MotionICWithoutIK(_ICLogic, wiring.Component):
         Leave the servo engine out too.
     qep_outside : bool
         Leave the QEPs out too.
+    controls_outside : bool
+        With ``engine_outside``: leave the axes' logic out with the engine.
     """
 
-    def __init__(self, plan, *, engine_outside=False, qep_outside=False):
+    def __init__(self, plan, *, engine_outside=False, qep_outside=False,
+                 controls_outside=False):
         if not isinstance(plan, ICPlan) or not plan.has_ik:
             raise ValueError(f"plan must be an ICPlan with an IK unit, not {plan!r}")
         if engine_outside and plan.servo != "shared":
             raise ValueError(f"engine_outside needs the shared servo, not servo="
                              f"{plan.servo!r}")
-        self._build_parts(plan, engine_outside=engine_outside)
+        if controls_outside and not engine_outside:
+            raise ValueError("controls_outside needs engine_outside")
+        self._build_parts(plan, engine_outside=engine_outside,
+                          controls_outside=controls_outside)
         self._ik = None
         ik_plan = IKPlan(plan.robot, **plan.ik_options)
         ports = {**_ports(plan), "ik": In(ik_signature(ik_plan))}
-        if engine_outside:
+        if controls_outside:
+            ports["engine"] = In(servo_unit_signature(plan.axis, plan.n_axes))
+        elif engine_outside:
             ports["engine"] = In(servo_engine_signature(plan.axis, plan.n_axes))
         if qep_outside:
             ports["qep"] = In(qep_bank_signature(plan.axis.qep, plan.n_axes))

@@ -492,3 +492,35 @@ def test_integrators_are_zero_after_the_ics_reset(kind):
     sim.add_clock(20e-9)
     sim.add_testbench(bench)
     sim.run()
+
+
+def test_servo_unit_and_its_group_checked(rejects):
+    """The servo's model of its own with the axes' logic (hdl.axis.ServoUnit) and the group
+    that leaves that logic out refuse what they cannot build."""
+    from amaranth.hdl import Fragment
+
+    from description.plan import ICPlan
+    from hdl.axis import Axis, ServoUnit
+    from hdl.top import MotionICWithoutIK
+
+    plan = ICPlan.build(robot="rvm1")
+    rejects(lambda: AxisGroup(plan.axis, 2, controls_outside=True),
+            r"controls_outside needs the engine outside \(engine_outside=True\)")
+    rejects(lambda: MotionICWithoutIK(plan, qep_outside=True, controls_outside=True),
+            r"controls_outside needs engine_outside")
+    rejects(lambda: ServoUnit(plan.axis, 0), r"n must be an integer >= 1, not 0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UnusedElaboratable)
+        with pytest.raises(TypeError, match=r"plan must be an AxisPlan, not 'axis'"):
+            ServoUnit("axis", 2)
+        own = Axis(plan=AxisPlan())
+        with pytest.raises(ValueError, match=r"pwm_io is for an axis of the shared servo"):
+            own.pwm_io = object()
+        group = AxisGroup(plan.axis, 2, engine_outside=True, controls_outside=True)
+        with pytest.raises(ValueError, match=r"needs its engine_io set before elaboration"):
+            Fragment.get(group, None)
+        # The group's axes read as the axes they stand for: their signals and their facts.
+        assert group.axes[0].pwm.period == Axis(plan=plan.axis, shared=True).pwm.period
+        assert len(group.axes[1].position) == 32
+        del own, group
+        gc.collect()
