@@ -3,7 +3,9 @@
 
 An IC with an IK unit is compiled as two models, the IC without the unit and the unit,
 which the harness joins port for port (see :mod:`cosim.engines.verilator`); with the
-shared servo, its datapaths (:class:`hdl.axis.ServoEngine`) are a third.
+shared servo, its datapaths with the axes' logic around them (:class:`hdl.axis.ServoUnit`;
+or the datapaths alone, :class:`hdl.axis.ServoEngine`) are a third, and the axes' QEPs a
+fourth.
 
 Builds are cached in ``<cache>/verilator/<key>/`` (``<cache>`` from
 :func:`cosim.engines.base.cache_root`), where ``key`` hashes the Verilog text, the harness
@@ -37,7 +39,7 @@ from cosim import toolchain
 from description.plan import ICPlan
 from hdl.bus import PLAIN_READ
 from hdl.ik_folded import ik_unit
-from hdl.axis import ServoEngine
+from hdl.axis import ServoEngine, ServoUnit
 from hdl.qep import QEPBank
 from hdl.top import MotionIC, MotionICWithoutIK
 from hdl.verilog import Design, convert_with_header
@@ -160,10 +162,11 @@ def _gateware_digest():
 
 
 def _verilog(name, make, plan, cache_dir):
-    """Verilog text of module ``name`` of ``plan``'s IC, made by ``make()`` (a
+    """Verilog text of model ``name`` of ``plan``'s IC (the module's name, or the module's
+    name and the variant's, ``motion_ic_engine_controls``), made by ``make()`` (a
     :class:`~hdl.verilog.Design`) or read from ``<cache>/verilog/``, where it is kept under
-    a hash of the module's name, the plan and :func:`_gateware_digest`: the conversion
-    takes longer than loading a compiled model, and its text is a function of those."""
+    a hash of that name, the plan and :func:`_gateware_digest`: the conversion takes longer
+    than loading a compiled model, and its text is a function of those."""
     gateware = _gateware_digest()
     if gateware is None:
         return convert_with_header(make(), command=_COMMAND)
@@ -184,7 +187,7 @@ def _verilog(name, make, plan, cache_dir):
 
 
 def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=True,
-                cache_dir=None):
+                split_controls=True, cache_dir=None):
     """Everything a build depends on: the Verilog text of each model (``{module: text}``)
     and the commands' flags.
 
@@ -195,7 +198,9 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=T
     ``harness.cpp``); with the shared servo (and ``split_engine``) its datapaths
     (:class:`hdl.axis.ServoEngine`) are a third model, which the harness evaluates likewise,
     and (with ``split_qep``) the axes' QEPs (:class:`hdl.qep.QEPBank`) another, which sleeps
-    between encoder edges.
+    between encoder edges. With ``split_controls`` as well (and the QEPs outside) the third
+    model holds the axes' logic with the datapaths (:class:`hdl.axis.ServoUnit`), and the
+    IC's model keeps of the axes only their PWM channels and the carrier.
     A ``--trace`` build keeps the IC whole, so that its waveforms hold the unit too.
     """
     if opt not in OPT_LEVELS:
@@ -204,12 +209,14 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=T
     split = split_ik and plan.has_ik and not trace
     engine_outside = split and split_engine and plan.servo == "shared"
     qep_outside = split and split_qep
+    controls_outside = engine_outside and qep_outside and split_controls
     if split:
         sources = {TOP: _verilog(
             f"{TOP}_without_ik" + ("_engine" if engine_outside else "")
-            + ("_qep" if qep_outside else ""),
+            + ("_qep" if qep_outside else "") + ("_controls" if controls_outside else ""),
             lambda: Design(TOP, MotionICWithoutIK(plan, engine_outside=engine_outside,
-                                                  qep_outside=qep_outside),
+                                                  qep_outside=qep_outside,
+                                                  controls_outside=controls_outside),
                            plan.parameters),
             plan, cache_dir)}
     elif isinstance(ic, MotionIC):
@@ -219,23 +226,26 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=T
         sources = {TOP: _verilog(TOP, lambda: Design(TOP, MotionIC(plan=plan), plan.parameters),
                                  plan, cache_dir)}
     # The models of their own beside the IC: (flag macro, module, the IC's port, component,
-    # the parameters its Verilog header names).
+    # the parameters its Verilog header names, the name its Verilog is cached under).
     units = []
     if split:
         units.append(("IK", IK_TOP, "ik", ik_unit(plan.robot, plan.ik_variant, **plan.ik_options),
-                      {"robot": plan.robot.name}))
-    if engine_outside:
+                      {"robot": plan.robot.name}, IK_TOP))
+    if controls_outside:
+        units.append(("ENGINE", ENGINE_TOP, "engine", ServoUnit(plan.axis, plan.n_axes),
+                      plan.parameters, f"{ENGINE_TOP}_controls"))
+    elif engine_outside:
         units.append(("ENGINE", ENGINE_TOP, "engine", ServoEngine(plan.axis, plan.n_axes),
-                      plan.parameters))
+                      plan.parameters, ENGINE_TOP))
     if qep_outside:
         units.append(("QEP", QEP_TOP, "qep", QEPBank(plan.axis.qep, plan.n_axes),
-                      plan.parameters))
+                      plan.parameters, QEP_TOP))
     unit_flags = [f"-DMIC_{macro}=0" for macro in ("IK", "ENGINE", "QEP")
                   if macro not in {unit[0] for unit in units}]
-    for macro, module, port, unit, parameters in units:
+    for macro, module, port, unit, parameters, cached_as in units:
         unit._MustUse__silence = True    # its ports are read; it is elaborated only if converted
         sources[module] = _verilog(
-            module, lambda module=module, unit=unit, parameters=parameters:
+            cached_as, lambda module=module, unit=unit, parameters=parameters:
             Design(module, unit, parameters), plan, cache_dir)
         unit_flags += _unit_flags(macro, unit, port)
     verilator_flags = [*_VERILATOR_FLAGS, *(["--trace"] if trace else []),
@@ -253,7 +263,7 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=T
 
 
 def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, split_engine=True,
-          split_qep=True, cache_dir=None):
+          split_qep=True, split_controls=True, cache_dir=None):
     """The compiled library of ``ic``, from the cache or built now.
 
     Parameters
@@ -280,6 +290,10 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, spli
     split_qep : bool
         With ``split_ik``, build the axes' QEPs (:class:`hdl.qep.QEPBank`) as a model of
         their own too; False keeps them in the IC's model.
+    split_controls : bool
+        With ``split_engine`` and ``split_qep``, build the axes' logic but their QEPs and
+        PWM channels into the servo's model (:class:`hdl.axis.ServoUnit`); False keeps it
+        in the IC's model beside the datapaths' (:class:`hdl.axis.ServoEngine`).
     cache_dir : path or None
         Cache root (default :func:`cosim.engines.base.cache_root`).
 
@@ -300,7 +314,7 @@ def build(ic, *, trace=False, opt=OPT_LEVELS[0], train=None, split_ik=True, spli
     pgo = train is not None and not trace and _gcc_version(cxx.path) >= (10,)
     sources, verilator_flags, harness_flags, link_flags = _build_plan(
         ic, trace=trace, opt=opt, split_ik=split_ik, split_engine=split_engine,
-        split_qep=split_qep, cache_dir=cache_dir)
+        split_qep=split_qep, split_controls=split_controls, cache_dir=cache_dir)
     key_source = json.dumps({
         "verilog": sources, "config": _CONFIG, "harness": _HARNESS.read_text(),
         "verilator_flags": verilator_flags, "harness_flags": harness_flags,

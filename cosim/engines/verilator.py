@@ -115,6 +115,10 @@ class VerilatorEngine(Engine):
     split_qep : bool
         With ``split_ik``: run the axes' QEPs (:class:`hdl.qep.QEPBank`) as a model of
         their own that sleeps between encoder edges (default).
+    split_controls : bool
+        With ``split_engine`` and ``split_qep``: run the axes' logic but their QEPs and PWM
+        channels in the servo's model (:class:`hdl.axis.ServoUnit`), which sleeps as the
+        datapaths alone do (default); False keeps it in the IC's model.
 
     Raises
     ------
@@ -127,7 +131,8 @@ class VerilatorEngine(Engine):
     name = "verilator"
 
     def __init__(self, ic, *, vcd=None, cache_dir=None, opt=OPT_LEVELS[0], pgo=None,
-                 split_ik=True, split_engine=True, split_qep=True, _library=None):
+                 split_ik=True, split_engine=True, split_qep=True, split_controls=True,
+                 _library=None):
         super().__init__(ic, vcd=vcd, cache_dir=cache_dir)
         if pgo is None:
             pgo = pgo_default()
@@ -136,6 +141,7 @@ class VerilatorEngine(Engine):
                                                train=_train if pgo else None,
                                                split_ik=split_ik, split_engine=split_engine,
                                                split_qep=split_qep,
+                                               split_controls=split_controls,
                                                cache_dir=self._cache_dir)
         self._lib = _load(self._library_path)
         built = (self._lib.mic_n_axes(), bool(self._lib.mic_has_current()),

@@ -55,25 +55,40 @@ def test_verilog_of_a_plan_is_cached_by_plan_and_gateware_source(monkeypatch, tm
     reads the text the first wrote; another plan, or a changed source, converts again; an IC
     given as an elaboratable is converted as it is."""
     from cosim.engines import build as build_module
-    from hdl.axis import ServoEngine
+    from hdl.axis import ServoEngine, ServoUnit
     from hdl.qep import QEPBank
     from hdl.top import MotionIC, MotionICWithoutIK
 
     plan = ICPlan.build(robot="scara")
     first = _build_plan(plan, trace=False, opt="-O3", cache_dir=tmp_path)[0]
     written = sorted(p.name for p in (tmp_path / "verilog").iterdir())
-    # The IC without its IK unit, its servo engine and its QEPs; the unit, the engine, the
-    # QEPs.
+    # The IC without its IK unit, its servo (the engine with the axes' logic) and its
+    # QEPs; the unit, the servo, the QEPs.
     assert len(written) == 4 and not any(name.endswith(".tmp") for name in written)
     fresh = convert_with_header(
-        Design("motion_ic", MotionICWithoutIK(plan, engine_outside=True, qep_outside=True),
+        Design("motion_ic", MotionICWithoutIK(plan, engine_outside=True, qep_outside=True,
+                                              controls_outside=True),
                plan.parameters),
         command=build_module._COMMAND)
     assert first["motion_ic"] == fresh
     fresh = convert_with_header(
-        Design("motion_ic_engine", ServoEngine(plan.axis, plan.n_axes), plan.parameters),
+        Design("motion_ic_engine", ServoUnit(plan.axis, plan.n_axes), plan.parameters),
         command=build_module._COMMAND)
     assert first["motion_ic_engine"] == fresh
+    # Without the axes' logic the engine is the datapaths alone, cached apart.
+    engine_only = _build_plan(plan, trace=False, opt="-O3", split_controls=False,
+                              cache_dir=tmp_path)[0]
+    assert len(list((tmp_path / "verilog").iterdir())) == 6
+    fresh = convert_with_header(
+        Design("motion_ic_engine", ServoEngine(plan.axis, plan.n_axes), plan.parameters),
+        command=build_module._COMMAND)
+    assert engine_only["motion_ic_engine"] == fresh
+    fresh = convert_with_header(
+        Design("motion_ic", MotionICWithoutIK(plan, engine_outside=True, qep_outside=True),
+               plan.parameters),
+        command=build_module._COMMAND)
+    assert engine_only["motion_ic"] == fresh
+    assert engine_only["motion_ic_qep"] == first["motion_ic_qep"]
     fresh = convert_with_header(
         Design("motion_ic_qep", QEPBank(plan.axis.qep, plan.n_axes), plan.parameters),
         command=build_module._COMMAND)

@@ -259,19 +259,21 @@ def test_sleeping_ik_unit_equals_the_whole_ic():
     assert_same_results(ops, results)
 
 
-@pytest.mark.parametrize("current_loop", [False, True])
-def test_sleeping_servo_engine_equals_the_whole_ic(current_loop):
-    """The shared servo's datapaths as a model of their own (with the IK unit's) against the
-    IC with them inside, both by Verilator: random sessions with fast loop ticks, in every
-    mode, with IK requests between them. The engine slept through most of the cycles and
-    was woken at every tick."""
+@pytest.mark.parametrize("current_loop,split_controls",
+                         [(False, True), (True, True), (False, False), (True, False)])
+def test_sleeping_servo_engine_equals_the_whole_ic(current_loop, split_controls):
+    """The shared servo's datapaths as a model of their own (with the IK unit's), with the
+    axes' logic around them (``split_controls``, the default) or alone, against the IC with
+    them inside, both by Verilator: random sessions with fast loop ticks, in every mode,
+    with IK requests between them. The engine slept through most of the cycles and was
+    woken at every tick."""
     ic = MotionIC(robot="rvm1", speed_log2=SMALL_SPEED_LOG2, current_loop=current_loop)
     rng = np.random.default_rng(13 + current_loop)
     ops = []
     for _ in range(3):
         ops += random_script(ic, rng, quanta=12)
         ops += ik_session(ic, rng, requests=2)
-    with verilator_or_skip(ic) as split, \
+    with verilator_or_skip(ic, split_controls=split_controls) as split, \
             verilator_or_skip(ic, split_engine=False) as whole:
         results = {"split": play(split, ops)[0], "whole": play(whole, ops)[0]}
         assert whole.engine_edges is None
