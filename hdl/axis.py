@@ -22,7 +22,7 @@ from description.plan import DEFAULT_CLOCK_HZ
 from .loops import PI, GAIN_FORMAT, SharedLoops, loop_signature, pick
 from .feedforward import (FeedforwardTerms, TorqueSums, feedforward_signature, source_value,
                           torque_signature)
-from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above
+from .pwm import PWM, Carrier, CarrierSignature, PWMChannel, _above, duty_beyond
 from .qep import QEP, qep_signature
 from description.formats import FERR_LIMIT_FORMAT, OC_LIMIT_FORMAT, TRIP_TIME_FORMAT
 from description.regmap import (AXIS_FAULT_FIELDS, AXIS_FAULTS, AXIS_MODES, CURRENT_FORMAT,
@@ -902,7 +902,9 @@ def servo_unit_signature(plan, n):
     ``k``, ``axis<k>``, the axis's own ports but those of its QEP, its PWM channel, the
     carrier and the datapaths (with the axis's flows: ``enable`` in, ``duty`` out...);
     ``qep<k>``, what the axis reads of its QEP (``position`` in...); ``pwm<k>``, what it
-    gives its channel and reads of it (``duty`` out, ``duty_clip`` in); with the current
+    gives its channel and reads of it (``duty`` out, ``duty_clip`` in), and
+    :func:`hdl.pwm.duty_beyond` of that duty (``duty_beyond`` out, for a channel of
+    ``beyond_in``); with the current
     loop, ``carrier_sync`` in; and the reads of the files as for
     :func:`servo_engine_signature`."""
     members = _axis_members(plan)
@@ -911,8 +913,8 @@ def servo_unit_signature(plan, n):
     qep_out = wiring.Signature({name: member for name, member in
                                 qep_signature(plan.qep).members.items() if member.flow == Out})
     pwm = pwm_io_signature(plan.pwm)
-    pwm_in = wiring.Signature({name: member for name, member in pwm.members.items()
-                               if name != "gates"})
+    pwm_in = wiring.Signature({**{name: member for name, member in pwm.members.items()
+                                  if name != "gates"}, "duty_beyond": In(1)})
     ports = {}
     for k in range(n):
         ports.update({f"axis{k}": Out(own), f"qep{k}": In(qep_out), f"pwm{k}": In(pwm_in)})
@@ -1009,6 +1011,7 @@ class ServoUnit(wiring.Component):
                 m.d.comb += getattr(axis.qep_io, name).eq(getattr(qep, name))
             m.d.comb += [pwm.duty.eq(axis.pwm_io.duty), pwm.en.eq(axis.pwm_io.en),
                          pwm.brake.eq(axis.pwm_io.brake),
+                         pwm.duty_beyond.eq(duty_beyond(axis.pwm_io.duty, self.plan.pwm)),
                          axis.pwm_io.duty_clip.eq(pwm.duty_clip)]
             if self.plan.current_loop:
                 m.d.comb += axis.carrier.sync.eq(self.carrier_sync)
@@ -1108,8 +1111,11 @@ class AxisGroup(Elaboratable):
         self.controls_outside = bool(controls_outside)
         self.axes = [Axis(plan=plan, shared=self.shared) for _ in range(n)]
         if self.controls_outside:
-            # The axes' facts stay readable; their PWM channels run here.
-            self._channels = [axis.pwm for axis in self.axes]
+            # The axes' facts stay readable; their PWM channels run here, told by the unit
+            # whether its duty is beyond the carrier's range.
+            self._channels = [PWMChannel(plan=plan.pwm, beyond_in=True) for _ in self.axes]
+            for axis in self.axes:
+                axis.pwm._MustUse__silence = True
             self.axes = [_AxisShell(axis, k) for k, axis in enumerate(self.axes)]
         #: The one PWM carrier of the shared servo (None: every axis has its own).
         self.carrier = Carrier(plan=plan.pwm) if self.shared else None
@@ -1208,8 +1214,8 @@ class AxisGroup(Elaboratable):
             m.submodules[f"pwm{k}"] = channel
             wiring.connect(m, self.carrier, channel.carrier)
             m.d.comb += [channel.duty.eq(pwm.duty), channel.en.eq(pwm.en),
-                         channel.brake.eq(pwm.brake), pwm.duty_clip.eq(channel.duty_clip),
-                         axis.gates.eq(channel.gates)]
+                         channel.brake.eq(pwm.brake), channel.duty_beyond.eq(pwm.duty_beyond),
+                         pwm.duty_clip.eq(channel.duty_clip), axis.gates.eq(channel.gates)]
         if self.plan.current_loop:
             m.d.comb += io.carrier_sync.eq(self.carrier.sync)
         for name, file in self.files.items():

@@ -85,7 +85,7 @@ from description.plan import DEFAULT_CLOCK_HZ
 from .plans import PWMPlan, Planned, plan_of
 
 
-__all__ = ["Gate", "CarrierSignature", "Carrier", "PWMChannel", "PWM"]
+__all__ = ["Gate", "CarrierSignature", "Carrier", "PWMChannel", "PWM", "duty_beyond"]
 
 
 #: Bit positions of the switches in :attr:`PWM.gates`, in the order of
@@ -118,6 +118,15 @@ def _above(v, c):
     for i in range(len(v)):
         greater = (v[i] & greater) if (c >> i) & 1 else (v[i] | greater)
     return greater
+
+
+def duty_beyond(duty, plan):
+    """Whether the signed ``duty`` is beyond ``+/-P`` (``P`` the half period of ``plan``,
+    a PWMPlan), as :class:`PWMChannel` tests it: ``2*m + s > 2P`` on the ones' complement
+    magnitude ``m`` and the sign ``s``, a chain of gates."""
+    sign = duty[-1]
+    magnitude = duty[:-1] ^ sign.replicate(len(duty) - 1)
+    return _above(Cat(sign, magnitude), 2 * plan.half_period)
 
 
 class CarrierSignature(wiring.Signature):
@@ -239,6 +248,11 @@ class PWMChannel(Planned, wiring.Component):
     ----------
     clk_freq, freq, dead_time, plan
         As :class:`PWM`.
+    beyond_in : bool
+        Take whether ``duty`` is beyond ``+/-P`` on the port ``duty_beyond`` instead of
+        testing it here: what gives the duty gives that too (:func:`duty_beyond` of it), so
+        that the test runs only when the duty changes (the co-simulation's
+        :class:`hdl.axis.ServoUnit`). The same logic, split at another place.
 
     Members
     -------
@@ -246,10 +260,14 @@ class PWMChannel(Planned, wiring.Component):
         The carrier, from :class:`Carrier` (``wiring.connect(m, carrier, channel.carrier)``).
     duty, en, brake, gates, duty_clip
         As :class:`PWM`.
+    duty_beyond : In(1)
+        With ``beyond_in``: :func:`duty_beyond` of ``duty``.
     """
 
-    def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, freq=18e3, dead_time=64, plan=None):
+    def __init__(self, clk_freq=DEFAULT_CLOCK_HZ, *, freq=18e3, dead_time=64, plan=None,
+                 beyond_in=False):
         self._plan = plan_of(PWMPlan, plan, clk_freq, freq=freq, dead_time=dead_time)
+        self._beyond_in = bool(beyond_in)
         super().__init__({
             "carrier": In(CarrierSignature(self._plan)),
             "duty": In(signed(self._plan.duty_width)),
@@ -257,6 +275,7 @@ class PWMChannel(Planned, wiring.Component):
             "brake": In(1),
             "gates": Out(len(Gate)),
             "duty_clip": Out(1),
+            **({"duty_beyond": In(1)} if self._beyond_in else {}),
         })
         # The channel's state, made here rather than in `elaborate` so that a property
         # wrapper (:mod:`formal.properties`) can state invariants over it.
@@ -286,7 +305,7 @@ class PWMChannel(Planned, wiring.Component):
         # |d| > P, as 2*magnitude + sign > 2P for either sign: saturate, never wrap. The
         # active window of a clipped duty is the whole period as it is for |d| = P, since
         # `level` never exceeds P - 1.
-        clip = _above(Cat(sign, magnitude), 2 * P)
+        clip = self.duty_beyond if self._beyond_in else _above(Cat(sign, magnitude), 2 * P)
 
         # Latched command of the period in progress; reset: duty 0, no active window.
         negative, latched = self._negative, self._latched

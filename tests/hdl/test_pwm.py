@@ -11,7 +11,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.sim import Simulator
 
-from hdl.pwm import PWM, Carrier, Gate, PWMChannel
+from hdl.pwm import PWM, Carrier, Gate, PWMChannel, duty_beyond
 from hdl.models.pwm import Gates, PWMModel, PWMTrace, clip_duty, on_cycles, simulate
 
 
@@ -364,10 +364,12 @@ def test_verilog():
 # 8. One carrier for several bridges ---------------------------------------------------------
 
 class SharedCarrier(wiring.Component):
-    """One :class:`Carrier` feeding ``n`` :class:`PWMChannel` of the same plan."""
+    """One :class:`Carrier` feeding ``n`` :class:`PWMChannel` of the same plan (with
+    ``beyond_in``, channels told whether the duty is beyond the carrier's range, as the
+    co-simulation's servo unit tells them)."""
 
-    def __init__(self, plan, n):
-        self.plan, self.n = plan, n
+    def __init__(self, plan, n, beyond_in=False):
+        self.plan, self.n, self.beyond_in = plan, n, beyond_in
         super().__init__({
             **{f"duty{i}": In(signed(plan.duty_width)) for i in range(n)},
             **{f"en{i}": In(1) for i in range(n)},
@@ -383,8 +385,12 @@ class SharedCarrier(wiring.Component):
         m.submodules.carrier = carrier = Carrier(plan=self.plan)
         m.d.comb += [self.sync.eq(carrier.sync), self.carrier.eq(carrier.count)]
         for i in range(self.n):
-            m.submodules[f"channel{i}"] = channel = PWMChannel(plan=self.plan)
+            m.submodules[f"channel{i}"] = channel = PWMChannel(plan=self.plan,
+                                                               beyond_in=self.beyond_in)
             wiring.connect(m, carrier, channel.carrier)
+            if self.beyond_in:
+                m.d.comb += channel.duty_beyond.eq(
+                    duty_beyond(getattr(self, f"duty{i}"), self.plan))
             m.d.comb += [
                 channel.duty.eq(getattr(self, f"duty{i}")),
                 channel.en.eq(getattr(self, f"en{i}")),
@@ -400,10 +406,11 @@ class SharedCarrier(wiring.Component):
     pytest.param(dict(freq=1e6, dead_time=1), id="P25-dt1"),
     pytest.param(dict(freq=2.5e6, dead_time=8), id="P10-dt8"),
 ])
-def test_one_carrier_feeds_many_channels_each_as_its_own_pwm(config):
+@pytest.mark.parametrize("beyond_in", [False, True])
+def test_one_carrier_feeds_many_channels_each_as_its_own_pwm(config, beyond_in):
     single = PWM(**config)
     n_channels, n = 3, 6_000
-    dut = SharedCarrier(single.plan, n_channels)
+    dut = SharedCarrier(single.plan, n_channels, beyond_in)
     stimuli = [random_stimulus(random.Random(30 + i), single, n) for i in range(n_channels)]
     ports = [(getattr(dut, f"gates{i}"), getattr(dut, f"duty_clip{i}"))
              for i in range(n_channels)]
