@@ -18,6 +18,9 @@ format, the StoreFile it is a word of) is decoded from the pins and registered w
 and each register tests its own address in the write's cycle, so that a compiled model
 walks the decode only on a write: what depends on the registered address at every cycle
 is then one comparison per register under the strobe, not a switch over the whole map.
+With ``shared_saturator`` as well the one saturator works on the pins too, its word and
+overflow registered with the class (all taken only in a write's cycle), so that a compiled
+model does not recompute it from the registered data at every cycle.
 
 Out-of-format writes saturate and report a ``cfg`` error to the register's block; writes to
 read-only registers and any access outside the map are reported as faults, never dropped.
@@ -496,15 +499,21 @@ class RegisterBank:
                         if kind == "store" and reg.fmt is not None and formats:
                             m.d.comb += pin_format.eq(
                                 formats.index((reg.fmt.width, reg.fmt.signed)) + 1)
-            m.d.sync += [hit_class.eq(pin_hit), ro_class.eq(pin_ro)]
-            if formats:
-                m.d.sync += write_format.eq(pin_format)
+            # Taken in a write's cycle only: they are read only with the registered strobe, and
+            # a compiled model then decodes the pins in the cycles of a write alone.
+            with m.If(bus.write):
+                m.d.sync += [hit_class.eq(pin_hit), ro_class.eq(pin_ro)]
+                if formats:
+                    # The shared saturator on the pins, its word and overflow registered.
+                    word, overflow = saturate_by_format(bus.writedata, pin_format, formats)
+                    m.d.sync += [saturated.eq(word), saturated_over.eq(overflow)]
             hit_write, ro_write = write & hit_class, write & ro_class
             # Likewise whether the address is a word of each StoreFile (its write enable).
             for k, (file, words) in enumerate(self._files.items()):
                 in_file = Signal(name=f"write_file_class{k}")
-                m.d.sync += in_file.eq(_any([bus.address == self.regmap.address(name) >> 2
-                                             for name in words.values()]))
+                with m.If(bus.write):
+                    m.d.sync += in_file.eq(_any([bus.address == self.regmap.address(name) >> 2
+                                                 for name in words.values()]))
                 m.d.comb += file.write_en.eq(write & in_file)
             # The decode sits under the strobe, so a simulator walks it only on a write: each
             # register's own next state under a test of its own address (not a case of a switch
@@ -580,7 +589,7 @@ class RegisterBank:
                                     else _extend(clamped, reg.fmt))
                             m.d.comb += [mirror_write.data.eq(word), mirror_write.en.eq(1)]
                             m.d.sync += written[mirrored[mapped.name]].eq(1)
-        if formats:
+        if formats and not self.write_classes:
             with m.If(write):
                 word, overflow = saturate_by_format(writedata, write_format, formats)
                 m.d.comb += [saturated.eq(word), saturated_over.eq(overflow)]
