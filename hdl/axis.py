@@ -795,10 +795,18 @@ def servo_engine_signature(plan, n):
              for k in range(n)}
     if plan.speed_estimator.shared:
         ports["speed_strobe"] = In(1)
+    ports.update(_file_read_ports(plan, n))
+    return wiring.Signature(ports)
+
+
+def _file_read_ports(plan, n):
+    """For each register of :func:`filed_ports`, the read of its file: ``<name>_read_en``
+    and ``<name>_read_index`` out, the word read, ``<name>``, in."""
+    ports = {}
     for name, shape in filed_ports(plan).items():
         ports.update({f"{name}_read_en": Out(1), f"{name}_read_index": Out(range(n)),
                       name: In(shape)})
-    return wiring.Signature(ports)
+    return ports
 
 
 def _servo_units(plan, n):
@@ -920,10 +928,25 @@ def servo_unit_signature(plan, n):
         ports.update({f"axis{k}": Out(own), f"qep{k}": In(qep_out), f"pwm{k}": In(pwm_in)})
     if plan.current_loop:
         ports["carrier_sync"] = In(1)
-    for name, shape in filed_ports(plan).items():
-        ports.update({f"{name}_read_en": Out(1), f"{name}_read_index": Out(range(n)),
-                      name: In(shape)})
+    ports.update(_file_read_ports(plan, n))
     return wiring.Signature(ports)
+
+
+def _check_axes(plan, n):
+    """Refuse what a group of ``n`` axes of ``plan`` cannot be built from."""
+    if not isinstance(plan, AxisPlan):
+        raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be an integer >= 1, not {n!r}")
+
+
+def _file_reads(component):
+    """The reads of the files of :func:`filed_ports` on the ports of ``component`` (a
+    :class:`ServoEngine` or :class:`ServoUnit`), as :func:`_wire_servo_units` takes them:
+    no file of its own, the read index, the read enable, the word read."""
+    return {name: (None, getattr(component, f"{name}_read_index"),
+                   getattr(component, f"{name}_read_en"), getattr(component, name))
+            for name in filed_ports(component.plan)}
 
 
 class ServoEngine(wiring.Component):
@@ -946,19 +969,14 @@ class ServoEngine(wiring.Component):
     """
 
     def __init__(self, plan, n):
-        if not isinstance(plan, AxisPlan):
-            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        _check_axes(plan, n)
         self.plan = plan
         self.units = _servo_units(plan, n)
         super().__init__(servo_engine_signature(plan, n))
 
     def elaborate(self, platform):
         m = Module()
-        files = {name: (None, getattr(self, f"{name}_read_index"),
-                        getattr(self, f"{name}_read_en"), getattr(self, name))
-                 for name in filed_ports(self.plan)}
+        files = _file_reads(self)
         _wire_servo_units(
             m, self.plan, self.units,
             lambda kind, k: wiring.flipped(getattr(self, f"{kind}_ch{k}")),
@@ -980,16 +998,13 @@ class ServoUnit(wiring.Component):
     Parameters
     ----------
     plan : AxisPlan
-        The plan of every axis (the shared servo's serial build).
+        The plan of every axis.
     n : int
         Number of axes, >= 1.
     """
 
     def __init__(self, plan, n):
-        if not isinstance(plan, AxisPlan):
-            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        _check_axes(plan, n)
         self.plan = plan
         self.units = _servo_units(plan, n)
         self.axes = [Axis(plan=plan, shared=True) for _ in range(n)]
@@ -1015,9 +1030,7 @@ class ServoUnit(wiring.Component):
                          axis.pwm_io.duty_clip.eq(pwm.duty_clip)]
             if self.plan.current_loop:
                 m.d.comb += axis.carrier.sync.eq(self.carrier_sync)
-        files = {name: (None, getattr(self, f"{name}_read_index"),
-                        getattr(self, f"{name}_read_en"), getattr(self, name))
-                 for name in filed_ports(self.plan)}
+        files = _file_reads(self)
         _wire_servo_units(
             m, self.plan, self.units,
             lambda kind, k: getattr(self.axes[k], AxisGroup._LINKS[kind]),
@@ -1097,10 +1110,7 @@ class AxisGroup(Elaboratable):
               "trq": "trq_link", "trip": "trip_link", "speed": "speed_link"}
 
     def __init__(self, plan, n, *, shared=True, engine_outside=False, controls_outside=False):
-        if not isinstance(plan, AxisPlan):
-            raise TypeError(f"plan must be an AxisPlan, not {plan!r}")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"n must be an integer >= 1, not {n!r}")
+        _check_axes(plan, n)
         if engine_outside and not shared:
             raise ValueError("engine_outside needs the shared servo (shared=True)")
         if controls_outside and not engine_outside:
