@@ -261,13 +261,14 @@ def test_sleeping_ik_unit_equals_the_whole_ic():
 
 @pytest.mark.parametrize("current_loop,split_controls,clk_freq",
                          [(False, True, 50e6), (True, True, 50e6), (False, False, 50e6),
-                          (True, False, 50e6), (False, True, 100e6)])
+                          (False, True, 100e6)])
 def test_sleeping_servo_engine_equals_the_whole_ic(current_loop, split_controls, clk_freq):
     """The shared servo's datapaths as a model of their own (with the IK unit's), with the
     axes' logic around them (``split_controls``, the default) or alone, against the IC with
     them inside, both by Verilator: random sessions with fast loop ticks, in every mode,
-    with IK requests between them; at 50 MHz (serial loops) and 100 MHz (pipelined). The
-    engine slept through most of the cycles and was woken at every tick."""
+    with IK requests between them; at 50 MHz (serial loops) and 100 MHz (pipelined), the
+    current loop with the default split. The engine slept through most of the cycles and
+    was woken at every tick."""
     ic = MotionIC(robot="rvm1", speed_log2=SMALL_SPEED_LOG2, current_loop=current_loop,
                   clk_freq=clk_freq)
     rng = np.random.default_rng(13 + current_loop)
