@@ -912,9 +912,8 @@ def servo_unit_signature(plan, n):
     ``qep<k>``, what the axis reads of its QEP (``position`` in...); ``pwm<k>``, what it
     gives its channel and reads of it (``duty`` out, ``duty_clip`` in), and
     :func:`hdl.pwm.duty_beyond` of that duty (``duty_beyond`` out, for a channel of
-    ``beyond_in``); with the current
-    loop, ``carrier_sync`` in; and the reads of the files as for
-    :func:`servo_engine_signature`."""
+    ``beyond_in``); with the current loop, ``carrier_sync`` in; and the reads of the files
+    as for :func:`servo_engine_signature`."""
     members = _axis_members(plan)
     own = wiring.Signature({name: member for name, member in members.items()
                             if name not in _PASSED_PORTS + _LINK_PORTS})
@@ -1017,11 +1016,7 @@ class ServoUnit(wiring.Component):
         m = Module()
         for k, axis in enumerate(self.axes):
             own, qep, pwm = (getattr(self, f"{part}{k}") for part in ("axis", "qep", "pwm"))
-            for name, member in own.signature.members.items():
-                if member.flow == In:
-                    m.d.comb += getattr(axis, name).eq(getattr(own, name))
-                else:
-                    m.d.comb += getattr(own, name).eq(getattr(axis, name))
+            _join(m, own.signature, axis, own)
             for name in qep.signature.members:
                 m.d.comb += getattr(axis.qep_io, name).eq(getattr(qep, name))
             m.d.comb += [pwm.duty.eq(axis.pwm_io.duty), pwm.en.eq(axis.pwm_io.en),
@@ -1038,6 +1033,16 @@ class ServoUnit(wiring.Component):
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
         return m
+
+
+def _join(m, signature, inside, outside):
+    """Join the members of ``signature`` (flows as the unit sees them) between ``inside``
+    and ``outside``: an input drives ``inside`` from ``outside``, an output the reverse."""
+    for name, member in signature.members.items():
+        if member.flow == In:
+            m.d.comb += getattr(inside, name).eq(getattr(outside, name))
+        else:
+            m.d.comb += getattr(outside, name).eq(getattr(inside, name))
 
 
 class _AxisShell:
@@ -1204,11 +1209,7 @@ class AxisGroup(Elaboratable):
                        if member.flow == Out]
         for k, (axis, channel) in enumerate(zip(self.axes, self._channels)):
             own, qep_in, pwm = (getattr(io, f"{part}{k}") for part in ("axis", "qep", "pwm"))
-            for name, member in own.signature.members.items():
-                if member.flow == In:
-                    m.d.comb += getattr(own, name).eq(getattr(axis, name))
-                else:
-                    m.d.comb += getattr(axis, name).eq(getattr(own, name))
+            _join(m, own.signature, own, axis)
             qep = axis.qep_io
             if qep is None:
                 m.submodules[f"qep{k}"] = qep = axis.qep
