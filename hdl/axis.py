@@ -948,7 +948,23 @@ def _file_reads(component):
             for name in filed_ports(component.plan)}
 
 
-class ServoEngine(wiring.Component):
+class _SharedDatapaths(wiring.Component):
+    """What :class:`ServoEngine` and :class:`ServoUnit` share: the plan, the datapaths
+    (:func:`_servo_units`) and their wiring to the channels and the files' read ports."""
+
+    def __init__(self, plan, n, signature_of):
+        _check_axes(plan, n)
+        self.plan = plan
+        self.units = _servo_units(plan, n)
+        super().__init__(signature_of(plan, n))
+
+    def _wire_datapaths(self, m, channel, speed_strobe):
+        """The datapaths in ``m``, each axis's channel of a kind ``channel(kind, k)``."""
+        _wire_servo_units(m, self.plan, self.units, channel, speed_strobe,
+                          _file_reads(self))
+
+
+class ServoEngine(_SharedDatapaths):
     """The datapaths the shared servo's axes take in turn (the loops'
     :class:`hdl.loops.SharedLoops`, one per loop type; the speed and the torque
     feedforward's :class:`hdl.feedforward.FeedforwardTerms` and
@@ -968,22 +984,17 @@ class ServoEngine(wiring.Component):
     """
 
     def __init__(self, plan, n):
-        _check_axes(plan, n)
-        self.plan = plan
-        self.units = _servo_units(plan, n)
-        super().__init__(servo_engine_signature(plan, n))
+        _SharedDatapaths.__init__(self, plan, n, servo_engine_signature)
 
     def elaborate(self, platform):
         m = Module()
-        files = _file_reads(self)
-        _wire_servo_units(
-            m, self.plan, self.units,
-            lambda kind, k: wiring.flipped(getattr(self, f"{kind}_ch{k}")),
-            self.speed_strobe if self.units["speeds"] is not None else None, files)
+        self._wire_datapaths(
+            m, lambda kind, k: wiring.flipped(getattr(self, f"{kind}_ch{k}")),
+            self.speed_strobe if self.units["speeds"] is not None else None)
         return m
 
 
-class ServoUnit(wiring.Component):
+class ServoUnit(_SharedDatapaths):
     """The shared servo's datapaths (:class:`ServoEngine`'s) with the axes' logic around
     them, all of each :class:`Axis` but its QEP and its PWM channel, as a component of its
     own with the ports of :func:`servo_unit_signature`: what the co-simulation runs as a
@@ -1003,14 +1014,11 @@ class ServoUnit(wiring.Component):
     """
 
     def __init__(self, plan, n):
-        _check_axes(plan, n)
-        self.plan = plan
-        self.units = _servo_units(plan, n)
+        _SharedDatapaths.__init__(self, plan, n, servo_unit_signature)
         self.axes = [Axis(plan=plan, shared=True) for _ in range(n)]
         for k, axis in enumerate(self.axes):
             axis.qep_io = qep_signature(plan.qep).create(path=(f"axis{k}_qep",))
             axis.pwm_io = pwm_io_signature(plan.pwm).create(path=(f"axis{k}_pwm",))
-        super().__init__(servo_unit_signature(plan, n))
 
     def elaborate(self, platform):
         m = Module()
@@ -1025,11 +1033,9 @@ class ServoUnit(wiring.Component):
                          axis.pwm_io.duty_clip.eq(pwm.duty_clip)]
             if self.plan.current_loop:
                 m.d.comb += axis.carrier.sync.eq(self.carrier_sync)
-        files = _file_reads(self)
-        _wire_servo_units(
-            m, self.plan, self.units,
-            lambda kind, k: getattr(self.axes[k], AxisGroup._LINKS[kind]),
-            self.axes[0].speed_tick, files)
+        self._wire_datapaths(
+            m, lambda kind, k: getattr(self.axes[k], AxisGroup._LINKS[kind]),
+            self.axes[0].speed_tick)
         for k, axis in enumerate(self.axes):
             m.submodules[f"axis{k}"] = axis
         return m
