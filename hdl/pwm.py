@@ -125,8 +125,12 @@ def duty_beyond(duty, plan):
     a PWMPlan), as :class:`PWMChannel` tests it: ``2*m + s > 2P`` on the ones' complement
     magnitude ``m`` and the sign ``s``, a chain of gates."""
     sign = duty[-1]
-    magnitude = duty[:-1] ^ sign.replicate(len(duty) - 1)
-    return _above(Cat(sign, magnitude), 2 * plan.half_period)
+    return _beyond(sign, duty[:-1] ^ sign.replicate(len(duty) - 1), plan.half_period)
+
+
+def _beyond(sign, magnitude, half_period):
+    """:func:`duty_beyond` on the duty's sign and ones' complement magnitude."""
+    return _above(Cat(sign, magnitude), 2 * half_period)
 
 
 class CarrierSignature(wiring.Signature):
@@ -305,7 +309,7 @@ class PWMChannel(Planned, wiring.Component):
         # |d| > P, as 2*magnitude + sign > 2P for either sign: saturate, never wrap. The
         # active window of a clipped duty is the whole period as it is for |d| = P, since
         # `level` never exceeds P - 1.
-        clip = self.duty_beyond if self._beyond_in else _above(Cat(sign, magnitude), 2 * P)
+        clip = self.duty_beyond if self._beyond_in else _beyond(sign, magnitude, P)
 
         # Latched command of the period in progress; reset: duty 0, no active window.
         negative, latched = self._negative, self._latched
