@@ -5,7 +5,9 @@ Modules: :mod:`plant.plant` (the integrated model and its step), :mod:`plant.arm
 (Pinocchio model: ``D(q)``, ``H``, ``G``, energy), :mod:`plant.motor` (one DC motor),
 :mod:`plant.inverter` (H bridge), :mod:`plant.encoder` (quadrature encoder),
 :mod:`plant.integrate` (RK4 and the adaptive reference), :mod:`plant.kernel` (the compiled
-per-axis equations). Its wall-time benchmark is :mod:`cosim.bench.plant`.
+per-axis equations), :mod:`plant.articulated` (the arm's articulated-body algorithm compiled
+with them, so that a whole RK4 step is one call). Its wall-time benchmark is
+:mod:`cosim.bench.plant`.
 
 One co-simulation quantum, as the harness drives it::
 

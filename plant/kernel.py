@@ -11,8 +11,8 @@ joint speeds. Per axis, with ``n`` the transmission (motor rad per joint unit):
   smoothed over a speed width ``w``) and ``tau_d = g q' + A sin(omega t + phi) + c`` the
   external disturbance (seed 002: ``0.5 omega`` and ``0.1 sin t``); ``eta`` is the
   gear's efficiency (1 for an ideal gear);
-* arm: ``(D(q) + Jm n^2) q'' = tau - H(q, q') - G(q)``, solved by Pinocchio's
-  articulated-body algorithm outside these functions.
+* arm: ``(D(q) + Jm n^2) q'' = tau - H(q, q') - G(q)``, solved by the articulated-body
+  algorithm outside these functions (:mod:`plant.articulated`, or Pinocchio's).
 
 Parameters travel as one array ``P`` of shape (rows, n) whose rows are named below, so
 the compiled functions take few arguments and the Python side calls them cheaply.

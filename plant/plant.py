@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from description.errors import ConfigError
 
-from . import kernel
+from . import articulated, kernel
 from .arm import build_model
 from .encoder import Encoder
 from .inverter import HBridge, bridge_voltages, state_count_array
@@ -148,6 +148,13 @@ class Plant:
     dc_link_voltage : float, optional
         DC-link voltage of every axis's H bridge, V; the motors' nominal voltage when
         not given. Used by :meth:`step_counts`.
+    arm_dynamics : {"compiled", "pinocchio"}, optional
+        What gives the arm's accelerations in :meth:`step`: ``"compiled"``, the
+        articulated-body algorithm of :mod:`plant.articulated` in the same compiled call
+        as the drive's RK4 stages (one call a step; the default where numba is
+        installed), or ``"pinocchio"``, ``pinocchio.aba`` called between the stages (the
+        default without numba). The two agree to rounding; :meth:`derivatives` always uses
+        Pinocchio.
 
     Attributes
     ----------
@@ -160,13 +167,24 @@ class Plant:
     """
 
     def __init__(self, robot, *, payload=True, friction=True, disturbance=None,
-                 coulomb_width=1e-3, dc_link_voltage=None):
+                 coulomb_width=1e-3, dc_link_voltage=None, arm_dynamics=None):
         if not coulomb_width > 0:
             raise PlantConfigError(f"coulomb_width must be > 0, got {coulomb_width!r}")
+        if arm_dynamics is None:
+            arm_dynamics = "compiled" if articulated.COMPILED else "pinocchio"
+        if arm_dynamics not in ("compiled", "pinocchio"):
+            raise PlantConfigError(f"arm_dynamics must be 'compiled' or 'pinocchio', "
+                                   f"got {arm_dynamics!r}")
+        if arm_dynamics == "compiled" and not articulated.COMPILED:
+            raise PlantConfigError("arm_dynamics 'compiled' needs numba, which is not "
+                                   "installed; use 'pinocchio'")
         self.robot = robot
         self.dof = n = robot.dof
         self.model = build_model(robot, payload=payload, armature=True)
         self.data = self.model.createData()
+        self.arm_dynamics = arm_dynamics
+        self._chain = ((articulated.chain_constants(self.model),
+                        articulated.chain_scratch(n)) if arm_dynamics == "compiled" else None)
         self.transmissions = robot.transmissions
         self.encoders = tuple(Encoder(j.encoder_counts_per_rev) for j in robot.joints)
         self.bridges = tuple(
@@ -293,9 +311,14 @@ class Plant:
             raise PlantConfigError(f"substeps must be >= 1, got {substeps!r}")
         self._voltage[:] = v_bridge
         model, data, work, P = self.model, self.data, self._work, self.P
-        stage_q, stage_qd, tau = self._stage_q, self._stage_qd, self._tau
-        stage, aba, t0 = kernel.rk4_stage, pin.aba, self.t
+        t0 = self.t
         h = dt / substeps
+        if self._chain is not None:
+            articulated.rk4_step(float(h), float(t0), int(substeps), work, P, *self._chain)
+            self.t = t0 + dt
+            return PlantState(self.t, work[0].copy(), self.transmissions)
+        stage_q, stage_qd, tau = self._stage_q, self._stage_qd, self._tau
+        stage, aba = kernel.rk4_stage, pin.aba
         for k in range(substeps):
             t = t0 + k * h
             qdd = self._no_qdd

@@ -72,8 +72,12 @@ def run_benchmark(robot="rvm1", *, steps=20000, repeats=7):
     dict
         ``us_per_step`` (best) and ``us_per_step_median`` for :meth:`Plant.step`,
         ``us_per_quantum`` for :meth:`Plant.step_counts` with the harness's count array
-        (inverter and encoders included), the parts (``us_per_aba``, ``us_per_kernel_stage``), the target, whether
-        it is met, and the software and machine it ran on.
+        (inverter and encoders included), the parts (``us_per_aba``: one ``pinocchio.aba``
+        called from Python; ``us_per_kernel_stage``), the target, whether it is met, and
+        the software and machine it ran on. ``arm_dynamics`` says how the measured plant
+        steps its arm (:class:`~plant.plant.Plant`); with the compiled one,
+        ``us_per_step_pinocchio`` is the step calling ``pinocchio.aba`` between its
+        stages, timed in the same repeats, one after the other.
     """
     description = load_robot(robot)
     plant = Plant(description)
@@ -81,8 +85,20 @@ def run_benchmark(robot="rvm1", *, steps=20000, repeats=7):
     v = np.full(n, 0.5 * description.joints[0].motor.nominal_voltage)
     plant.reset(description.home, qd=np.full(n, 1.0))
     plant.step(QUANTUM_S, v)                 # compiles the kernel on a cold cache
+    other = None
+    if plant.arm_dynamics != "pinocchio":
+        other = Plant(description, arm_dynamics="pinocchio")
+        other.reset(description.home, qd=np.full(n, 1.0))
 
-    best, median = _time_per_call(lambda: plant.step(QUANTUM_S, v), steps, repeats)
+    if other is None:
+        best, median = _time_per_call(lambda: plant.step(QUANTUM_S, v), steps, repeats)
+    else:
+        # Alternating repeats, so that the machine's load falls on both alike.
+        ours, theirs = [], []
+        for _ in range(repeats):
+            ours.append(_time_per_call(lambda: plant.step(QUANTUM_S, v), steps, 1)[0])
+            theirs.append(_time_per_call(lambda: other.step(QUANTUM_S, v), steps, 1)[0])
+        best, median = min(ours), statistics.median(ours)
     counts = _counts(n)
     quantum_best, quantum_median = _time_per_call(
         lambda: plant.step_counts(QUANTUM_S, counts), steps, repeats)
@@ -98,8 +114,12 @@ def run_benchmark(robot="rvm1", *, steps=20000, repeats=7):
         "axes": n,
         "quantum_s": QUANTUM_S,
         "integrator": "RK4, 4 articulated-body evaluations per step",
+        "arm_dynamics": plant.arm_dynamics,
         "us_per_step": round(best, 3),
         "us_per_step_median": round(median, 3),
+        **({} if other is None else {"us_per_step_pinocchio": round(min(theirs), 3),
+                                     "us_per_step_pinocchio_median":
+                                         round(statistics.median(theirs), 3)}),
         "target_us_per_step": TARGET_US_PER_STEP,
         "meets_target": best <= TARGET_US_PER_STEP,
         "us_per_quantum": round(quantum_best, 3),

@@ -81,3 +81,19 @@ def test_a_missing_valgrind_is_named_with_how_to_install_it(monkeypatch):
     with pytest.raises(EngineUnavailable, match=r"needs valgrind and callgrind_annotate: "
                                                 r"install Debian's valgrind"):
         instructions.check_tools()
+
+
+def test_the_plant_benchmark_times_both_arm_dynamics_side_by_side():
+    from cosim.bench.plant import run_benchmark
+    from plant import articulated
+
+    result = run_benchmark("scara", steps=20, repeats=2)
+    assert result["robot"] == "scara" and result["axes"] == 4
+    assert result["us_per_step"] > 0 and result["us_per_quantum"] > 0
+    if articulated.COMPILED:
+        assert result["arm_dynamics"] == "compiled"
+        assert result["us_per_step_pinocchio"] > 0
+        assert result["us_per_step_pinocchio_median"] >= result["us_per_step_pinocchio"]
+    else:
+        assert result["arm_dynamics"] == "pinocchio"
+        assert "us_per_step_pinocchio" not in result
