@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.inverter import bridge_voltages
 from plant.kernel import njit
 
 from .engines.base import EDGE_DTYPE
@@ -66,23 +65,75 @@ _cycle = operator.itemgetter(0)
 
 
 @njit(cache=True)
-def _motor_angles(q, transmissions, theta):
-    """``theta = q * transmissions``, in place."""
-    for k in range(q.shape[0]):
-        theta[k] = q[k] * transmissions[k]
-
-
-@njit(cache=True)
-def _moved_axes(q, transmissions, scales, theta0, theta1):
-    """The motor angles at ``q`` into ``theta1``; a bit mask of the axes whose encoder
-    count (``floor(theta * scale)``) differs from the one at ``theta0``."""
-    moved = 0
-    for k in range(q.shape[0]):
-        theta1[k] = q[k] * transmissions[k]
-        # floats, not integers: a NaN angle counts as a move, and the encoder reports it
-        if np.floor(theta0[k] * scales[k]) != np.floor(theta1[k] * scales[k]):
-            moved |= 1 << k
-    return moved
+def _moved_edges(moved, theta, t0, t1, first_cycle, cycles, clk_freq, scales, counts_per_rev,
+                 out):
+    """:meth:`plant.encoder.Encoder.edge_lists` of the axes in the bit mask ``moved`` (their
+    motor angles ``theta[0]`` at ``t0`` and ``theta[1]`` at ``t1``) scheduled as
+    :func:`_append_rows` and :func:`_edge_array` do, into ``out`` (an :data:`EDGE_DTYPE`
+    array), for encoders without noise. Returns the number of edges, or -1 - the number
+    needed if ``out`` is too short, or ``-1`` with nothing written if an angle is not
+    finite (the encoder then raises its own error)."""
+    n = theta.shape[1]
+    needed = 0
+    for k in range(n):
+        if moved >> k & 1:
+            if not (np.isfinite(theta[0, k]) and np.isfinite(theta[1, k])):
+                return -1
+            # one A or B edge a count, and a Z edge at most every other count
+            needed += 2 * abs(math.floor(theta[1, k] * scales[k])
+                              - math.floor(theta[0, k] * scales[k]))
+    if needed > out.shape[0]:
+        return -1 - needed
+    m = 0
+    last = cycles - 1
+    for k in range(n):
+        if not moved >> k & 1:
+            continue
+        scale, cpr = scales[k], counts_per_rev[k]
+        theta0, theta1 = theta[0, k], theta[1, k]
+        c0, c1 = math.floor(theta0 * scale), math.floor(theta1 * scale)
+        if c1 == c0:
+            continue
+        # the pins during count c0: A, B in Gray code, Z on the index count
+        g = c0 % 4
+        a, b, z = int(g == 1 or g == 2), int(g >= 2), int(c0 % cpr == 0)
+        span = (t1 - t0) / (theta1 - theta0)
+        step = 1 if c1 > c0 else -1
+        old = c0
+        while old != c1:
+            new = old + step
+            boundary = new if step > 0 else old     # entering new from below, or leaving old
+            t = t0 + (boundary / scale - theta0) * span
+            offset = min(max(math.floor((t - t0) * clk_freq), 0), last)
+            go, gn = old % 4, new % 4
+            if int(go == 1 or go == 2) != int(gn == 1 or gn == 2):
+                a ^= 1
+            else:
+                b ^= 1
+            out[m]["cycle"] = first_cycle + offset
+            out[m]["axis"] = k
+            out[m]["pins"] = a | b << 1 | z << 2
+            m += 1
+            if (old % cpr == 0) != (new % cpr == 0):
+                z ^= 1
+                out[m]["cycle"] = first_cycle + offset
+                out[m]["axis"] = k
+                out[m]["pins"] = a | b << 1 | z << 2
+                m += 1
+            old = new
+    # stable insertion sort by cycle: edges of one cycle keep their order
+    for i in range(1, m):
+        cycle, axis, pins = out[i]["cycle"], out[i]["axis"], out[i]["pins"]
+        j = i - 1
+        while j >= 0 and out[j]["cycle"] > cycle:
+            out[j + 1]["cycle"] = out[j]["cycle"]
+            out[j + 1]["axis"] = out[j]["axis"]
+            out[j + 1]["pins"] = out[j]["pins"]
+            j -= 1
+        out[j + 1]["cycle"] = cycle
+        out[j + 1]["axis"] = axis
+        out[j + 1]["pins"] = pins
+    return m
 
 
 @dataclass(frozen=True)
@@ -138,15 +189,14 @@ class Coupling:
         self.dc_link = np.array([b.dc_link_voltage for b in plant.bridges])
         self._scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
         self._counts = None
-        self.v_bridge = np.zeros(plant.dof)
-        # Views of the plant's state and buffers for the motor angles: a quantum reads the
-        # plant in place and fills the same arrays every time.
-        n = plant.dof
-        self._current = plant.x[:n]
-        self._q = plant.x[n:2 * n]
-        self._transmissions = plant.transmissions
-        self._theta0 = np.zeros(n)
-        self._theta1 = np.zeros(n)
+        # The plant fills these at every quantum (Plant.step_quantum).
+        self.v_bridge = plant.quantum_voltages
+        self._theta = plant.quantum_theta
+        # Noiseless encoders' edges are scheduled by one compiled call into this buffer
+        # (grown when a quantum needs more); noisy ones draw theirs in Python.
+        self._counts_per_rev = np.array([e.counts_per_rev for e in plant.encoders],
+                                        dtype=np.int64)
+        self._edge_buffer = np.zeros(64, dtype=EDGE_DTYPE)
         self.cycle0 = 0
         self.history = [] if record else None
         self.injector = injector
@@ -158,13 +208,31 @@ class Coupling:
         """Load every compiled kernel of a quantum before the first (numba loads them at
         their first call, ~0.4 s in all), on scratch arrays; the plant's state is kept."""
         self.plant.warm_up()
-        n = self.plant.dof
-        theta0, theta1 = np.zeros(n), np.zeros(n)
-        _motor_angles(self._q, self._transmissions, theta0)
-        _moved_axes(self._q, self._transmissions, self._scales, theta0, theta1)
-        counts = np.zeros((n, 2, 4), dtype=np.int64)
-        counts[:, :, 0] = 1
-        bridge_voltages(counts, np.zeros(n), self.dc_link, out=theta1)
+        _moved_edges(0, self._theta, 0.0, 1e-9, 0, 1, self.clk_freq, self._scales,
+                     self._counts_per_rev, self._edge_buffer)
+
+    def _edges(self, moved, t0, t1, c0, cycles):
+        """The encoder edges of the axes in the bit mask ``moved`` over the quantum
+        ``[t0, t1]`` of cycles ``c0`` on, sorted by cycle (None if there are none)."""
+        encoders = self.plant.encoders
+        if all(e.noise is None for e in encoders):
+            m = _moved_edges(moved, self._theta, t0, t1, c0, cycles, self.clk_freq,
+                             self._scales, self._counts_per_rev, self._edge_buffer)
+            if m < -1:
+                self._edge_buffer = np.zeros(max(-1 - m, 2 * len(self._edge_buffer)),
+                                             dtype=EDGE_DTYPE)
+                m = _moved_edges(moved, self._theta, t0, t1, c0, cycles, self.clk_freq,
+                                 self._scales, self._counts_per_rev, self._edge_buffer)
+            if m >= 0:
+                # a copy: an engine or an injector may keep what it is given
+                return self._edge_buffer[:m].copy() if m else None
+        rows = []
+        theta0, theta1 = self._theta
+        for axis, encoder in enumerate(encoders):
+            if moved >> axis & 1:
+                events = encoder.edge_lists(theta0[axis], theta1[axis], t0, t1)
+                _append_rows(rows, axis, *events, t0, c0, cycles, self.clk_freq)
+        return _edge_array(rows)
 
     def encoder_counts(self, state=None):
         """The counts the encoders read at the plant's state (floor of the motor angle)."""
@@ -192,22 +260,14 @@ class Coupling:
         bus transactions made between steps count inside the next quantum, and should they
         overrun it, the plant covers the longer interval (up to the cycle after them)."""
         plant, engine = self.plant, self.engine
-        bridge_voltages(self._counts, self._current, self.dc_link, out=self.v_bridge)
-        theta0, theta1 = self._theta0, self._theta1
-        _motor_angles(self._q, self._transmissions, theta0)
         t0 = plant.t
         c0 = self.cycle0 + round(t0 * self.clk_freq)
         cycles = max(self.quantum, engine.cycle + 1 - c0)
-        state = plant.step(cycles / self.clk_freq, self.v_bridge)
-        moved = _moved_axes(self._q, self._transmissions, self._scales, theta0, theta1)
+        moved = plant.step_quantum(cycles / self.clk_freq, self._counts)
+        state = plant.state
         edges = None
         if moved:
-            rows, t1 = [], state.t
-            for axis, encoder in enumerate(plant.encoders):
-                if moved >> axis & 1:
-                    events = encoder.edge_lists(theta0[axis], theta1[axis], t0, t1)
-                    _append_rows(rows, axis, *events, t0, c0, cycles, self.clk_freq)
-            edges = _edge_array(rows)
+            edges = self._edges(moved, t0, state.t, c0, cycles)
         injector = self.injector
         if injector is not None:
             edges = injector.edges(edges, c0, cycles)

@@ -25,10 +25,11 @@ import math
 
 import numpy as np
 
+from .inverter import _average_voltages
 from .kernel import IO_ROW, NUMBA_VERSION, STAGE_STATE_ROW, STAGES, njit, rk4_stage
 
 
-__all__ = ["chain_constants", "chain_scratch", "forward_dynamics", "rk4_step",
+__all__ = ["chain_constants", "chain_scratch", "forward_dynamics", "rk4_step", "quantum_step",
            "ChainError", "COMPILED"]
 
 #: Whether the compiled step is there (numba installed): without numba
@@ -337,3 +338,35 @@ def rk4_step(h, t0, substeps, W, P, C, S):
             forward_dynamics(W[STAGE_STATE_ROW, n:2 * n], W[STAGE_STATE_ROW, 2 * n:3 * n],
                              W[IO_ROW, n:2 * n], C, S, qdd)
         rk4_stage(STAGES, h, t, qdd, W, P)
+
+
+@njit(cache=True)
+def quantum_step(dt, t0, counts, K, Q, W, P, C, S):
+    """One co-simulation quantum in one call: the bridges' average voltages from their
+    switch-state ``counts`` (:func:`plant.inverter.bridge_voltages` at the currents of
+    ``W``), one RK4 step of ``dt`` from ``t0`` with them (:func:`rk4_step`), and the motor
+    angles before and after.
+
+    ``K`` holds the axes' constants, a row each: the DC-link voltages, the transmissions
+    (motor rad per joint unit) and the encoder scales (counts per motor rad). ``Q`` is
+    filled: row 0 the voltages, rows 1 and 2 the motor angles at the start and at the end.
+
+    Returns the bit mask of the axes whose encoder count (``floor(theta * scale)``)
+    changed, a NaN angle counting as a change; or, for bad counts (shoot-through, negative,
+    uneven or empty legs), ``-1 - k`` with ``k`` the first bad bridge, and nothing is
+    stepped."""
+    n = P.shape[1]
+    bad = _average_voltages(counts, W[0, :n], K[0], Q[0])
+    if bad >= 0:
+        return -1 - bad
+    for k in range(n):
+        W[IO_ROW, k] = Q[0, k]
+        Q[1, k] = W[0, n + k] * K[1, k]
+    rk4_step(dt, t0, 1, W, P, C, S)
+    moved = 0
+    for k in range(n):
+        Q[2, k] = W[0, n + k] * K[1, k]
+        # floats, not integers: a NaN angle counts as a move, and the encoder reports it
+        if np.floor(Q[1, k] * K[2, k]) != np.floor(Q[2, k] * K[2, k]):
+            moved |= 1 << k
+    return moved

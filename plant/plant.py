@@ -23,7 +23,7 @@ from description.errors import ConfigError
 from . import articulated, kernel
 from .arm import build_model
 from .encoder import Encoder
-from .inverter import HBridge, bridge_voltages, state_count_array
+from .inverter import HBridge, _bad_bridge, bridge_voltages, state_count_array
 
 
 __all__ = ["Disturbance", "PlantState", "QuantumResult", "Plant", "PlantConfigError"]
@@ -164,6 +164,11 @@ class Plant:
         Arm with reflected rotor inertia as armature.
     encoders : tuple of plant.encoder.Encoder
     bridges : tuple of plant.inverter.HBridge
+    quantum_voltages : numpy.ndarray, shape (dof,)
+        The bridge voltages of the last :meth:`step_quantum`, V (filled in place).
+    quantum_theta : numpy.ndarray, shape (2, dof)
+        The motor angles at the start and at the end of the last :meth:`step_quantum`,
+        rad (filled in place).
     """
 
     def __init__(self, robot, *, payload=True, friction=True, disturbance=None,
@@ -191,6 +196,14 @@ class Plant:
             HBridge(dc_link_voltage if dc_link_voltage is not None else j.motor.nominal_voltage)
             for j in robot.joints)
         self._dc_link = np.array([b.dc_link_voltage for b in self.bridges])
+        # The constants of step_quantum (DC links, transmissions, encoder scales) and what it
+        # fills in place at every call (voltages, motor angles at the start and the end).
+        self._quantum_constants = np.array([
+            self._dc_link, np.asarray(self.transmissions, dtype=float),
+            [e.counts_per_rev / (2 * np.pi) for e in self.encoders]])
+        self._quantum = np.zeros((3, n))
+        self.quantum_voltages = self._quantum[0]
+        self.quantum_theta = self._quantum[1:]
         self.P = self._parameters(robot, friction, disturbance or Disturbance(), coulomb_width)
 
         self._work = np.zeros((kernel.WORK_ROWS, 3 * n))
@@ -249,8 +262,12 @@ class Plant:
         copy of the state, which is then put back."""
         saved, t = self._work.copy(), self.t
         self.step(1e-9, np.zeros(self.dof))
+        counts = np.zeros((self.dof, 2, 4), dtype=np.int64)
+        counts[:, :, 0] = 1
+        self.step_quantum(1e-9, counts)
         self._work[...] = saved
         self.t = t
+        self._quantum[...] = 0.0
 
     @property
     def state(self):
@@ -362,3 +379,59 @@ class Plant:
         edges = tuple(enc.edges(a, b, t0, state.t)
                       for enc, a, b in zip(self.encoders, theta0, theta1))
         return QuantumResult(state=state, v_bridge=v, edges=edges)
+
+    def step_quantum(self, dt, counts):
+        """:meth:`step_counts` without the edges, for a co-simulation quantum: where the
+        arm's dynamics are compiled, the voltages, the step and the encoders' counts are one
+        compiled call (:func:`plant.articulated.quantum_step`).
+
+        Parameters
+        ----------
+        dt : float
+            Quantum, s.
+        counts : numpy.ndarray of int64, shape (n, 2, 4), or sequence of BridgeCounts
+            The switch-state counts, in the layout of :func:`plant.inverter.bridge_voltages`
+            (as the engines return them; anything else is converted first).
+
+        Returns
+        -------
+        int
+            The bit mask of the axes whose encoder count changed (bit ``k`` for axis ``k``;
+            a NaN angle counts as a change): the edges of those axes are
+            :meth:`plant.encoder.Encoder.edge_lists` between :attr:`quantum_theta`
+            ``[0]`` and ``[1]``. The bridge voltages applied are in :attr:`quantum_voltages`.
+
+        Raises
+        ------
+        ShootThroughError, InverterConfigError
+            As :func:`plant.inverter.bridge_voltages`; the state is then left as it was.
+        PlantConfigError
+            If ``counts`` does not have one row per axis.
+        """
+        n = self.dof
+        if (type(counts) is not np.ndarray or counts.dtype != np.int64
+                or counts.shape != (n, 2, 4) or not counts.flags.c_contiguous):
+            counts = np.ascontiguousarray(counts if isinstance(counts, np.ndarray)
+                                          else state_count_array(counts), dtype=np.int64)
+            if counts.shape != (n, 2, 4):
+                raise PlantConfigError(f"counts must have shape {(n, 2, 4)} (axis, leg, "
+                                       f"switch state), got {counts.shape}")
+        t0 = self.t
+        if self._chain is not None:
+            C, S = self._chain
+            moved = articulated.quantum_step(float(dt), float(t0), counts,
+                                             self._quantum_constants, self._quantum,
+                                             self._work, self.P, C, S)
+            if moved < 0:
+                raise _bad_bridge(counts, -1 - moved)
+            self.t = t0 + dt
+            return moved
+        dc_link, transmissions, scales = self._quantum_constants
+        v, theta0, theta1 = self._quantum
+        bridge_voltages(counts, self._work[0, :n], dc_link, out=v)
+        np.multiply(self._work[0, n:2 * n], transmissions, out=theta0)
+        self.step(dt, v)
+        np.multiply(self._work[0, n:2 * n], transmissions, out=theta1)
+        # floats, not integers: a NaN angle counts as a move, and the encoder reports it
+        changed = np.floor(theta0 * scales) != np.floor(theta1 * scales)
+        return sum(1 << k for k in range(n) if changed[k])

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cosim.coupling import EDGE_DTYPE, Coupling, schedule_edges
+from cosim.coupling import EDGE_DTYPE, Coupling, _moved_edges, schedule_edges
 from description.robot import load_robot
 from plant.encoder import Encoder, EncoderEdges
 from plant.inverter import BridgeCounts, LegCounts, ShootThroughError, state_count_array
@@ -116,3 +116,68 @@ def test_path_deviation_is_distance_to_the_polyline():
     path = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 10.0, 0.0]])
     points = np.array([[5.0, 3.0, 0.0], [12.0, 5.0, 0.0], [-4.0, 0.0, 3.0], [10.0, 0.0, 0.0]])
     assert np.allclose(path_deviation(points, path), [3.0, 2.0, 5.0, 0.0])
+
+
+def _python_edges(coupling, moved, t0, t1, c0, cycles):
+    """The quantum's edges the long way: each encoder's edge lists, then schedule_edges."""
+    theta0, theta1 = coupling._theta
+    per_axis = []
+    for axis, encoder in enumerate(coupling.plant.encoders):
+        if moved >> axis & 1:
+            per_axis.append(encoder.edges(theta0[axis], theta1[axis], t0, t1))
+        else:
+            per_axis.append(EncoderEdges(np.empty(0), np.empty(0, int), np.empty(0, int),
+                                         (0, 0, 0)))
+    return schedule_edges(per_axis, t0, c0, cycles, CLOCK_HZ)
+
+
+def test_compiled_edges_are_the_encoders_scheduled():
+    robot = load_robot("rvm1")
+    plant = Plant(robot)
+    coupling = Coupling(CountsEngine(_counts(robot.dof)), plant, quantum=QUANTUM)
+    scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
+    rng = np.random.default_rng(11)
+    t0, c0 = 0.25, 12_500_000
+    t1 = t0 + QUANTUM / CLOCK_HZ
+    compared = zs = 0
+    for trial in range(400):
+        theta = coupling._theta
+        # Around the index (count 0) and far from it, forward and back, up to ~40 counts.
+        base = rng.choice([0.0, 123.4, -77.7]) + rng.uniform(-3, 3, robot.dof) / scales
+        theta[0] = base
+        theta[1] = base + rng.integers(-40, 41, robot.dof) / scales * rng.uniform(0.2, 1.0)
+        moved = sum(1 << k for k in range(robot.dof)
+                    if np.floor(theta[0, k] * scales[k]) != np.floor(theta[1, k] * scales[k]))
+        if trial % 7 == 0:
+            coupling._edge_buffer = np.zeros(1, dtype=EDGE_DTYPE)     # it must grow
+        got = coupling._edges(moved, t0, t1, c0, QUANTUM)
+        want = _python_edges(coupling, moved, t0, t1, c0, QUANTUM)
+        if want is None:
+            assert got is None
+            continue
+        assert got.dtype == EDGE_DTYPE
+        np.testing.assert_array_equal(got, want)
+        # ... and they came from the compiled call, not from the encoders' fallback.
+        out = np.zeros(len(want) * 2 + 2, dtype=EDGE_DTYPE)
+        assert _moved_edges(moved, theta, t0, t1, c0, QUANTUM, CLOCK_HZ, scales,
+                            coupling._counts_per_rev, out) == len(want)
+        compared += 1
+        zs += int(np.any(np.diff(want["pins"] >> 2) != 0) or np.any(want["pins"] >> 2))
+    assert compared > 300 and zs > 10     # edges compared, index pulses among them
+
+
+def test_noisy_encoders_keep_the_python_edges():
+    from plant.encoder import EncoderNoise
+
+    robot = load_robot("rvm1")
+    plant = Plant(robot)
+    plant.encoders = tuple(Encoder(e.counts_per_rev, EncoderNoise(glitch_rate=1e6,
+                                                                  glitch_width=1e-6, seed=k))
+                           for k, e in enumerate(plant.encoders))
+    coupling = Coupling(CountsEngine(_counts(robot.dof)), plant, quantum=QUANTUM)
+    theta = coupling._theta
+    theta[0] = 0.0
+    theta[1] = 0.0
+    # No count changes, yet glitches: only the encoders' own lists have them.
+    edges = coupling._edges(1, 0.0, QUANTUM / CLOCK_HZ, 0, QUANTUM)
+    assert edges is not None and np.all(edges["axis"] == 0)

@@ -266,3 +266,73 @@ def test_the_gear_efficiency_scales_the_drive_torque():
     x[4:8] = ideal.robot.home
     ratio = lossy.derivatives(0.0, x, np.zeros(4))[8] / ideal.derivatives(0.0, x, np.zeros(4))[8]
     assert ratio == pytest.approx(0.7)
+
+
+def _sign_magnitude_counts(rng, dof, cycles):
+    """Random switch-state counts of sign-magnitude quanta: one leg's high side on for part
+    of the quantum, low otherwise, the other leg low, a few dead-band cycles off."""
+    counts = np.zeros((dof, 2, 4), dtype=np.int64)
+    for k in range(dof):
+        dead = int(rng.integers(0, 8))
+        top = int(rng.integers(0, cycles - dead))
+        leg = int(rng.integers(0, 2))
+        counts[k, leg] = (dead, top, cycles - dead - top, 0)
+        counts[k, 1 - leg] = (0, 0, cycles, 0)
+    return counts
+
+
+@pytest.mark.parametrize("arm_dynamics", ["compiled", "pinocchio"])
+def test_step_quantum_is_step_counts_without_the_edges(arm_dynamics):
+    robot = load_robot("rvm1")
+    fast, slow = (Plant(robot, arm_dynamics=arm_dynamics), Plant(robot))
+    for plant in (fast, slow):
+        plant.reset(robot.home, qd=np.full(robot.dof, 3.0), current=np.full(robot.dof, 0.5))
+    rng = np.random.default_rng(3)
+    cycles = round(QUANTUM_S * 50e6)
+    scales = np.array([e.counts_per_rev for e in fast.encoders]) / (2 * np.pi)
+    moves = 0
+    for _ in range(300):
+        counts = _sign_magnitude_counts(rng, robot.dof, cycles)
+        before = fast.state.theta_m
+        moved = fast.step_quantum(QUANTUM_S, counts)
+        result = slow.step_counts(QUANTUM_S, counts)
+        np.testing.assert_array_equal(fast.quantum_voltages, result.v_bridge)
+        np.testing.assert_allclose(fast.state.x, result.state.x, rtol=1e-12, atol=1e-13)
+        assert fast.state.t == result.state.t
+        np.testing.assert_array_equal(fast.quantum_theta[0], before)
+        np.testing.assert_array_equal(fast.quantum_theta[1], fast.state.theta_m)
+        changed = np.floor(before * scales) != np.floor(fast.state.theta_m * scales)
+        assert moved == sum(1 << k for k in range(robot.dof) if changed[k])
+        assert bool(moved) == any(e.size for e in result.edges)
+        moves += bin(moved).count("1")
+    assert moves > 100         # the encoders counted, so the mask was exercised
+
+
+@pytest.mark.parametrize("arm_dynamics", ["compiled", "pinocchio"])
+def test_step_quantum_refuses_bad_counts_and_leaves_the_state(arm_dynamics):
+    from plant.inverter import InverterConfigError, ShootThroughError
+
+    robot = load_robot("rvm1")
+    plant = Plant(robot, arm_dynamics=arm_dynamics)
+    plant.reset(robot.home, qd=np.full(robot.dof, 1.0))
+    counts = _sign_magnitude_counts(np.random.default_rng(1), robot.dof, 500)
+    before = plant.state
+    shoot = counts.copy()
+    shoot[3, 1] = (0, 0, 499, 1)
+    with pytest.raises(ShootThroughError, match="bridge 3 leg B"):
+        plant.step_quantum(QUANTUM_S, shoot)
+    uneven = counts.copy()
+    uneven[2, 0, 2] += 1
+    with pytest.raises(InverterConfigError, match=r"state_counts\[2\]"):
+        plant.step_quantum(QUANTUM_S, uneven)
+    with pytest.raises(PlantConfigError, match=r"counts must have shape \(5, 2, 4\)"):
+        plant.step_quantum(QUANTUM_S, counts[:2])
+    np.testing.assert_array_equal(plant.state.x, before.x)
+    assert plant.state.t == before.t
+    # A sequence of BridgeCounts is converted: the quantum then steps.
+    cycles = 500
+    legs = [BridgeCounts(LegCounts(200, cycles - 200, 0), LegCounts(0, cycles, 0))] * robot.dof
+    plant.step_quantum(QUANTUM_S, legs)
+    np.testing.assert_allclose(plant.quantum_voltages,
+                               robot.joints[0].motor.nominal_voltage * 200 / cycles)
+    assert plant.state.t == pytest.approx(QUANTUM_S)
