@@ -186,7 +186,8 @@ class Coupling:
         self.clk_freq = engine.clk_freq
         self.dt = quantum / engine.clk_freq
         self.current_sensor = current_sensor
-        self.dc_link = np.array([b.dc_link_voltage for b in plant.bridges])
+        # The plant's own array: scaling it in place (a sag of the supply) scales the bridges.
+        self.dc_link = plant.dc_link
         self._scales = np.array([e.counts_per_rev for e in plant.encoders]) / (2 * np.pi)
         self._counts = None
         # The plant fills these at every quantum (Plant.step_quantum).

@@ -164,6 +164,10 @@ class Plant:
         Arm with reflected rotor inertia as armature.
     encoders : tuple of plant.encoder.Encoder
     bridges : tuple of plant.inverter.HBridge
+    dc_link : numpy.ndarray, shape (dof,)
+        The DC-link voltage of every axis's bridge, V, as :meth:`step_counts` and
+        :meth:`step_quantum` apply it (the bridges' at construction; scale it in place for
+        a sag of the supply).
     quantum_voltages : numpy.ndarray, shape (dof,)
         The bridge voltages of the last :meth:`step_quantum`, V (filled in place).
     quantum_theta : numpy.ndarray, shape (2, dof)
@@ -195,12 +199,13 @@ class Plant:
         self.bridges = tuple(
             HBridge(dc_link_voltage if dc_link_voltage is not None else j.motor.nominal_voltage)
             for j in robot.joints)
-        self._dc_link = np.array([b.dc_link_voltage for b in self.bridges])
         # The constants of step_quantum (DC links, transmissions, encoder scales) and what it
         # fills in place at every call (voltages, motor angles at the start and the end).
         self._quantum_constants = np.array([
-            self._dc_link, np.asarray(self.transmissions, dtype=float),
+            [b.dc_link_voltage for b in self.bridges],
+            np.asarray(self.transmissions, dtype=float),
             [e.counts_per_rev / (2 * np.pi) for e in self.encoders]])
+        self.dc_link = self._quantum_constants[0]
         self._quantum = np.zeros((3, n))
         self.quantum_voltages = self._quantum[0]
         self.quantum_theta = self._quantum[1:]
@@ -371,7 +376,7 @@ class Plant:
         if not isinstance(counts, np.ndarray):
             counts = state_count_array(counts)
         before = self._work[0]
-        v = bridge_voltages(counts, before[:n], self._dc_link)
+        v = bridge_voltages(counts, before[:n], self.dc_link)
         theta0 = before[n:2 * n] * self.transmissions
         t0 = self.t
         state = self.step(dt, v)

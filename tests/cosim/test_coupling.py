@@ -181,3 +181,21 @@ def test_noisy_encoders_keep_the_python_edges():
     # No count changes, yet glitches: only the encoders' own lists have them.
     edges = coupling._edges(1, 0.0, QUANTUM / CLOCK_HZ, 0, QUANTUM)
     assert edges is not None and np.all(edges["axis"] == 0)
+
+
+@pytest.mark.parametrize("arm_dynamics", ["compiled", "pinocchio"])
+def test_a_sag_of_the_coupling_dc_link_reaches_the_bridges(arm_dynamics):
+    """The fault campaign's DC-link sag scales ``coupling.dc_link`` in place: the next
+    quantum's voltages, the plant's own included, follow it."""
+    robot = load_robot("rvm1")
+    plant = Plant(robot, arm_dynamics=arm_dynamics)
+    coupling = Coupling(CountsEngine(_counts(robot.dof)), plant, quantum=QUANTUM)
+    coupling.attach()
+    coupling.step()
+    full = robot.joints[0].motor.nominal_voltage / 2
+    np.testing.assert_allclose(coupling.v_bridge, full)
+    coupling.dc_link *= 0.5
+    coupling.step()
+    np.testing.assert_allclose(coupling.v_bridge, full / 2)
+    result = plant.step_counts(QUANTUM / CLOCK_HZ, _counts(robot.dof))
+    np.testing.assert_allclose(result.v_bridge, full / 2)
