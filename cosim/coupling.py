@@ -21,9 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from plant.articulated import quantum_step
+from plant.inverter import _bad_bridge
 from plant.kernel import njit
 
-from .engines.base import EDGE_DTYPE
+from .engines.base import EDGE_DTYPE, EngineError
 
 
 __all__ = ["EDGE_DTYPE", "Coupling", "CurrentSensor", "schedule_edges"]
@@ -136,6 +138,60 @@ def _moved_edges(moved, theta, t0, t1, first_cycle, cycles, clk_freq, scales, co
     return m
 
 
+# The compiled loop's state (int64): the engine's cycle, the coupling's cycle0, the status,
+# its detail, and the quantum the loop left to Python; and why it stopped.
+_CYCLE, _CYCLE0, _STATUS, _DETAIL, _C0, _CYCLES, _MOVED = range(7)
+_REACHED, _BAD_BRIDGE, _EDGES_IN_PYTHON, _BAD_EDGE = range(4)
+
+
+@njit(cache=True)
+def _run_quanta(run, handle, first, limit, quantum, clk_freq, ints, times, counts, edges, K, Q,
+                W, P, C, S, scales, counts_per_rev):
+    """:meth:`Coupling.step` over and over, compiled: at least one quantum, then every one
+    that starts before cycle ``limit``; the engine's ``run`` (a C function,
+    :meth:`cosim.engines.verilator.VerilatorEngine.native_run`) writes the leg-state counts
+    into ``counts``, which the next quantum's bridges read (with ``first`` false, none is
+    run unless one starts before ``limit``). ``times[0]`` is the plant's
+    time. Returns the status (also in ``ints``): reached, a bad bridge (nothing stepped),
+    edges for Python (the plant stepped, the engine not: the quantum is in ``ints`` and its
+    start in ``times[1]``), or an edge the engine refused."""
+    cycle, cycle0 = ints[_CYCLE], ints[_CYCLE0]
+    t = times[0]
+    status = _REACHED
+    while first or cycle < limit:
+        first = False
+        t0 = t
+        c0 = cycle0 + np.int64(np.rint(t0 * clk_freq))
+        cycles = max(quantum, cycle + 1 - c0)
+        dt = cycles / clk_freq
+        moved = quantum_step(dt, t0, counts, K, Q, W, P, C, S)
+        if moved < 0:
+            status = _BAD_BRIDGE
+            ints[_DETAIL] = -1 - moved
+            break
+        t = t0 + dt
+        m = 0
+        if moved:
+            m = _moved_edges(moved, Q[1:], t0, t, c0, cycles, clk_freq, scales,
+                             counts_per_rev, edges)
+            if m < 0:
+                status = _EDGES_IN_PYTHON
+                ints[_C0], ints[_CYCLES], ints[_MOVED] = c0, cycles, moved
+                times[1] = t0
+                break
+        ran = c0 + cycles - cycle
+        bad = run(handle, ran, m, edges.ctypes.data if m else 0, counts.ctypes.data)
+        if bad:
+            status = _BAD_EDGE
+            ints[_DETAIL] = bad - 1
+            break
+        cycle += ran
+    ints[_CYCLE] = cycle
+    ints[_STATUS] = status
+    times[0] = t
+    return status
+
+
 @dataclass(frozen=True)
 class CurrentSensor:
     """The ADC of the current loop: ``full_scale`` amperes read as +/-2047 counts."""
@@ -159,6 +215,10 @@ class Coupling:
         Feeds the IC's current inputs at every quantum (current-loop ICs).
     record : bool
         Keep every quantum's leg-state counts in :attr:`history` (engine comparisons).
+    native : bool
+        Let :meth:`run_until` run quanta in one compiled loop where it can: an engine with
+        a native run (Verilator), the plant's compiled arm dynamics, noiseless encoders,
+        and no current sensor, recording or injector. The quanta are the same either way.
     injector : object, optional
         Changes a quantum (the fault campaign, :mod:`cosim.faults`):
         ``injector.attach(coupling)`` is called once with this coupling,
@@ -175,7 +235,7 @@ class Coupling:
     """
 
     def __init__(self, engine, plant, *, quantum, current_sensor=None, record=False,
-                 injector=None):
+                 injector=None, native=True):
         if not isinstance(quantum, int) or quantum < 1:
             raise ValueError(f"quantum must be a positive number of cycles, not {quantum!r}")
         if engine.n_axes != plant.dof:
@@ -198,6 +258,11 @@ class Coupling:
         self._counts_per_rev = np.array([e.counts_per_rev for e in plant.encoders],
                                         dtype=np.int64)
         self._edge_buffer = np.zeros(64, dtype=EDGE_DTYPE)
+        # The compiled loop's buffers (run_until).
+        self.native = native
+        self._native_counts = np.zeros((plant.dof, 2, 4), dtype=np.int64)
+        self._native_ints = np.zeros(7, dtype=np.int64)
+        self._native_times = np.zeros(2)
         self.cycle0 = 0
         self.history = [] if record else None
         self.injector = injector
@@ -208,9 +273,18 @@ class Coupling:
     def _warm_up(self):
         """Load every compiled kernel of a quantum before the first (numba loads them at
         their first call, ~0.4 s in all), on scratch arrays; the plant's state is kept."""
-        self.plant.warm_up()
+        plant = self.plant
+        plant.warm_up()
         _moved_edges(0, self._theta, 0.0, 1e-9, 0, 1, self.clk_freq, self._scales,
                      self._counts_per_rev, self._edge_buffer)
+        native = self._native_loop()
+        if native is not None:
+            # No quantum: the limit is already behind.
+            ints = np.zeros(7, dtype=np.int64)
+            _run_quanta(*native, False, -1, self.quantum, self.clk_freq, ints, np.zeros(2),
+                        self._native_counts, self._edge_buffer, plant._quantum_constants,
+                        plant._quantum, plant._work, plant.P, *plant._chain, self._scales,
+                        self._counts_per_rev)
 
     def _edges(self, moved, t0, t1, c0, cycles):
         """The encoder edges of the axes in the bit mask ``moved`` over the quantum
@@ -255,6 +329,58 @@ class Coupling:
         self.cycle0 = self.engine.cycle
         self.plant.t = 0.0
         return counts
+
+    def _native_loop(self):
+        """The engine's native run and the plant's compiled chain, if :meth:`run_until`
+        can run its quanta compiled; else None."""
+        if not self.native or self.injector is not None or self.current_sensor is not None \
+                or self.history is not None or self.plant.arm_dynamics != "compiled" \
+                or any(e.noise is not None for e in self.plant.encoders):
+            return None
+        native_run = getattr(self.engine, "native_run", None)    # an Engine's, or a stand-in's
+        return None if native_run is None else native_run()
+
+    def run_until(self, limit):
+        """Quanta up to cycle ``limit``: at least one (:meth:`step`), and, where they can
+        run compiled (see ``native``), every further one that starts before ``limit``, in
+        one call. The quanta, and so the plant, the engine and the edges, are those of as
+        many :meth:`step` calls; the bus must be left alone in between, as a compiled loop
+        has no place for a transaction."""
+        native = self._native_loop()
+        if native is None:
+            self.step()
+            return
+        run, handle = native
+        plant, engine = self.plant, self.engine
+        counts, ints, times = self._native_counts, self._native_ints, self._native_times
+        C, S = plant._chain
+        while True:
+            if self._counts is not counts:       # a step() in between: its counts
+                counts[...] = self._counts
+                self._counts = counts
+            start = ints[_CYCLE] = engine.cycle
+            ints[_CYCLE0] = self.cycle0
+            times[0] = plant.t
+            status = _run_quanta(run, handle, True, limit, self.quantum, self.clk_freq, ints, times,
+                                 counts, self._edge_buffer, plant._quantum_constants,
+                                 plant._quantum, plant._work, plant.P, C, S, self._scales,
+                                 self._counts_per_rev)
+            engine.native_advanced(int(ints[_CYCLE]) - start)
+            plant.t = float(times[0])
+            if status == _REACHED:
+                return
+            if status == _BAD_BRIDGE:
+                raise _bad_bridge(counts, int(ints[_DETAIL]))
+            if status == _BAD_EDGE:
+                raise EngineError(f"edges: the model refused edge {int(ints[_DETAIL])} of "
+                                  f"a quantum from cycle {engine.cycle}")
+            # A quantum whose edges the buffer cannot hold, or whose angle is not finite:
+            # the plant has stepped; its edges come from Python and the engine runs it here.
+            c0, cycles = int(ints[_C0]), int(ints[_CYCLES])
+            edges = self._edges(int(ints[_MOVED]), float(times[1]), plant.t, c0, cycles)
+            self._counts = engine.run(c0 + cycles - engine.cycle, edges)
+            if engine.cycle >= limit:
+                return
 
     def step(self):
         """One quantum. The engine ends a whole number of quanta after :meth:`attach`;

@@ -540,7 +540,8 @@ def _run_hdl(scenario, options, robot, plan, plant, hooks, vcd=None):
                     k += 1
                 if engine.cycle >= waves.due:
                     waves.step()
-                coupling.step()
+                # Quanta up to the next tick or window edge (one, or all at once compiled).
+                coupling.run_until(min(due[k], waves.due, end_cycle))
                 if announce and engine.cycle - cycle_start >= CALIBRATION_CYCLES:
                     announce = False
                     message = expected_wall_message(

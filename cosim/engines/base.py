@@ -29,6 +29,7 @@ Cycle convention (every engine, exactly):
 
 import abc
 import contextlib
+import ctypes
 import os
 from numbers import Integral
 from pathlib import Path
@@ -42,7 +43,7 @@ from hdl.top import MotionIC
 
 __all__ = ["Engine", "EngineError", "EngineUnavailable", "EDGE_DTYPE", "LEG_STATES",
            "RESET_CYCLES", "WRITE_CYCLES", "READ_CYCLES", "PIN_BITS", "LEGS", "ADC_BITS",
-           "edge_schedule", "cache_root"]
+           "edge_schedule", "cache_root", "NATIVE_RUN"]
 
 
 #: Clock cycles with ``rst`` high in :meth:`Engine.reset`.
@@ -62,6 +63,12 @@ PIN_BITS = {"a": 0, "b": 1, "z": 2}
 #: Aligned, so that a compiled harness reads the array in place (16 bytes per edge).
 EDGE_DTYPE = np.dtype([("cycle", np.int64), ("axis", np.int32), ("pins", np.uint8)],
                       align=True)
+#: An engine's run as a compiled loop calls it (:meth:`Engine.native_run`):
+#: ``run(handle, cycles, n_edges, edges, counts_out)``, the pointers as addresses (``edges``
+#: to ``n_edges`` :data:`EDGE_DTYPE` records, ``counts_out`` to the int64 leg-state counts
+#: since the previous run, filled); non-zero, 1 + the index of an edge refused.
+NATIVE_RUN = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_uint64, ctypes.c_int64, ctypes.c_int64,
+                              ctypes.c_uint64, ctypes.c_uint64)
 _NO_EDGES = np.empty(0, dtype=EDGE_DTYPE)
 _NO_EDGES.flags.writeable = False
 
@@ -286,6 +293,12 @@ class Engine(abc.ABC):
             edges = self._edges(edges, self.cycle + cycles)
         counts = self._run(cycles, edges)
         return counts.reshape(self.n_axes, LEGS, len(LEG_STATES))
+
+    def native_run(self):
+        """The engine's run as a C function a compiled loop can call, with its handle
+        (:meth:`cosim.engines.verilator.VerilatorEngine.native_run`); None here: the
+        coupling then runs every quantum through :meth:`run`."""
+        return None
 
     def set_currents(self, adc_counts):
         """Drive the current-loop inputs, held until changed.

@@ -26,8 +26,8 @@ import os
 import numpy as np
 
 from . import workload
-from .base import ADC_BITS, LEG_STATES, LEGS, READ_CYCLES, RESET_CYCLES, WRITE_CYCLES, \
-    Engine, EngineError
+from .base import ADC_BITS, LEG_STATES, LEGS, NATIVE_RUN, READ_CYCLES, RESET_CYCLES, \
+    WRITE_CYCLES, Engine, EngineError
 from .build import OPT_LEVELS, TIME_PER_SECOND, build
 
 
@@ -158,6 +158,7 @@ class VerilatorEngine(Engine):
         self._cycle = self._lib.mic_cycle(self._handle)
         self._counts = np.empty(self.n_axes * LEGS * len(LEG_STATES), dtype=np.int64)
         self._counts_address = self._counts.ctypes.data
+        self._native = None
         # The `current` port as the model stores it: little-endian 32-bit words.
         words = np.dtype("<u4")
         self._current_words = np.zeros(-(-ADC_BITS * ic.n_axes // (8 * words.itemsize)),
@@ -172,6 +173,21 @@ class VerilatorEngine(Engine):
     @property
     def cycle(self):
         return self._cycle
+
+    def native_run(self):
+        """``(function, handle)``: the model's ``mic_run(handle, cycles, n_edges, edges,
+        counts_out)`` as a ctypes function of integer arguments (the pointers as addresses),
+        which a numba loop can call, and the model's handle. The loop reports the cycles it
+        ran to :meth:`native_advanced`; the counts it gets are since the previous run, as
+        :meth:`run` returns them."""
+        self._check_open()
+        if self._native is None:
+            self._native = NATIVE_RUN(ctypes.cast(self._lib.mic_run, ctypes.c_void_p).value)
+        return self._native, self._handle
+
+    def native_advanced(self, cycles):
+        """A compiled loop ran ``cycles`` cycles through :meth:`native_run`."""
+        self._cycle += cycles
 
     @property
     def ik_edges(self):

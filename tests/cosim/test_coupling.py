@@ -1,9 +1,12 @@
 """The coupling's edge scheduling against the plant's encoder."""
 
+import ctypes
+
 import numpy as np
 import pytest
 
 from cosim.coupling import EDGE_DTYPE, Coupling, _moved_edges, schedule_edges
+from cosim.engines.base import NATIVE_RUN
 from description.robot import load_robot
 from plant.encoder import Encoder, EncoderEdges
 from plant.inverter import BridgeCounts, LegCounts, ShootThroughError, state_count_array
@@ -199,3 +202,121 @@ def test_a_sag_of_the_coupling_dc_link_reaches_the_bridges(arm_dynamics):
     np.testing.assert_allclose(coupling.v_bridge, full / 2)
     result = plant.step_counts(QUANTUM / CLOCK_HZ, _counts(robot.dof))
     np.testing.assert_allclose(result.v_bridge, full / 2)
+
+
+class NativeCountsEngine(CountsEngine):
+    """CountsEngine with a native run: a ctypes callback that the compiled loop calls, which
+    writes the same counts and keeps the edges, as :meth:`CountsEngine.run` does."""
+
+    def __init__(self, counts):
+        super().__init__(counts)
+        self._run_fn = NATIVE_RUN(self._native)        # kept alive with the engine
+
+    def _native(self, handle, cycles, n_edges, edges, counts_out):
+        kept = None
+        if n_edges:
+            raw = (ctypes.c_char * (n_edges * EDGE_DTYPE.itemsize)).from_address(edges)
+            kept = np.frombuffer(raw, dtype=EDGE_DTYPE).copy()
+        self.edges.append(kept)
+        ctypes.memmove(counts_out, self.counts.ctypes.data, self.counts.nbytes)
+        return 0
+
+    def native_run(self):
+        return self._run_fn, 0
+
+    def native_advanced(self, cycles):
+        self.cycle += cycles
+
+
+def _coupled(engine_type, counts, qd, **options):
+    robot = load_robot("rvm1")
+    plant = Plant(robot)
+    plant.reset(robot.home, qd=qd)
+    engine = engine_type(counts)
+    coupling = Coupling(engine, plant, quantum=QUANTUM, **options)
+    coupling.attach()
+    return coupling, engine, plant
+
+
+@pytest.mark.parametrize("buffer", [None, 1])
+def test_the_compiled_loop_runs_the_quanta_of_step(buffer):
+    """run_until in one compiled call against step() quantum by quantum: the same plant
+    state, cycles and edges; with a one-edge buffer the overflowing quanta take their
+    edges from Python and the buffer grows."""
+    robot = load_robot("rvm1")
+    qd = np.array([2.0, -1.5, 3.0, 0.5, -4.0])
+    counts = _counts(robot.dof, top=300)
+    native, native_engine, native_plant = _coupled(NativeCountsEngine, counts, qd)
+    stepped, stepped_engine, stepped_plant = _coupled(CountsEngine, counts, qd)
+    assert native._native_loop() is not None and stepped._native_loop() is None
+    if buffer is not None:
+        native._edge_buffer = np.zeros(buffer, dtype=EDGE_DTYPE)
+    limits = [QUANTUM * 7 + 3, QUANTUM * 40, QUANTUM * 41 - 1, QUANTUM * 200]
+    for limit in limits:
+        native.run_until(limit)
+        while stepped_engine.cycle < limit:
+            stepped.step()
+        assert native_engine.cycle == stepped_engine.cycle
+        np.testing.assert_array_equal(native_plant.x, stepped_plant.x)
+        assert native_plant.t == stepped_plant.t
+    assert len(native_engine.edges) == len(stepped_engine.edges)
+    sent = 0
+    for a, b in zip(native_engine.edges, stepped_engine.edges):
+        if b is None:
+            assert a is None
+            continue
+        np.testing.assert_array_equal(a, b)
+        sent += len(b)
+    assert sent > 100
+    if buffer is not None:
+        assert len(native._edge_buffer) > buffer
+
+
+def test_the_compiled_loop_runs_one_quantum_when_the_limit_is_behind():
+    robot = load_robot("rvm1")
+    coupling, engine, _ = _coupled(NativeCountsEngine, _counts(robot.dof), np.zeros(5))
+    start = engine.cycle
+    coupling.run_until(0)
+    assert engine.cycle == start + QUANTUM
+
+
+def test_the_compiled_loop_names_the_bridge_with_bad_counts():
+    robot = load_robot("rvm1")
+    counts = _counts(robot.dof)
+    counts[2, 0, 3] = 4                            # bridge 2, leg A: both switches on
+    coupling, engine, plant = _coupled(NativeCountsEngine, counts, np.zeros(5))
+    before, cycle = plant.state, engine.cycle
+    with pytest.raises(ShootThroughError, match=r"bridge 2 leg A: both switches on"):
+        coupling.run_until(QUANTUM * 10)
+    np.testing.assert_array_equal(plant.state.x, before.x)
+    assert engine.cycle == cycle
+
+
+@pytest.mark.parametrize("what", ["injector", "current_sensor", "record", "native"])
+def test_the_compiled_loop_steps_in_python_where_it_cannot_run(what):
+    from cosim.coupling import CurrentSensor
+
+    class Injector:
+        def attach(self, coupling):
+            pass
+
+        def edges(self, edges, first_cycle, cycles):
+            return edges
+
+        def stepped(self, plant, state, counts):
+            pass
+
+    robot = load_robot("rvm1")
+    options = {"injector": dict(injector=Injector()),
+               "current_sensor": dict(current_sensor=CurrentSensor(10.0)),
+               "record": dict(record=True), "native": dict(native=False)}[what]
+    engine_type = NativeCountsEngine
+    if what == "current_sensor":
+        class engine_type(NativeCountsEngine):
+            def set_currents(self, counts):
+                self.currents = counts
+    coupling, engine, _ = _coupled(engine_type, _counts(robot.dof), np.zeros(5), **options)
+    assert coupling._native_loop() is None
+    start = engine.cycle
+    coupling.run_until(QUANTUM * 50)
+    assert engine.cycle == start + QUANTUM      # one step() at a time

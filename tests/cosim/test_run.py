@@ -140,3 +140,30 @@ def test_ctrl_c_leaves_a_valid_partial_result(tmp_path):
     rows = (out / "traces.csv").read_text().splitlines()
     assert len(rows) > 10
     assert json.loads((out / "summary.json").read_text())["interrupted"]
+
+
+def test_the_compiled_quantum_loop_gives_the_run_of_step_by_step(monkeypatch):
+    """A run of the IC with its quanta in the compiled loop (Coupling.run_until, the
+    default on Verilator) against the same run one Coupling.step at a time: the same trace
+    to the bit."""
+    from cosim.coupling import Coupling
+
+    options = RunOptions(engine="verilator", settle=0.0, duration=0.02, progress=False)
+    native_calls = []
+    run_until = Coupling.run_until
+
+    def counted(self, limit):
+        native_calls.append(self._native_loop() is not None)
+        return run_until(self, limit)
+
+    monkeypatch.setattr(Coupling, "run_until", counted)
+    native = run_scenario(SCENARIOS["ptp"], options)
+    assert native_calls and all(native_calls)
+    monkeypatch.setattr(Coupling, "_native_loop", lambda self: None)
+    stepped = run_scenario(SCENARIOS["ptp"], options)
+    a, b = native.trace.arrays(), stepped.trace.arrays()
+    assert a.keys() == b.keys() and len(a["t"]) > 10
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert np.ptp(a["pos"], axis=0).max() > 0      # the arm moved: edges were sent
+    assert native.faults == stepped.faults
