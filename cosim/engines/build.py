@@ -33,6 +33,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from amaranth.hdl import Elaboratable
 from amaranth.lib.wiring import In, Out
 
 from cosim import toolchain
@@ -186,6 +187,26 @@ def _verilog(name, make, plan, cache_dir):
     return text
 
 
+def _silence(unit):
+    """Mark ``unit`` and the elaboratables it holds (attributes, lists, dicts) as used: a
+    unit whose Verilog comes from the cache is never elaborated, and Amaranth would warn of
+    every one of them at exit."""
+    seen = set()
+    todo = [unit]
+    while todo:
+        obj = todo.pop()
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, (list, tuple)):
+            todo.extend(obj)
+        elif isinstance(obj, dict):
+            todo.extend(obj.values())
+        elif isinstance(obj, Elaboratable):
+            obj._MustUse__silence = True
+            todo.extend(vars(obj).values())
+
+
 def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=True,
                 split_controls=True, cache_dir=None):
     """Everything a build depends on: the Verilog text of each model (``{module: text}``)
@@ -243,7 +264,7 @@ def _build_plan(ic, *, trace, opt, split_ik=True, split_engine=True, split_qep=T
     unit_flags = [f"-DMIC_{macro}=0" for macro in ("IK", "ENGINE", "QEP")
                   if macro not in {unit[0] for unit in units}]
     for macro, module, port, unit, parameters, cached_as in units:
-        unit._MustUse__silence = True    # its ports are read; it is elaborated only if converted
+        _silence(unit)    # its ports are read; it is elaborated only if converted
         sources[module] = _verilog(
             cached_as, lambda module=module, unit=unit, parameters=parameters:
             Design(module, unit, parameters), plan, cache_dir)

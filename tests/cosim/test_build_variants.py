@@ -127,3 +127,39 @@ def test_verilog_of_a_plan_is_cached_by_plan_and_gateware_source(monkeypatch, tm
         assert build_module._gateware_digest() is None
     finally:
         build_module._gateware_digest.cache_clear()
+
+
+def test_units_built_from_the_cache_leave_no_unused_elaboratable_warnings():
+    """A unit whose Verilog comes from the cache is never elaborated; neither it nor the
+    axes, loops and QEPs it holds may warn of it (``motion-ic bench`` printed 160 such
+    warnings)."""
+    import subprocess
+    import sys
+
+    from cosim.engines.build import _silence
+    from description.plan import ICPlan
+    from hdl.axis import ServoUnit
+
+    plan = ICPlan.build(robot="rvm1")
+    unit = ServoUnit(plan.axis, plan.n_axes)
+    _silence(unit)
+    held = [unit, *unit.axes, *(axis.qep for axis in unit.axes)]
+    assert all(getattr(obj, "_MustUse__silence", False) for obj in held)
+    # The same in a process of its own, where Amaranth's warnings appear at exit.
+    # Amaranth warns only once anything has been elaborated (as any build has by then), and
+    # of objects in reference cycles only when the collector frees them.
+    code = ("import gc\n"
+            "from amaranth.hdl import Fragment, Module\n"
+            "from description.plan import ICPlan\n"
+            "from hdl.axis import ServoUnit\n"
+            "from cosim.engines.build import _silence\n"
+            "Fragment.get(Module(), None)\n"
+            "plan = ICPlan.build(robot='rvm1')\n"
+            "_silence(ServoUnit(plan.axis, plan.n_axes))\n"
+            "ServoUnit(plan.axis, plan.n_axes)\n"      # not silenced: it must warn
+            "gc.collect()\n")
+    err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stderr
+    # Only the second unit's objects warn: one ServoUnit, so one SharedTrips etc.
+    assert err.count("UnusedElaboratable:") > 0
+    assert err.count("hdl.axis.ServoUnit object") == 1
