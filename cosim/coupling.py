@@ -280,11 +280,7 @@ class Coupling:
         native = self._native_loop()
         if native is not None:
             # No quantum: the limit is already behind.
-            ints = np.zeros(7, dtype=np.int64)
-            _run_quanta(*native, False, -1, self.quantum, self.clk_freq, ints, np.zeros(2),
-                        self._native_counts, self._edge_buffer, plant._quantum_constants,
-                        plant._quantum, plant._work, plant.P, *plant._chain, self._scales,
-                        self._counts_per_rev)
+            self._run_quanta(native, False, -1, np.zeros(7, dtype=np.int64), np.zeros(2))
 
     def _edges(self, moved, t0, t1, c0, cycles):
         """The encoder edges of the axes in the bit mask ``moved`` over the quantum
@@ -340,6 +336,15 @@ class Coupling:
         native_run = getattr(self.engine, "native_run", None)    # an Engine's, or a stand-in's
         return None if native_run is None else native_run()
 
+    def _run_quanta(self, native, first, limit, ints, times):
+        """:func:`_run_quanta` with the engine's ``native`` run, on this coupling's and its
+        plant's arrays."""
+        plant = self.plant
+        return _run_quanta(*native, first, limit, self.quantum, self.clk_freq, ints, times,
+                           self._native_counts, self._edge_buffer, plant._quantum_constants,
+                           plant._quantum, plant._work, plant.P, *plant._chain, self._scales,
+                           self._counts_per_rev)
+
     def run_until(self, limit):
         """Quanta up to cycle ``limit``: at least one (:meth:`step`), and, where they can
         run compiled (see ``native``), every further one that starts before ``limit``, in
@@ -350,10 +355,8 @@ class Coupling:
         if native is None:
             self.step()
             return
-        run, handle = native
         plant, engine = self.plant, self.engine
         counts, ints, times = self._native_counts, self._native_ints, self._native_times
-        C, S = plant._chain
         while True:
             if self._counts is not counts:       # a step() in between: its counts
                 counts[...] = self._counts
@@ -361,10 +364,7 @@ class Coupling:
             start = ints[_CYCLE] = engine.cycle
             ints[_CYCLE0] = self.cycle0
             times[0] = plant.t
-            status = _run_quanta(run, handle, True, limit, self.quantum, self.clk_freq, ints, times,
-                                 counts, self._edge_buffer, plant._quantum_constants,
-                                 plant._quantum, plant._work, plant.P, C, S, self._scales,
-                                 self._counts_per_rev)
+            status = self._run_quanta(native, True, limit, ints, times)
             engine.native_advanced(int(ints[_CYCLE]) - start)
             plant.t = float(times[0])
             if status == _REACHED:
